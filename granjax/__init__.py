@@ -1,0 +1,79 @@
+"""granjax: a differentiable material-point driver for granular media (JAX + diffrax).
+
+Conventions (one, everywhere): compression positive, principal components
+``(s1, s2, s3)`` with axis 1 axial, kPa and logarithmic strain; see
+:mod:`granjax._conventions`.
+"""
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
+
+from . import _errors as results  # noqa: E402
+from ._conventions import (  # noqa: E402
+    M_rowe_from_triaxial as M_rowe_from_triaxial,
+    M_triaxial as M_triaxial,
+    deviator as deviator,
+    deviatoric_strain as deviatoric_strain,
+    mean_stress as mean_stress,
+    phi_from_rowe_M as phi_from_rowe_M,
+    rowe_M_from_phi as rowe_M_from_phi,
+    volumetric_strain as volumetric_strain,
+)
+from ._driver import (  # noqa: E402
+    COLUMNS as COLUMNS,
+    MaterialState as MaterialState,
+    Options as Options,
+    Trajectory as Trajectory,
+    check as check,
+    increments as increments,
+    initial_state as initial_state,
+    simulate as simulate,
+)
+from ._errors import ConfigError as ConfigError, SimulationError as SimulationError  # noqa: E402
+from ._evesque import (  # noqa: E402
+    EvesqueAnisotropic as EvesqueAnisotropic,
+    EvesqueIsotropic as EvesqueIsotropic,
+    anisotropic_N as anisotropic_N,
+    isotropic_N as isotropic_N,
+    oedometric_K0_rowe as oedometric_K0_rowe,
+    undrained_slope_anisotropic as undrained_slope_anisotropic,
+)
+from ._law import AbstractLaw as AbstractLaw, Zones as Zones  # noqa: E402
+from ._nu import (  # noqa: E402
+    AbstractNuLaw as AbstractNuLaw,
+    CallableNu as CallableNu,
+    Dissipation as Dissipation,
+    PowerNu as PowerNu,
+    Rowe as Rowe,
+    RoweDissipation as RoweDissipation,
+    SchofieldWroth as SchofieldWroth,
+    dilatancy_at_origin as dilatancy_at_origin,
+    rowe_dissipation as rowe_dissipation,
+    schofield_wroth_dissipation as schofield_wroth_dissipation,
+)
+from ._stage import (  # noqa: E402
+    Condition as Condition,
+    Program as Program,
+    Stage as Stage,
+    constant_p as constant_p,
+    drained_extension as drained_extension,
+    drained_triaxial as drained_triaxial,
+    isotropic as isotropic,
+    oedometric as oedometric,
+    parse_condition as parse_condition,
+    program as program,
+    proportional as proportional,
+    rows as rows,
+    true_triaxial as true_triaxial,
+    undrained as undrained,
+)
+from ._stiffness import (  # noqa: E402
+    AbstractStiffness as AbstractStiffness,
+    CallableStiffness as CallableStiffness,
+    DensityStiffness as DensityStiffness,
+    PowerStiffness as PowerStiffness,
+    state_parameter as state_parameter,
+)
+
+__version__ = "0.1.0"

@@ -1,0 +1,46 @@
+"""Failure codes and error types.
+
+Structural mistakes (unknown law, missing parameter, malformed rows) raise
+``ValueError`` at trace time. Failures that depend on values (a stop condition never
+met, step-size collapse, leaving the law's domain) are result codes carried by the
+trajectory, one per stage, so ``simulate`` stays pure under ``jit``/``vmap``;
+:func:`granjax.check` turns them into a :class:`SimulationError` that names the stage,
+the time and the state reached and keeps the partial trajectory.
+"""
+
+from __future__ import annotations
+
+OK = 0
+T_MAX = 1
+MAX_STEPS = 2
+SOLVER_FAILURE = 3
+LEFT_DOMAIN = 4
+ALREADY_MET = 5
+SKIPPED = 6
+BIFURCATED = 7  # internal: phase A ended at the bifurcation
+
+MESSAGES = {
+    OK: "stop condition met",
+    T_MAX: "the stop condition was not met before t_max; raise t_max or check the direction of the rate",
+    MAX_STEPS: "the solver took max_steps steps without meeting the stop condition; raise max_steps",
+    SOLVER_FAILURE: "step-size collapse or non-finite increments: the mixed system became singular "
+    "(e.g. zero stiffness under stress control, or the undrained bifurcation with no branch rule)",
+    LEFT_DOMAIN: "the state left the law's domain",
+    ALREADY_MET: "the stop condition already holds at the start of the stage",
+    SKIPPED: "not run: an earlier stage failed",
+    BIFURCATED: "bifurcation",
+}
+
+
+class SimulationError(RuntimeError):
+    """A run failed; ``.trajectory`` holds what was computed up to the failure."""
+
+    def __init__(self, message, trajectory=None, stage=None, status=None):
+        super().__init__(message)
+        self.trajectory = trajectory
+        self.stage = stage
+        self.status = status
+
+
+class ConfigError(ValueError):
+    """A bad program, config or data file: the message names the field and the value."""

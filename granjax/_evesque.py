@@ -1,0 +1,162 @@
+"""Evesque's incremental laws (paper Eqs. 1-2; SPEC §2-3).
+
+Isotropic (Eq. 2): ``deps = C0 N(nu) dsig`` with
+``N = [[1, -nu, -nu], [-nu, 1, -nu], [-nu, -nu, 1]]``;
+anisotropic (Eq. 1): ``N = [[1, -nu', -nu'], [-nu, alpha, -nu''], [-nu, -nu'', alpha]]``.
+(The printed equations carry a leading minus sign from the paper's tension-positive
+increments; with compression positive, SPEC §1, the compliance is positive.)
+
+Each law has two zones, written in stiffness form ``N dsig - E deps = 0`` so that the
+peak (``E = 1/C0 = 0``) and the characteristic state (``nu = 1/2``, ``N`` singular)
+are both representable:
+
+0. **loading**, ``E`` from the stiffness law and ``nu`` from the nu-law, admissible when
+   the work increment is non-negative, ``sigma . deps >= 0`` (a strain-space criterion,
+   so that softening under strain control stays in the loading zone);
+1. **unloading**, stiffer (``E_u = k_u E_ref (s3/p_ref)^n``) with a constant
+   ``nu_u``, admissible when ``sigma . deps <= 0``.
+
+Extension tests at constant ``s3`` with a decreasing ``s1`` do negative work and so
+fall in the unloading zone: the paper (p. 3) assigns extension to "one or few other
+zones"; a user law can supply a different one.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._law import AbstractLaw, Zones
+from ._nu import AbstractNuLaw, Rowe
+from ._stiffness import AbstractStiffness, DensityStiffness
+
+
+def isotropic_N(nu):
+    """Eq. (2) matrix ``N(nu)``."""
+    return jnp.array([[1.0, -nu, -nu], [-nu, 1.0, -nu], [-nu, -nu, 1.0]]) * jnp.ones_like(nu)
+
+
+def anisotropic_N(nu, nu_prime, nu_dprime, alpha):
+    """Eq. (1) matrix: first row ``(1, -nu', -nu')``, then ``(-nu, alpha, -nu'')``, ``(-nu, -nu'', alpha)``."""
+    one = jnp.ones_like(nu)
+    return jnp.array(
+        [
+            [one, -nu_prime * one, -nu_prime * one],
+            [-nu, alpha * one, -nu_dprime * one],
+            [-nu, -nu_dprime * one, alpha * one],
+        ]
+    )
+
+
+def _work_direction(sigma):
+    return sigma / jnp.sqrt(jnp.sum(sigma**2))
+
+
+class _EvesqueBase(AbstractLaw):
+    nu_law: AbstractNuLaw = Rowe()
+    stiffness: AbstractStiffness = DensityStiffness()
+    unloading: bool = eqx.field(static=True, default=True)
+
+    _own: ClassVar[tuple[str, ...]] = ()
+
+    def parameter_names(self):
+        names = list(self.nu_law.parameter_names()) + list(self.stiffness.parameter_names())
+        names += list(self._own)
+        if self.unloading:
+            names += ["k_u", "nu_u"]
+        return tuple(dict.fromkeys(names))
+
+    def default_params(self):
+        d = dict(
+            M=2.0, E_ref=60_000.0, n=0.5, p_ref=100.0, Gamma=1.90, lam=0.03, k_p=4.0,
+            k_u=3.0, nu_u=0.2, beta_lo=1.0, beta_hi=1.0, alpha=1.0, nu_prime=0.25,
+            nu_dprime=0.25,
+        )
+        return {k: d[k] for k in self.parameter_names() if k in d}
+
+    def check_param_values(self, params):
+        positive = ["M", "E_ref", "p_ref", "k_u", "Gamma", "beta_lo", "beta_hi"]
+        for k in positive:
+            if k in params and not float(jnp.min(jnp.asarray(params[k]))) > 0.0:
+                raise ValueError(f"law {self.name!r}: parameter {k} = {params[k]} must be > 0")
+        for k in ["lam", "k_p", "n"]:
+            if k in params and not float(jnp.min(jnp.asarray(params[k]))) >= 0.0:
+                raise ValueError(f"law {self.name!r}: parameter {k} = {params[k]} must be >= 0")
+        if "nu_u" in params:
+            nu_u = jnp.asarray(params["nu_u"])
+            if not (float(jnp.min(nu_u)) > -1.0 and float(jnp.max(nu_u)) < 0.5):
+                raise ValueError(f"law {self.name!r}: parameter nu_u = {params['nu_u']} must be in (-1, 0.5)")
+
+    def loading_matrix(self, params, sigma, v, x):
+        raise NotImplementedError
+
+    def zones(self, params, sigma, v, x):
+        N = self.loading_matrix(params, sigma, v, x)
+        E = self.stiffness.stiffness(params, sigma, v)
+        eye = jnp.eye(3)
+        w = _work_direction(sigma)
+        zero = jnp.zeros(3)
+        if not self.unloading:
+            return Zones(A=N[None], B=(-E * eye)[None], g_sig=zero[None], g_eps=zero[None], names=("loading",))
+        Nu = isotropic_N(params["nu_u"])
+        Eu = params["k_u"] * self.stiffness.reference(params, sigma, v)
+        return Zones(
+            A=jnp.stack([N, Nu]),
+            B=jnp.stack([-E * eye, -Eu * eye]),
+            g_sig=jnp.stack([zero, zero]),
+            g_eps=jnp.stack([w, -w]),
+            names=("loading", "unloading"),
+        )
+
+    def nu(self, params, sigma):
+        return self.nu_law.nu(params, sigma)
+
+    def characteristic_ratio(self, params):
+        return self.nu_law.characteristic_ratio(params)
+
+    domain_message: ClassVar[str] = "a principal stress reached zero (nu and C0 need s3 > 0, p > 0)"
+
+
+class EvesqueIsotropic(_EvesqueBase):
+    """Evesque's isotropic incremental law (Eq. 2) with a nu-law and a stiffness law.
+
+    Parameters (dict keys): those of the nu-law (Rowe: ``M``), of the stiffness law
+    (DensityStiffness: ``E_ref, n, p_ref, Gamma, lam, k_p``) and of the unloading zone
+    (``k_u, nu_u``).
+    """
+
+    name: ClassVar[str] = "evesque"
+
+    def loading_matrix(self, params, sigma, v, x):
+        return isotropic_N(self.nu(params, sigma))
+
+
+class EvesqueAnisotropic(_EvesqueBase):
+    """Evesque's anisotropic law (Eq. 1) with constant ``alpha, nu_prime, nu_dprime``.
+
+    ``nu`` still follows the nu-law (only ``C0`` and ``nu`` enter a drained test at
+    constant ``s3``); ``alpha = 1, nu_prime = nu_dprime = nu`` recovers Eq. (2). The
+    undrained path before the characteristic line has (SPEC §2, derived from Eq. 1)
+    ``3 dp [(1-2nu) + 2(alpha-nu'-nu'')] + 2 dq [(1-2nu) - (alpha-nu'-nu'')] = 0``.
+    """
+
+    name: ClassVar[str] = "evesque_anisotropic"
+    _own: ClassVar[tuple[str, ...]] = ("alpha", "nu_prime", "nu_dprime")
+
+    def loading_matrix(self, params, sigma, v, x):
+        return anisotropic_N(
+            self.nu(params, sigma), params["nu_prime"], params["nu_dprime"], params["alpha"]
+        )
+
+
+def undrained_slope_anisotropic(nu, nu_prime, nu_dprime, alpha):
+    """``dq/dp`` of the undrained path from Eq. (1) (SPEC §2; the printed Eq. 7 slips)."""
+    a = alpha - nu_prime - nu_dprime
+    return -3.0 * ((1.0 - 2.0 * nu) + 2.0 * a) / (2.0 * ((1.0 - 2.0 * nu) - a))
+
+
+def oedometric_K0_rowe(M):
+    """Asymptotic oedometric ``K0 = s3/s1 = (1 + sqrt(9 + 8M)) / (4 (1 + M))`` (Eq. 9, Rowe)."""
+    return (1.0 + jnp.sqrt(9.0 + 8.0 * M)) / (4.0 * (1.0 + M))

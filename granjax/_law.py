@@ -1,0 +1,102 @@
+"""The zone interface every law implements (SPEC §3).
+
+A law maps (stress, specific volume, internal state, parameters) to one or more
+**zones**. A zone is a linear incremental relation
+
+    A @ dsig + B @ deps = 0                     (3 rows)
+
+written so that zero stiffness (``A`` singular) and infinite compliance (``B``
+singular) are both representable, with an **admissibility condition**, a linear
+inequality on the increment
+
+    g_sig @ dsig + g_eps @ deps >= 0 .
+
+The driver solves the mixed system of each zone, keeps the admissible ones and takes
+the first in the law's order of preference; how many were admissible is reported at
+every saved point (column ``n_admissible``), not hidden.
+
+Parameters are a dict of array leaves (differentiable, vmappable); a law instance holds
+only configuration (sub-laws, names, options), so ``simulate(law, params, program,
+state0)`` can be vmapped over ``params``.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._conventions import mean_stress
+
+
+class Zones(eqx.Module):
+    """A stack of ``nz`` zones: ``A, B`` of shape (nz, 3, 3), ``g_sig, g_eps`` (nz, 3)."""
+
+    A: jnp.ndarray
+    B: jnp.ndarray
+    g_sig: jnp.ndarray
+    g_eps: jnp.ndarray
+    names: tuple = eqx.field(static=True, default=())
+
+
+class AbstractLaw(eqx.Module):
+    """Base class of incremental laws.
+
+    Subclasses set ``name`` and implement :meth:`zones`; laws with internal variables
+    override :meth:`init_internal` and :meth:`internal_rate`. Parameters are looked up in
+    a dict ``params``; :meth:`parameter_names` lists the ones a law needs and
+    :meth:`default_params` gives documented defaults.
+    """
+
+    name: ClassVar[str] = "abstract"
+
+    # --- parameters ---------------------------------------------------------------
+    def parameter_names(self) -> tuple[str, ...]:
+        raise NotImplementedError
+
+    def default_params(self) -> dict:
+        return {}
+
+    def check_params(self, params) -> None:
+        """Structural check at trace time: every needed parameter is present."""
+        if not isinstance(params, dict):
+            raise ValueError(
+                f"law {self.name!r}: params must be a dict of arrays, got {type(params).__name__}"
+            )
+        missing = [k for k in self.parameter_names() if k not in params]
+        if missing:
+            raise ValueError(
+                f"law {self.name!r}: missing parameter(s) {', '.join(map(repr, missing))}; "
+                f"needs {', '.join(self.parameter_names())}"
+            )
+
+    def check_param_values(self, params) -> None:
+        """Value checks on concrete parameters (called outside jit). Raise ValueError."""
+
+    # --- internal state ------------------------------------------------------------
+    def init_internal(self, params, sigma, v):
+        """Internal variables at the initial state (a pytree of arrays)."""
+        del params, sigma, v
+        return jnp.zeros((0,))
+
+    def internal_rate(self, params, sigma, v, x, dsig, deps, zone):
+        """Rate of the internal variables given the increments and the zone index."""
+        del params, sigma, v, dsig, deps, zone
+        return jnp.zeros_like(x)
+
+    # --- the law -------------------------------------------------------------------
+    def zones(self, params, sigma, v, x) -> Zones:
+        raise NotImplementedError
+
+    def domain(self, params, sigma, v, x):
+        """A scalar, positive inside the law's domain (default: all p_i > 0)."""
+        del params, v, x
+        return jnp.min(sigma) / (jnp.abs(mean_stress(sigma)) + 1.0)
+
+    domain_message: ClassVar[str] = "a principal stress reached zero (the law needs sigma_i > 0)"
+
+    def characteristic_ratio(self, params):
+        """``s1/s3`` of the characteristic state (``1 + M`` for Rowe), if the law has one."""
+        del params
+        return None

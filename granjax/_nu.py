@@ -1,0 +1,163 @@
+"""Pseudo-Poisson-ratio laws ``nu(sigma)`` (SPEC §2, §3).
+
+In a drained test at constant ``s3`` the isotropic law (Eq. 2) gives
+``depsv/deps1 = 1 - 2 nu`` and so the dilatancy ``K = -depsv/deps1 = 2 nu - 1``. Any
+stress-dilatancy law ``s1 - s3 (1 + K) = D(s1, s3, K)`` (points ii-iv of the paper)
+then fixes ``nu = (1 + K) / 2``.
+
+**Sign of Eq. (3).** The printed Eq. (3), ``nu = 1 - s1 / (2 (1+M) s2)``, flips the
+sign of K: it would make the sample dilate at the isotropic origin (against the paper's
+point i) and does not give the oedometric Jaky result the paper reports. granjax
+implements the sign-consistent law ``nu = s1 / (2 (1+M) s3)`` (SPEC §2).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import equinox as eqx
+import jax.numpy as jnp
+import optimistix as optx
+
+from ._conventions import M_triaxial
+
+
+class AbstractNuLaw(eqx.Module):
+    """``nu(params, sigma)``; ``characteristic_ratio(params)`` is ``s1/s3`` where ``nu = 1/2``."""
+
+    def parameter_names(self) -> tuple[str, ...]:
+        return ("M",)
+
+    def nu(self, params, sigma):
+        raise NotImplementedError
+
+    def characteristic_ratio(self, params):
+        return 1.0 + params["M"]
+
+
+class Rowe(AbstractNuLaw):
+    """Rowe's law in its sign-consistent form: ``nu = s1 / (2 (1+M) s3)``.
+
+    From ``s1/s3 = (1+M)(1+K)`` and ``K = 2 nu - 1`` (SPEC §2, corrected Eq. 3).
+    ``nu = 1/2`` at the characteristic state ``s1/s3 = 1+M``; at the isotropic origin
+    ``depsv/deps1 = 1 - 2 nu = M/(1+M)`` whatever ``s3`` and density (point v).
+    """
+
+    def nu(self, params, sigma):
+        return sigma[0] / (2.0 * (1.0 + params["M"]) * sigma[2])
+
+
+def rowe_dissipation(params, s1, s3, K):
+    """Rowe: ``D = M s3 (1 + K)`` (paper, point iv)."""
+    return params["M"] * s3 * (1.0 + K)
+
+
+def schofield_wroth_dissipation(params, s1, s3, K):
+    """Schofield-Wroth: ``D = (M''/3)(s1 + 2 s3)(1 + K/3)``, ``M'' = 3M/(M+3)``."""
+    return M_triaxial(params["M"]) / 3.0 * (s1 + 2.0 * s3) * (1.0 + K / 3.0)
+
+
+class Dissipation(AbstractNuLaw):
+    """``nu`` from a dissipation function ``D(params, s1, s3, K)``.
+
+    Solves ``s1 - s3 (1 + K) - D(s1, s3, K) = 0`` for ``K`` with Newton's method
+    (optimistix, differentiable through the implicit function theorem) and returns
+    ``nu = (1 + K)/2``. The characteristic state is where the solution is ``K = 0``:
+    ``s1 - s3 = D(s1, s3, 0)``; for the shipped functions it is ``s1/s3 = 1 + M``.
+    """
+
+    D: Callable = eqx.field(static=True)
+    names: tuple = eqx.field(static=True, default=("M",))
+    rtol: float = eqx.field(static=True, default=1e-13)
+
+    def parameter_names(self):
+        return self.names
+
+    def dilatancy(self, params, sigma):
+        s1, s3 = sigma[0], sigma[2]
+
+        def residual(K, _):
+            return (s1 - s3 * (1.0 + K) - self.D(params, s1, s3, K)) / s3
+
+        solver = optx.Newton(rtol=self.rtol, atol=self.rtol)
+        sol = optx.root_find(residual, solver, jnp.asarray(0.0, dtype=sigma.dtype), max_steps=64, throw=False)
+        return sol.value
+
+    def nu(self, params, sigma):
+        return 0.5 * (1.0 + self.dilatancy(params, sigma))
+
+
+def SchofieldWroth() -> Dissipation:
+    """The Schofield-Wroth stress-dilatancy law as a :class:`Dissipation` nu-law."""
+    return Dissipation(D=schofield_wroth_dissipation)
+
+
+def RoweDissipation() -> Dissipation:
+    """Rowe's law through the generic dissipation solve (equal to :class:`Rowe`)."""
+    return Dissipation(D=rowe_dissipation)
+
+
+class PowerNu(AbstractNuLaw):
+    """A flexible monotone law that keeps ``nu = 1/2`` at the characteristic state.
+
+    With ``x = s3/s1`` and ``x_c = 1/(1+M)``:
+    ``nu = 1/2 (x_c / x) ** beta`` with ``beta = beta_hi`` between the isotropic state
+    and the characteristic state (``x > x_c``) and ``beta = beta_lo`` beyond it.
+    Both exponents positive make ``nu`` decrease monotonically with ``x``; Rowe is
+    ``beta_lo = beta_hi = 1``. ``beta_hi`` sets the dilatancy at the origin,
+    ``1 - 2 nu(1) = 1 - x_c**beta_hi`` (the paper's remark 2: Hostun sand leaves Rowe for
+    ``0.6 < s3/s1 < 1``).
+    """
+
+    def parameter_names(self):
+        return ("M", "beta_lo", "beta_hi")
+
+    def nu(self, params, sigma):
+        xc = 1.0 / (1.0 + params["M"])
+        x = sigma[2] / sigma[0]
+        beta = jnp.where(x > xc, params["beta_hi"], params["beta_lo"])
+        return 0.5 * jnp.exp(beta * jnp.log(xc / x))
+
+
+class CallableNu(AbstractNuLaw):
+    """A user nu-law: ``fn(params, sigma) -> nu`` (a function or an equinox module).
+
+    ``names`` lists the entries of ``params`` it needs; ``ratio`` returns the
+    characteristic ratio ``s1/s3`` (default ``1 + M``), used by the undrained
+    bifurcation rule.
+    """
+
+    fn: Callable = eqx.field(static=True)
+    names: tuple = eqx.field(static=True, default=("M",))
+    ratio: Callable | None = eqx.field(static=True, default=None)
+
+    def parameter_names(self):
+        return self.names
+
+    def nu(self, params, sigma):
+        return self.fn(params, sigma)
+
+    def characteristic_ratio(self, params):
+        if self.ratio is None:
+            return 1.0 + params["M"]
+        return self.ratio(params)
+
+
+def dilatancy_at_origin(nu_law: AbstractNuLaw, params, p=100.0):
+    """``depsv/deps1 = 1 - 2 nu`` at an isotropic state (drained, constant s3)."""
+    sigma = jnp.full((3,), p, dtype=jnp.result_type(float))
+    return 1.0 - 2.0 * nu_law.nu(params, sigma)
+
+
+__all__ = [
+    "AbstractNuLaw",
+    "Rowe",
+    "Dissipation",
+    "SchofieldWroth",
+    "RoweDissipation",
+    "PowerNu",
+    "CallableNu",
+    "rowe_dissipation",
+    "schofield_wroth_dissipation",
+    "dilatancy_at_origin",
+]

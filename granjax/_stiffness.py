@@ -1,0 +1,97 @@
+"""Stiffness laws ``E = 1/C0`` for the Evesque zones (SPEC §3).
+
+The paper leaves the compliance ``C0`` to be read off the drained test. The laws
+return the tangent stiffness ``E = 1/C0`` (kPa), which may pass through zero (the peak)
+and become negative (softening): the zone is written in stiffness form
+``N(nu) dsig - E deps = 0`` so that ``E = 0`` is representable.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._conventions import mean_stress
+
+
+class AbstractStiffness(eqx.Module):
+    def parameter_names(self) -> tuple[str, ...]:
+        raise NotImplementedError
+
+    def stiffness(self, params, sigma, v):
+        """Tangent stiffness ``E = 1/C0`` of the loading zone (kPa)."""
+        raise NotImplementedError
+
+    def reference(self, params, sigma, v):
+        """The pressure-dependent scale ``E_ref (s3/p_ref)^n`` (used by the unloading zone)."""
+        raise NotImplementedError
+
+
+class PowerStiffness(AbstractStiffness):
+    """``E = E_ref (s3/p_ref)^n``: no peak, no density dependence (the paper's ideal law)."""
+
+    def parameter_names(self):
+        return ("E_ref", "n", "p_ref")
+
+    def reference(self, params, sigma, v):
+        return params["E_ref"] * (sigma[2] / params["p_ref"]) ** params["n"]
+
+    def stiffness(self, params, sigma, v):
+        return self.reference(params, sigma, v)
+
+
+def critical_specific_volume(params, p):
+    """Critical state line ``v_cs = Gamma - lam ln(p/p_ref)``."""
+    return params["Gamma"] - params["lam"] * jnp.log(p / params["p_ref"])
+
+
+def state_parameter(params, sigma, v):
+    """Been & Jefferies' state parameter ``psi = v - v_cs(p)`` (negative when dense)."""
+    return v - critical_specific_volume(params, mean_stress(sigma))
+
+
+class DensityStiffness(AbstractStiffness):
+    """Peak, softening and critical state from density (SPEC §3).
+
+    ``E = E_ref (s3/p_ref)^n (r_p - r) / (r_p - 1)`` with ``r = s1/s3``,
+    ``r_p = 1 + M exp(-k_p psi)`` and ``psi = v - Gamma + lam ln(p/p_ref)``.
+    Dense samples (``psi < 0``) have ``r_p > 1 + M``: they peak above the
+    characteristic state, dilate, and soften towards ``psi = 0, r = 1 + M``; loose ones
+    harden to it. ``E = 0`` at ``r = r_p``.
+    """
+
+    def parameter_names(self):
+        return ("E_ref", "n", "p_ref", "Gamma", "lam", "k_p", "M")
+
+    def reference(self, params, sigma, v):
+        return params["E_ref"] * (sigma[2] / params["p_ref"]) ** params["n"]
+
+    def peak_ratio(self, params, sigma, v):
+        psi = state_parameter(params, sigma, v)
+        return 1.0 + params["M"] * jnp.exp(-params["k_p"] * psi)
+
+    def stiffness(self, params, sigma, v):
+        rp = self.peak_ratio(params, sigma, v)
+        r = sigma[0] / sigma[2]
+        return self.reference(params, sigma, v) * (rp - r) / (rp - 1.0)
+
+
+class CallableStiffness(AbstractStiffness):
+    """A user stiffness ``fn(params, sigma, v) -> E``; ``names`` lists its parameters."""
+
+    fn: Callable = eqx.field(static=True)
+    names: tuple = eqx.field(static=True, default=())
+    ref: Callable | None = eqx.field(static=True, default=None)
+
+    def parameter_names(self):
+        return self.names
+
+    def stiffness(self, params, sigma, v):
+        return self.fn(params, sigma, v)
+
+    def reference(self, params, sigma, v):
+        if self.ref is None:
+            return jnp.abs(self.fn(params, sigma, v))
+        return self.ref(params, sigma, v)
