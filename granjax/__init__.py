@@ -28,6 +28,7 @@ from ._driver import (  # noqa: E402
     check as check,
     increments as increments,
     initial_state as initial_state,
+    response as response,
     simulate as simulate,
 )
 from ._errors import ConfigError as ConfigError, SimulationError as SimulationError  # noqa: E402

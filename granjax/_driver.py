@@ -19,10 +19,12 @@ at every saved point to round-off.
 **Undrained bifurcation.** In stages with ``bifurcation`` set, a third event watches
 the sign of the (row-normalised) determinant of the mixed system. When it vanishes
 (``nu = 1/2`` for the isotropic law: every stress increment along ``(1,1,1)`` leaves the
-strain unchanged), the stage continues in a second phase: ``"characteristic"``
+strain unchanged), ``"characteristic"`` continues the stage in a second phase that
 replaces the degenerate row by ``ds1 - r* ds3 = 0`` with ``r* = s1/s3`` reached (the
-paper's rule: follow ``q = M s3``), ``"through"`` keeps the rows. The column
-``branch`` records 0 (before), 1 (characteristic line) or 2 (through).
+paper's rule: follow ``q = M s3``). ``"through"`` keeps the rows and integrates across
+the singular point (the increments stay bounded there; only the point itself is
+degenerate). The column ``branch`` records 0 (before), 1 (on the characteristic line)
+or 2 (past the bifurcation on the ``through`` branch).
 
 **Adjoints.** ``Options(adjoint="reverse")`` (default) uses diffrax's
 ``RecursiveCheckpointAdjoint`` (``jax.grad``, ``jax.vjp``); ``adjoint="forward"`` uses
@@ -202,6 +204,19 @@ def increments(law, params, S, E, b, sigma, v, x):
     return dsig[zone], deps[zone], zone, n_adm, det
 
 
+def response(law, params, stage: Stage, sigma, v, x=None, tau=0.0):
+    """Instantaneous increments ``(dsig, deps, zone, n_admissible)`` of a stage at a state.
+
+    The exact tangent response of the mixed system (per unit ``t``), e.g. the
+    dilatancy ``-depsv/deps1`` at the origin of a drained test.
+    """
+    sigma = jnp.asarray(sigma, dtype=float)
+    v = jnp.asarray(v, dtype=float)
+    x = law.init_internal(params, sigma, v) if x is None else x
+    dsig, deps, zone, n_adm, _ = increments(law, params, stage.S, stage.E, stage.rate(tau), sigma, v, x)
+    return dsig, deps, zone, n_adm
+
+
 def _quantities(y, t, u_ref, q_kind):
     sigma, eps, v, _ = y
     p = mean_stress(sigma)
@@ -302,21 +317,27 @@ def _characteristic_rows(S, E, bif_row, r_star):
 
 
 def _points(law, params, phase, grid, ys, options, stage_index, branch, valid):
+    """Output columns at the saved points; ``branch="through"`` labels points past the
+    sign change of the mixed-system determinant with 2."""
     q_kind = phase.stage.q_kind
 
     def one(t, y):
         sigma, eps, v, x = y
         b = phase.stage.rate(t - phase.t_stage0)
-        _, _, zone, n_adm, _ = increments(law, params, phase.S, phase.E, b, sigma, v, x)
+        _, _, zone, n_adm, det = increments(law, params, phase.S, phase.E, b, sigma, v, x)
         qs = _quantities(y, t, phase.u_ref, q_kind)
-        return zone, n_adm, qs["q"], qs["eta"], qs["epsq"], qs["u_excess"]
+        return zone, n_adm, qs["q"], qs["eta"], qs["epsq"], qs["u_excess"], det
 
-    zone, n_adm, q, eta, epsq, u = jax.vmap(one)(grid, ys)
+    zone, n_adm, q, eta, epsq, u, det = jax.vmap(one)(grid, ys)
     n = grid.shape[0]
     u = u if not phase.stage.drained else jnp.zeros_like(u)
+    if branch == "through":
+        branch_col = jnp.where(jnp.sign(det) * jnp.sign(det[0]) < 0, 2, 0)
+    else:
+        branch_col = jnp.full((n,), branch)
     return dict(
         stage=jnp.full((n,), stage_index), t=grid, sigma=ys[0], eps=ys[1], v=ys[2], x=ys[3],
-        zone=zone, n_admissible=n_adm, branch=jnp.full((n,), branch), u_excess=u, q=q,
+        zone=zone, n_admissible=n_adm, branch=branch_col, u_excess=u, q=q,
         eta=eta, epsq=epsq, valid=jnp.full((n,), valid),
     )
 
@@ -344,26 +365,22 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
         already = stage.until.residual(q0) >= 0.0
         run = alive & ~already
         t1 = jnp.where(run, t + stage.t_max, t)
-        grid, ys, y_last, t_last, status = _solve_phase(
-            law, params, phase, y, t, t1, stage.bifurcation is not None, options
-        )
+        watch = stage.bifurcation == "characteristic"
+        grid, ys, y_last, t_last, status = _solve_phase(law, params, phase, y, t, t1, watch, options)
         status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED)
-        pieces.append(_points(law, params, phase, grid, ys, options, k, 0, alive))
-        if stage.bifurcation is not None:
+        label = "through" if stage.bifurcation == "through" else 0
+        pieces.append(_points(law, params, phase, grid, ys, options, k, label, alive))
+        if watch:
+            # The paper's rule: leave the vertical, follow s1/s3 = r* reached.
             bif = status == err.BIFURCATED
-            if stage.bifurcation == "characteristic":
-                r_star = y_last[0][0] / y_last[0][2]
-                S2, E2 = _characteristic_rows(stage.S, stage.E, stage.bif_row, r_star)
-                branch_id = 1
-            else:
-                S2, E2 = stage.S, stage.E
-                branch_id = 2
+            r_star = y_last[0][0] / y_last[0][2]
+            S2, E2 = _characteristic_rows(stage.S, stage.E, stage.bif_row, r_star)
             phase2 = _Phase(S=S2, E=E2, stage=stage, t_stage0=t, u_ref=u_ref)
             t1b = jnp.where(bif, t + stage.t_max, t_last)
             grid2, ys2, y_last2, t_last2, status2 = _solve_phase(
                 law, params, phase2, y_last, t_last, t1b, False, options
             )
-            pieces.append(_points(law, params, phase2, grid2, ys2, options, k, branch_id, alive & bif))
+            pieces.append(_points(law, params, phase2, grid2, ys2, options, k, 1, alive & bif))
             status = jnp.where(bif, status2, status)
             y_last = jax.tree_util.tree_map(lambda a, b_: jnp.where(bif, a, b_), y_last2, y_last)
             t_last = jnp.where(bif, t_last2, t_last)

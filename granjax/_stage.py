@@ -141,7 +141,7 @@ _ZERO = (0.0, 0.0, 0.0)
 
 def _default_t_max(rate):
     rate = jnp.abs(jnp.asarray(rate, dtype=float))
-    return 1.0e3 / jnp.where(rate > 0, rate, 1.0)
+    return 1.0e6 / jnp.where(rate > 0, rate, 1.0)
 
 
 def _make(name, rows, rate_row, rate, until, t_max, labels, **kw):

@@ -1,0 +1,204 @@
+"""TOML programs (``granjax simulate PROGRAM.toml``); schema in ``docs/program.md``."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import _stage as st
+from ._driver import MaterialState, Options, initial_state
+from ._errors import ConfigError
+from ._law import AbstractLaw
+from ._registry import make_law
+
+_STAGE_KEYS = {
+    "isotropic": {"rate", "until", "control", "t_max"},
+    "drained_triaxial": {"rate", "until", "control", "t_max"},
+    "drained_extension": {"rate", "until", "control", "t_max"},
+    "constant_p": {"rate", "until", "t_max"},
+    "undrained": {"rate", "until", "branch", "t_max"},
+    "oedometric": {"rate", "until", "control", "t_max"},
+    "proportional": {"k", "rate", "until", "t_max"},
+    "true_triaxial": {"b", "rate", "until", "t_max"},
+    "rows": {"S", "E", "rates", "until", "t_max", "table_t", "table_rates", "branch", "bif_row",
+             "drained", "q_kind"},
+}
+
+
+@dataclass
+class Config:
+    """A loaded program: everything ``simulate`` needs, plus output settings."""
+
+    law: AbstractLaw
+    params: dict
+    program: st.Program
+    state0: MaterialState
+    options: Options
+    law_spec: dict = field(default_factory=dict)
+    output: dict = field(default_factory=dict)
+    source: str = "<dict>"
+
+
+def _number(value, where):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} = {value!r}: expected a number")
+    if not np.isfinite(value):
+        raise ConfigError(f"{where} = {value!r}: must be finite")
+    return float(value)
+
+
+def _require(table, key, where):
+    if key not in table:
+        raise ConfigError(f"{where}: missing key {key!r}")
+    return table[key]
+
+
+def parse_stage(spec: dict, i: int) -> st.Stage:
+    where = f"stages[{i}]"
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: expected a table, got {spec!r}")
+    preset = _require(spec, "preset", where)
+    if preset not in _STAGE_KEYS:
+        raise ConfigError(f"{where}.preset = {preset!r}: unknown preset; use one of {', '.join(st.PRESETS)}")
+    unknown = set(spec) - _STAGE_KEYS[preset] - {"preset"}
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key(s) {', '.join(sorted(unknown))} for preset {preset!r} "
+            f"(allowed: {', '.join(sorted(_STAGE_KEYS[preset]))})"
+        )
+    until = _require(spec, "until", where)
+    t_max = _number(spec["t_max"], f"{where}.t_max") if "t_max" in spec else None
+    try:
+        st.parse_condition(until)
+        if preset == "rows":
+            S = np.asarray(_require(spec, "S", where), dtype=float)
+            E = np.asarray(_require(spec, "E", where), dtype=float)
+            rates = spec.get("rates")
+            return st.rows(S, E, rates, until, t_max=t_max, table_t=spec.get("table_t"),
+                           table_b=spec.get("table_rates"), branch=spec.get("branch"),
+                           bif_row=int(spec.get("bif_row", 2)), drained=bool(spec.get("drained", True)),
+                           q_kind=spec.get("q_kind", "axisymmetric"))
+        rate = _number(_require(spec, "rate", where), f"{where}.rate")
+        if rate == 0.0:
+            raise ConfigError(f"{where}.rate = 0: the driving rate must be non-zero")
+        kw = {"t_max": t_max}
+        if "control" in spec:
+            kw["control"] = spec["control"]
+        if preset == "undrained":
+            kw["branch"] = spec.get("branch", "characteristic")
+        if preset == "proportional":
+            return st.proportional(_number(_require(spec, "k", where), f"{where}.k"), rate, until, **kw)
+        if preset == "true_triaxial":
+            return st.true_triaxial(_number(_require(spec, "b", where), f"{where}.b"), rate, until, **kw)
+        return getattr(st, preset)(rate, until, **kw)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{where} ({preset}): {exc}") from exc
+
+
+def parse_law(spec: dict):
+    if not isinstance(spec, dict):
+        raise ConfigError(f"law: expected a table, got {spec!r}")
+    spec = dict(spec)
+    name = _require(spec, "name", "law")
+    given = spec.pop("params", {})
+    spec.pop("name")
+    try:
+        law = make_law(name, **spec)
+    except TypeError as exc:
+        raise ConfigError(f"law: {exc}") from exc
+    params = law.default_params()
+    known = set(law.parameter_names())
+    for k, v in given.items():
+        if k not in known:
+            raise ConfigError(
+                f"law.params.{k}: unknown parameter for law {name!r} (parameters: {', '.join(sorted(known))})"
+            )
+        params[k] = _number(v, f"law.params.{k}")
+    missing = [k for k in law.parameter_names() if k not in params]
+    if missing:
+        raise ConfigError(f"law.params: missing {', '.join(missing)} for law {name!r} (no defaults)")
+    try:
+        law.check_param_values(params)
+    except ValueError as exc:
+        raise ConfigError(f"law.params: {exc}") from exc
+    return law, params
+
+
+def parse_initial(spec: dict) -> MaterialState:
+    if not isinstance(spec, dict):
+        raise ConfigError(f"initial: expected a table, got {spec!r}")
+    unknown = set(spec) - {"p", "sigma", "e", "v"}
+    if unknown:
+        raise ConfigError(f"initial: unknown key(s) {', '.join(sorted(unknown))} (use p or sigma, e or v)")
+    if ("p" in spec) == ("sigma" in spec):
+        raise ConfigError("initial: give exactly one of p or sigma")
+    if ("e" in spec) == ("v" in spec):
+        raise ConfigError("initial: give exactly one of e or v")
+    if "p" in spec:
+        p = _number(spec["p"], "initial.p")
+        if p <= 0:
+            raise ConfigError(f"initial.p = {p}: must be > 0 (kPa, compression positive)")
+        sigma = None
+    else:
+        sigma = spec["sigma"]
+        if not (isinstance(sigma, list) and len(sigma) == 3):
+            raise ConfigError(f"initial.sigma = {sigma!r}: expected three principal stresses [s1, s2, s3]")
+        sigma = [_number(s, f"initial.sigma[{j}]") for j, s in enumerate(sigma)]
+        if min(sigma) <= 0:
+            raise ConfigError(f"initial.sigma = {sigma}: every principal stress must be > 0 (kPa)")
+        p = None
+    if "e" in spec:
+        e = _number(spec["e"], "initial.e")
+        if e <= 0:
+            raise ConfigError(f"initial.e = {e}: the void ratio must be > 0")
+        return initial_state(p=p, sigma=sigma, e=e)
+    v = _number(spec["v"], "initial.v")
+    if v <= 1:
+        raise ConfigError(f"initial.v = {v}: the specific volume must be > 1")
+    return initial_state(p=p, sigma=sigma, v=v)
+
+
+def parse_options(spec: dict) -> Options:
+    allowed = {"rtol", "atol", "max_steps", "n_save", "adjoint"}
+    unknown = set(spec) - allowed
+    if unknown:
+        raise ConfigError(f"solver: unknown key(s) {', '.join(sorted(unknown))} (allowed: {', '.join(sorted(allowed))})")
+    try:
+        return Options(**spec)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"solver: {exc}") from exc
+
+
+def parse_program(doc: dict, source="<dict>") -> Config:
+    """Turn a parsed TOML document into a :class:`Config` (errors name the field)."""
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{source}: expected a TOML table")
+    unknown = set(doc) - {"law", "initial", "stages", "solver", "output", "title"}
+    if unknown:
+        raise ConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
+    law, params = parse_law(_require(doc, "law", source))
+    state0 = parse_initial(_require(doc, "initial", source))
+    stages = _require(doc, "stages", source)
+    if not isinstance(stages, list) or not stages:
+        raise ConfigError(f"{source}: 'stages' must be a non-empty array of tables ([[stages]])")
+    program = st.program([parse_stage(s, i) for i, s in enumerate(stages)])
+    options = parse_options(doc.get("solver", {}))
+    return Config(law=law, params=params, program=program, state0=state0, options=options,
+                  law_spec=doc["law"], output=doc.get("output", {}), source=source)
+
+
+def load_program(path) -> Config:
+    """Read a TOML program file."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"program file {str(path)!r} not found")
+    try:
+        doc = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    return parse_program(doc, source=str(path))

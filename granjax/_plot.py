@@ -1,0 +1,58 @@
+"""Plots of trajectories: q-eps1, epsv-eps1, q-p, e-ln p (matplotlib, Agg backend)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def plot_trajectories(items, path, title=None, lines=()):
+    """Four panels for a list of ``(label, columns_dict, style_kwargs)``.
+
+    ``lines``: optional ``(slope, label)`` pairs drawn as ``q = slope p`` in the q-p panel.
+    """
+    fig, axes = plt.subplots(2, 2, figsize=(10, 8))
+    (a, b), (c, d) = axes
+    pmax = 1.0
+    for label, cols, style in items:
+        style = dict(style or {})
+        a.plot(cols["eps1"] * 100, cols["q"], label=label, **style)
+        b.plot(cols["eps1"] * 100, cols["epsv"] * 100, **style)
+        c.plot(cols["p"], cols["q"], **style)
+        d.plot(cols["p"], cols["e"], **style)
+        pmax = max(pmax, float(np.max(cols["p"])))
+    for slope, label in lines:
+        ps = np.array([0.0, pmax])
+        c.plot(ps, slope * ps, color="0.5", lw=0.8, ls=":", label=label)
+    a.set(xlabel="axial strain ε1 [%]", ylabel="q [kPa]")
+    b.set(xlabel="axial strain ε1 [%]", ylabel="volumetric strain εv [%] (compression +)")
+    c.set(xlabel="p [kPa]", ylabel="q [kPa]")
+    d.set(xlabel="p [kPa]", ylabel="void ratio e", xscale="log")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    a.legend(fontsize=8)
+    if lines:
+        c.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_trajectory(trajectory, path, title=None):
+    """Plot one trajectory, one colour per stage."""
+    cols = trajectory.columns()
+    items = []
+    for k in np.unique(cols["stage"]).astype(int):
+        sel = cols["stage"] == k
+        items.append((f"stage {k}", {c: v[sel] for c, v in cols.items()}, None))
+    return plot_trajectories(items, path, title=title)
