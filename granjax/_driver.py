@@ -166,40 +166,46 @@ class Trajectory(eqx.Module):
         return jnp.all(self.status == err.OK)
 
 
-def _normalise(rows):
-    return rows / jnp.linalg.norm(rows, axis=-1, keepdims=True)
-
-
 def _mixed_matrices(S, E, zones):
-    top = jnp.concatenate([S, E], axis=1)
-    bottom = jnp.concatenate([zones.A, zones.B], axis=2)
-    top = jnp.broadcast_to(top, bottom.shape)
+    """Row- and column-equilibrated mixed matrices of every zone.
+
+    The stress columns are scaled by ``s = |B| / |A|`` (a stiffness, kPa) so that the
+    unknowns ``(dsig / s, deps)`` are of one size; then every row is normalised. The
+    determinant of the result is O(1) and changes sign where the system is singular.
+    """
+    nA = jnp.linalg.norm(zones.A, axis=(1, 2))
+    nB = jnp.linalg.norm(zones.B, axis=(1, 2))
+    scale = jnp.where((nA > 0) & (nB > 0), nB / jnp.where(nA > 0, nA, 1.0), 1.0)
+    top = jnp.concatenate([S[None] * scale[:, None, None], jnp.broadcast_to(E, zones.B.shape)], axis=2)
+    bottom = jnp.concatenate([zones.A * scale[:, None, None], zones.B], axis=2)
     M = jnp.concatenate([top, bottom], axis=1)
     norms = jnp.linalg.norm(M, axis=-1, keepdims=True)
-    return M, norms
+    return M / norms, norms, scale
 
 
 def increments(law, params, S, E, b, sigma, v, x):
     """Solve the mixed system for every zone, pick the admissible one.
 
     Returns ``(dsig, deps, zone, n_admissible, det)`` where ``det`` is the determinant
-    of the row-normalised system of the chosen zone (its sign change marks the
+    of the equilibrated system of the chosen zone (its sign change marks the
     bifurcation).
     """
     zones = law.zones(params, sigma, v, x)
-    M, norms = _mixed_matrices(S, E, zones)
+    Mn, norms, scale = _mixed_matrices(S, E, zones)
     rhs = jnp.concatenate([b, jnp.zeros(3)])
-    Mn = M / norms
     rhs_n = rhs[None, :] / norms[..., 0]
     d = jnp.linalg.solve(Mn, rhs_n[..., None])[..., 0]
-    dsig, deps = d[:, :3], d[:, 3:]
-    crit = jnp.sum(zones.g_sig * dsig, axis=-1) + jnp.sum(zones.g_eps * deps, axis=-1)
-    scale = (jnp.linalg.norm(zones.g_sig, axis=-1) + jnp.linalg.norm(zones.g_eps, axis=-1)) * (
-        jnp.linalg.norm(d, axis=-1)
+    dsig, deps = d[:, :3] * scale[:, None], d[:, 3:]
+    d = jnp.concatenate([dsig, deps], axis=1)
+    crit = jnp.sum(zones.g_sig * dsig[:, None, :], axis=-1) + jnp.sum(zones.g_eps * deps[:, None, :], axis=-1)
+    size = (jnp.linalg.norm(zones.g_sig, axis=-1) + jnp.linalg.norm(zones.g_eps, axis=-1)) * (
+        jnp.linalg.norm(d, axis=-1)[:, None]
     )
-    admissible = crit >= -1e-10 * scale
+    admissible = jnp.all(crit >= -1e-10 * size, axis=-1)
+    if zones.active is not None:
+        admissible = admissible & zones.active
     n_adm = jnp.sum(admissible)
-    zone = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(crit))
+    zone = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(jnp.min(crit, axis=-1)))
     det = jnp.linalg.det(Mn[zone])
     return dsig[zone], deps[zone], zone, n_adm, det
 
@@ -278,7 +284,10 @@ def _solve_phase(law, params, phase, y0, t0, t1, bifurcation, options):
         y0,
         args=phase,
         saveat=dfx.SaveAt(steps=True, dense=True),
-        stepsize_controller=dfx.PIDController(rtol=options.rtol, atol=options.atol),
+        stepsize_controller=dfx.PIDController(
+            rtol=options.rtol, atol=options.atol,
+            jump_ts=None if stage.table_t is None else phase.t_stage0 + stage.table_t,
+        ),
         event=dfx.Event(cond, root_finder=root),
         max_steps=options.max_steps,
         throw=False,
@@ -344,8 +353,6 @@ def _points(law, params, phase, grid, ys, options, stage_index, branch, valid):
 
 def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState, options: Options):
     law.check_params(params)
-    params = {k: (jnp.asarray(v, dtype=float) if not isinstance(v, eqx.Module) and not callable(v) else v)
-              for k, v in params.items()}
     sigma0 = jnp.asarray(state0.sigma, dtype=float)
     x0 = law.init_internal(params, sigma0, state0.v) if state0.x is None else state0.x
     y = (sigma0, jnp.asarray(state0.eps, dtype=float), jnp.asarray(state0.v, dtype=float), x0)
@@ -441,6 +448,11 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     """
     options = Options() if options is None else options
     validate(law, params, program, state0)
+    # Python numbers would be static under filter_jit: make every number an array leaf.
+    params, state0 = jax.tree_util.tree_map(
+        lambda a: jnp.asarray(a, dtype=float) if isinstance(a, (int, float)) and not isinstance(a, bool) else a,
+        (params, state0),
+    )
     return _simulate_jit(law, params, program, state0, options)
 
 

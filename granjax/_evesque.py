@@ -6,19 +6,25 @@ anisotropic (Eq. 1): ``N = [[1, -nu', -nu'], [-nu, alpha, -nu''], [-nu, -nu'', a
 (The printed equations carry a leading minus sign from the paper's tension-positive
 increments; with compression positive, SPEC §1, the compliance is positive.)
 
-Each law has two zones, written in stiffness form ``N dsig - E deps = 0`` so that the
-peak (``E = 1/C0 = 0``) and the characteristic state (``nu = 1/2``, ``N`` singular)
-are both representable:
+Each law has three zones, written in stiffness form ``N dsig - E deps = 0`` so that
+the peak (``E = 1/C0 = 0``) and the characteristic state (``nu = 1/2``, ``N``
+singular) are both representable. Loading is told from unloading by the sign of the
+work increment ``sigma . deps`` (a strain-space criterion, so that softening under
+strain control stays in a loading zone), compression from extension by the sign of
+the deviatoric strain increment ``deps1 - (deps2 + deps3)/2``:
 
-0. **loading**, ``E`` from the stiffness law and ``nu`` from the nu-law, admissible when
-   the work increment is non-negative, ``sigma . deps >= 0`` (a strain-space criterion,
-   so that softening under strain control stays in the loading zone);
-1. **unloading**, stiffer (``E_u = k_u E_ref (s3/p_ref)^n``) with a constant
+0. **compression loading** (states with ``q >= 0``): ``nu`` from the nu-law, ``E`` from
+   the stiffness law;
+1. **extension loading** (states with ``q <= 0``): the same laws mirrored (axis 1 is then the minor principal
+   direction). Rowe's energy ratio in extension, ``2 s3 deps3 / (-s1 deps1) = 1 + M``,
+   gives ``nu_ext = (1+M) s1 / (2 s3)``; for any nu-law ``nu_ext(sigma) =
+   1 / (4 nu(sigma_mirrored))`` with ``sigma_mirrored = (s3, s2, s1)``, which keeps
+   ``nu = 1/2`` at the characteristic state in extension, ``s3/s1 = 1 + M``;
+2. **unloading**: stiffer (``E_u = k_u E_ref (s_minor/p_ref)^n``) with a constant
    ``nu_u``, admissible when ``sigma . deps <= 0``.
 
-Extension tests at constant ``s3`` with a decreasing ``s1`` do negative work and so
-fall in the unloading zone: the paper (p. 3) assigns extension to "one or few other
-zones"; a user law can supply a different one.
+The paper (p. 3) leaves extension to "one or few other zones"; zone 1 is granjax's
+choice, documented in ``docs/physics.md``.
 """
 
 from __future__ import annotations
@@ -89,29 +95,44 @@ class _EvesqueBase(AbstractLaw):
             if not (float(jnp.min(nu_u)) > -1.0 and float(jnp.max(nu_u)) < 0.5):
                 raise ValueError(f"law {self.name!r}: parameter nu_u = {params['nu_u']} must be in (-1, 0.5)")
 
-    def loading_matrix(self, params, sigma, v, x):
+    def loading_matrix(self, params, sigma, v, x, nu):
         raise NotImplementedError
 
     def zones(self, params, sigma, v, x):
-        N = self.loading_matrix(params, sigma, v, x)
-        E = self.stiffness.stiffness(params, sigma, v)
+        mirrored = sigma[::-1]
+        Nc = self.loading_matrix(params, sigma, v, x, self.nu(params, sigma))
+        Ne = self.loading_matrix(params, sigma, v, x, self.nu_extension(params, sigma))
+        Ec = self.stiffness.stiffness(params, sigma, v)
+        Ee = self.stiffness.stiffness(params, mirrored, v)
         eye = jnp.eye(3)
         w = _work_direction(sigma)
+        dev = jnp.array([1.0, -0.5, -0.5])
         zero = jnp.zeros(3)
-        if not self.unloading:
-            return Zones(A=N[None], B=(-E * eye)[None], g_sig=zero[None], g_eps=zero[None], names=("loading",))
-        Nu = isotropic_N(params["nu_u"])
-        Eu = params["k_u"] * self.stiffness.reference(params, sigma, v)
-        return Zones(
-            A=jnp.stack([N, Nu]),
-            B=jnp.stack([-E * eye, -Eu * eye]),
-            g_sig=jnp.stack([zero, zero]),
-            g_eps=jnp.stack([w, -w]),
-            names=("loading", "unloading"),
-        )
+        A = [Nc, Ne]
+        B = [-Ec * eye, -Ee * eye]
+        g_eps = [jnp.stack([w, dev]), jnp.stack([w, -dev])]
+        names = ("compression", "extension")
+        q = sigma[0] - 0.5 * (sigma[1] + sigma[2])
+        tol = 1e-12 * jnp.sum(jnp.abs(sigma))
+        active = [q >= -tol, q <= tol]
+        if self.unloading:
+            A.append(isotropic_N(params["nu_u"]))
+            Eu = params["k_u"] * self.stiffness.reference(params, jnp.sort(sigma)[::-1], v)
+            B.append(-Eu * eye)
+            g_eps.append(jnp.stack([-w, zero]))
+            names = names + ("unloading",)
+            active.append(jnp.asarray(True))
+        g_eps = jnp.stack(g_eps)
+        return Zones(A=jnp.stack(A), B=jnp.stack(B), g_sig=jnp.zeros_like(g_eps), g_eps=g_eps,
+                     active=jnp.stack(active), names=names)
 
     def nu(self, params, sigma):
+        """``nu`` of the compression loading zone (the nu-law)."""
         return self.nu_law.nu(params, sigma)
+
+    def nu_extension(self, params, sigma):
+        """``nu`` of the extension loading zone: ``1 / (4 nu(s3, s2, s1))``."""
+        return 0.25 / self.nu_law.nu(params, sigma[::-1])
 
     def characteristic_ratio(self, params):
         return self.nu_law.characteristic_ratio(params)
@@ -129,8 +150,8 @@ class EvesqueIsotropic(_EvesqueBase):
 
     name: ClassVar[str] = "evesque"
 
-    def loading_matrix(self, params, sigma, v, x):
-        return isotropic_N(self.nu(params, sigma))
+    def loading_matrix(self, params, sigma, v, x, nu):
+        return isotropic_N(nu)
 
 
 class EvesqueAnisotropic(_EvesqueBase):
@@ -145,10 +166,8 @@ class EvesqueAnisotropic(_EvesqueBase):
     name: ClassVar[str] = "evesque_anisotropic"
     _own: ClassVar[tuple[str, ...]] = ("alpha", "nu_prime", "nu_dprime")
 
-    def loading_matrix(self, params, sigma, v, x):
-        return anisotropic_N(
-            self.nu(params, sigma), params["nu_prime"], params["nu_dprime"], params["alpha"]
-        )
+    def loading_matrix(self, params, sigma, v, x, nu):
+        return anisotropic_N(nu, params["nu_prime"], params["nu_dprime"], params["alpha"])
 
 
 def undrained_slope_anisotropic(nu, nu_prime, nu_dprime, alpha):

@@ -6,10 +6,12 @@ A law maps (stress, specific volume, internal state, parameters) to one or more
     A @ dsig + B @ deps = 0                     (3 rows)
 
 written so that zero stiffness (``A`` singular) and infinite compliance (``B``
-singular) are both representable, with an **admissibility condition**, a linear
-inequality on the increment
+singular) are both representable, with an **admissibility condition**, one or more
+linear inequalities on the increment
 
-    g_sig @ dsig + g_eps @ deps >= 0 .
+    g_sig[j] @ dsig + g_eps[j] @ deps >= 0     (every j),
+
+and an optional state condition ``active`` (e.g. "on the yield surface", "q >= 0").
 
 The driver solves the mixed system of each zone, keeps the admissible ones and takes
 the first in the law's order of preference; how many were admissible is reported at
@@ -31,12 +33,15 @@ from ._conventions import mean_stress
 
 
 class Zones(eqx.Module):
-    """A stack of ``nz`` zones: ``A, B`` of shape (nz, 3, 3), ``g_sig, g_eps`` (nz, 3)."""
+    """A stack of ``nz`` zones: ``A, B`` of shape (nz, 3, 3); ``g_sig, g_eps`` of shape
+    (nz, m, 3) hold ``m`` admissibility inequalities per zone (all must hold); ``active``
+    (nz,) booleans say which zones the current state allows (default: all)."""
 
     A: jnp.ndarray
     B: jnp.ndarray
     g_sig: jnp.ndarray
     g_eps: jnp.ndarray
+    active: jnp.ndarray | None = None
     names: tuple = eqx.field(static=True, default=())
 
 

@@ -171,17 +171,22 @@ def isotropic(rate, until, control="stress", t_max=None):
     return _make("isotropic", rows, 2, rate, until, t_max, labels)
 
 
-def drained_triaxial(rate, until, control="strain", t_max=None):
-    """Drained triaxial compression at constant cell pressure."""
-    _check_control("drained_triaxial", control, ("stress", "strain"))
+def _drained(name, sign, rate, until, control, t_max):
+    _check_control(name, control, ("stress", "strain"))
+    drive = "rate" if sign > 0 else "-rate"
     rows = [
         (_ROW_SIG["s2"], _ZERO),                # ds2 = 0
         (_ROW_SIG["s3"], _ZERO),                # ds3 = 0
         ((_ZERO, (1.0, 0.0, 0.0)) if control == "strain" else (_ROW_SIG["s1"], _ZERO)),
-        # deps1 = rate | ds1 = rate
+        # deps1 = (+/-) rate | ds1 = (+/-) rate
     ]
-    labels = ("ds2 = 0", "ds3 = 0", "deps1 = rate" if control == "strain" else "ds1 = rate")
-    return _make("drained_triaxial", rows, 2, rate, until, t_max, labels)
+    labels = ("ds2 = 0", "ds3 = 0", f"deps1 = {drive}" if control == "strain" else f"ds1 = {drive}")
+    return _make(name, rows, 2, sign * jnp.asarray(rate, dtype=float), until, t_max, labels)
+
+
+def drained_triaxial(rate, until, control="strain", t_max=None):
+    """Drained triaxial compression at constant cell pressure: ``deps1 = rate`` (or ``ds1``)."""
+    return _drained("drained_triaxial", 1.0, rate, until, control, t_max)
 
 
 def drained_extension(rate, until, control="strain", t_max=None):
@@ -189,9 +194,7 @@ def drained_extension(rate, until, control="strain", t_max=None):
 
     The driving row is ``deps1 = -rate`` (or ``ds1 = -rate``).
     """
-    st = drained_triaxial(-jnp.asarray(rate, dtype=float), until, control, t_max)
-    labels = st.row_labels[:2] + (st.row_labels[2].replace("rate", "-rate"),)
-    return eqx.tree_at(lambda s: (s.name, s.row_labels), st, ("drained_extension", labels))
+    return _drained("drained_extension", -1.0, rate, until, control, t_max)
 
 
 def constant_p(rate, until, t_max=None):
