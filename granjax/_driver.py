@@ -34,6 +34,8 @@ parameters. Event times are differentiated through the root finder.
 
 from __future__ import annotations
 
+import itertools
+
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -183,6 +185,22 @@ def _mixed_matrices(S, E, zones):
     return M / norms, norms, scale
 
 
+def _permutations(n):
+    perms = np.array(list(itertools.permutations(range(n))))
+    inversions = np.array([sum(p[i] > p[j] for i in range(n) for j in range(i + 1, n)) for p in perms])
+    return perms, np.where(inversions % 2 == 0, 1.0, -1.0)
+
+
+_PERMS6, _SIGNS6 = _permutations(6)
+
+
+def polynomial_det(M):
+    """Leibniz determinant of a 6x6 matrix: a polynomial, so its derivative stays finite
+    at singular matrices (``jnp.linalg.det``'s JVP is NaN there, which breaks the
+    implicit differentiation of the bifurcation event)."""
+    return jnp.sum(jnp.prod(M[np.arange(6)[None, :], _PERMS6], axis=1) * _SIGNS6)
+
+
 def increments(law, params, S, E, b, sigma, v, x):
     """Solve the mixed system for every zone, pick the admissible one.
 
@@ -206,7 +224,7 @@ def increments(law, params, S, E, b, sigma, v, x):
         admissible = admissible & zones.active
     n_adm = jnp.sum(admissible)
     zone = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(jnp.min(crit, axis=-1)))
-    det = jnp.linalg.det(Mn[zone])
+    det = polynomial_det(Mn[zone])
     return dsig[zone], deps[zone], zone, n_adm, det
 
 

@@ -1,0 +1,100 @@
+"""Gradients through whole programs (stage switches, events, the bifurcation) vs central FD."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import granjax as gj
+
+TIGHT = dict(rtol=1e-12, atol=1e-12)
+LAW = gj.EvesqueIsotropic()
+BASE = LAW.default_params()
+NAMES = ("M", "E_ref", "k_p", "Gamma")
+
+
+def _outputs(theta, prog, options, law=LAW, names=NAMES, base=BASE):
+    params = dict(base, **{k: theta[i] for i, k in enumerate(names)})
+    p0, e0 = theta[len(names)], theta[len(names) + 1]
+    tr = gj.simulate(law, params, prog, gj.initial_state(p=p0, e=e0), options)
+    mid = tr.sigma.shape[0] // 3
+    return jnp.stack([tr.final("q"), tr.final("p"), tr.final("epsv"), tr.final("t"), tr.sigma[mid, 0]])
+
+
+def _fd(f, theta, rel=1e-5):
+    cols = []
+    for i in range(theta.shape[0]):
+        h = rel * max(abs(float(theta[i])), 1e-3)
+        cols.append((f(theta.at[i].add(h)) - f(theta.at[i].add(-h))) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
+def _compare(J, F, theta, f0):
+    """Compare elasticities ``df/dln(theta)``: 1e-5 relative, plus an absolute floor of
+    1e-7 (|f| + row scale) for entries that vanish structurally (FD noise level)."""
+    th = np.abs(np.asarray(theta))[None, :]
+    J, F = np.asarray(J) * th, np.asarray(F) * th
+    f0 = np.abs(np.asarray(f0))[:, None]
+    tol = 1e-5 * np.abs(F) + 1e-7 * (f0 + np.abs(F).max(axis=1, keepdims=True)) + 1e-12
+    assert np.all(np.abs(J - F) <= tol), np.max(np.abs(J - F) / tol)
+
+
+PROGRAMS = {
+    # isotropic compression, then drained shearing past the peak: a stage switch and an event
+    "iso+drained": gj.program(gj.isotropic(2.0, "p >= 150"), gj.drained_triaxial(1e-3, "eps1 >= 0.06")),
+    # undrained through the bifurcation onto the characteristic line
+    "undrained": gj.program(gj.undrained(1e-3, "eps1 >= 0.01")),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(PROGRAMS))
+def test_jacfwd_matches_central_differences(name):
+    prog = PROGRAMS[name]
+    theta = jnp.array([2.0, 60_000.0, 4.0, 1.90, 100.0, 0.72])
+    fwd = gj.Options(adjoint="forward", **TIGHT)
+    J = jax.jacfwd(lambda th: _outputs(th, prog, fwd))(theta)
+    F = _fd(lambda th: _outputs(th, prog, gj.Options(**TIGHT)), theta)
+    _compare(J, F, theta, _outputs(theta, prog, gj.Options(**TIGHT)))
+
+
+@pytest.mark.slow
+def test_grad_matches_central_differences_and_jacfwd():
+    prog = PROGRAMS["undrained"]
+    theta = jnp.array([2.0, 60_000.0, 4.0, 1.90, 100.0, 0.72])
+    rev = gj.Options(**TIGHT)
+    loss = lambda th: jnp.sum(_outputs(th, prog, rev)[:2] ** 2)  # noqa: E731
+    g = jax.grad(loss)(theta)
+    F = _fd(lambda th: loss(th)[None], theta)[0]
+    _compare(g[None], F[None], theta, loss(theta)[None])
+
+
+@pytest.mark.slow
+def test_gradients_other_presets_and_laws():
+    """Oedometric K0 (depends on M), constant p and the anisotropic law, forward mode."""
+    fwd = gj.Options(adjoint="forward", **TIGHT)
+    plain = gj.Options(**TIGHT)
+    prog = gj.program(gj.oedometric(5.0, "sig1 >= 400"), gj.constant_p(1e-3, "eps1 >= 0.03"),
+                      gj.drained_triaxial(-1e-3, "q <= 100"))
+    aniso = gj.EvesqueAnisotropic()
+    base = aniso.default_params()
+    names = ("M", "E_ref", "nu_prime", "nu_dprime")
+    theta = jnp.array([2.0, 60_000.0, 0.3, 0.25, 100.0, 0.8])
+    f = lambda th, o: _outputs(th, prog, o, law=aniso, names=names, base=base)  # noqa: E731
+    J = jax.jacfwd(lambda th: f(th, fwd))(theta)
+    F = _fd(lambda th: f(th, plain), theta)
+    _compare(J, F, theta, f(theta, plain))
+
+
+def test_gradient_of_nu_laws():
+    """d nu / d params of every nu-law (dissipation through the Newton solve) vs FD."""
+    sigma = jnp.array([260.0, 100.0, 100.0])
+    for law, names in ((gj.Rowe(), ("M",)), (gj.SchofieldWroth(), ("M",)),
+                       (gj.PowerNu(), ("M", "beta_lo", "beta_hi"))):
+        theta = jnp.array([2.0, 1.1, 0.8][: len(names)])
+        f = lambda th: law.nu({k: th[i] for i, k in enumerate(names)}, sigma)  # noqa: E731
+        g = jax.grad(f)(theta)
+        gf = jax.jacfwd(f)(theta)
+        F = _fd(lambda th: f(th)[None], theta)[0]
+        np.testing.assert_allclose(g, F, rtol=1e-6)
+        np.testing.assert_allclose(gf, F, rtol=1e-6)
