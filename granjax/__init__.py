@@ -9,7 +9,9 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
+from . import _config as _config  # noqa: E402,F401
 from . import _errors as results  # noqa: E402
+from . import _io as _io  # noqa: E402,F401
 from ._conventions import (  # noqa: E402
     M_rowe_from_triaxial as M_rowe_from_triaxial,
     M_triaxial as M_triaxial,
@@ -31,7 +33,10 @@ from ._driver import (  # noqa: E402
     response as response,
     simulate as simulate,
 )
+from ._config import Config as Config, load_program as load_program, parse_program as parse_program  # noqa: E402
 from ._errors import ConfigError as ConfigError, SimulationError as SimulationError  # noqa: E402
+from ._io import read_csv as read_csv, write_csv as write_csv  # noqa: E402
+from ._plot import plot_trajectory as plot_trajectory  # noqa: E402
 from ._evesque import (  # noqa: E402
     EvesqueAnisotropic as EvesqueAnisotropic,
     EvesqueIsotropic as EvesqueIsotropic,

@@ -222,10 +222,15 @@ def increments(law, params, S, E, b, sigma, v, x):
     admissible = jnp.all(crit >= -1e-10 * size, axis=-1)
     if zones.active is not None:
         admissible = admissible & zones.active
-    n_adm = jnp.sum(admissible)
+    if zones.ids is None:
+        n_adm = jnp.sum(admissible)
+    else:
+        ids = np.asarray(zones.ids)
+        n_adm = sum(jnp.any(admissible[ids == i]) for i in np.unique(ids)).astype(int)
     zone = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(jnp.min(crit, axis=-1)))
     det = polynomial_det(Mn[zone])
-    return dsig[zone], deps[zone], zone, n_adm, det
+    reported = zone if zones.ids is None else jnp.asarray(zones.ids)[zone]
+    return dsig[zone], deps[zone], reported, n_adm, det
 
 
 def response(law, params, stage: Stage, sigma, v, x=None, tau=0.0):
@@ -290,7 +295,12 @@ def _solve_phase(law, params, phase, y0, t0, t1, bifurcation, options):
         b = stage.rate(t - args.t_stage0)
         return increments(law, params, args.S, args.E, b, sigma, v, x)[4]
 
-    cond = (stop_fn, domain_fn) + ((bif_fn,) if bifurcation else ())
+    def no_zone_fn(t, y, args, **kw):
+        sigma, _, v, x = y
+        b = stage.rate(t - args.t_stage0)
+        return increments(law, params, args.S, args.E, b, sigma, v, x)[3] == 0
+
+    cond = (stop_fn, domain_fn, no_zone_fn) + ((bif_fn,) if bifurcation else ())
     root = optx.Newton(rtol=options.event_tol, atol=options.event_tol)
     adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
     sol = dfx.diffeqsolve(
@@ -320,18 +330,18 @@ def _solve_phase(law, params, phase, y0, t0, t1, bifurcation, options):
     ys = jax.tree_util.tree_map(lambda a, b0: a.at[0].set(b0), ys, y0)
     y_last = jax.tree_util.tree_map(lambda a: a[-1], ys)
     mask = sol.event_mask
-    stop_hit, dom_hit = mask[0], mask[1]
-    bif_hit = mask[2] if bifurcation else jnp.asarray(False)
+    stop_hit, dom_hit, zone_lost = mask[0], mask[1], mask[2]
+    bif_hit = mask[3] if bifurcation else jnp.asarray(False)
     res = sol.result
     ran_ok = (res == dfx.RESULTS.successful) | (res == dfx.RESULTS.event_occurred)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y_last)]))
     status = jnp.where(
         stop_hit, err.OK,
-        jnp.where(dom_hit, err.LEFT_DOMAIN,
+        jnp.where(dom_hit, err.LEFT_DOMAIN, jnp.where(zone_lost, err.NO_ZONE,
                   jnp.where(bif_hit, err.BIFURCATED,
                             jnp.where(ran_ok, err.T_MAX,
                                       jnp.where(res == dfx.RESULTS.max_steps_reached, err.MAX_STEPS,
-                                                err.SOLVER_FAILURE)))))
+                                                err.SOLVER_FAILURE))))))
     status = jnp.where(finite, status, err.SOLVER_FAILURE)
     return grid, ys, y_last, t_last, status
 

@@ -18,6 +18,7 @@ LEFT_DOMAIN = 4
 ALREADY_MET = 5
 SKIPPED = 6
 BIFURCATED = 7  # internal: phase A ended at the bifurcation
+NO_ZONE = 8
 
 MESSAGES = {
     OK: "stop condition met",
@@ -29,6 +30,8 @@ MESSAGES = {
     ALREADY_MET: "the stop condition already holds at the start of the stage",
     SKIPPED: "not run: an earlier stage failed",
     BIFURCATED: "bifurcation",
+    NO_ZONE: "no zone of the law admits an increment along these rows (e.g. a stress-controlled "
+    "path beyond the peak, where only softening under strain control could continue)",
 }
 
 

@@ -21,7 +21,8 @@ the deviatoric strain increment ``deps1 - (deps2 + deps3)/2``:
    1 / (4 nu(sigma_mirrored))`` with ``sigma_mirrored = (s3, s2, s1)``, which keeps
    ``nu = 1/2`` at the characteristic state in extension, ``s3/s1 = 1 + M``;
 2. **unloading**: stiffer (``E_u = k_u E_ref (s_minor/p_ref)^n``) with a constant
-   ``nu_u``, admissible when ``sigma . deps <= 0``.
+   ``nu_u``, admissible when ``sigma . deps <= 0`` or when the deviatoric strain
+   increment opposes ``q`` (reversal from compression or from extension).
 
 The paper (p. 3) leaves extension to "one or few other zones"; zone 1 is granjax's
 choice, documented in ``docs/physics.md``.
@@ -115,16 +116,22 @@ class _EvesqueBase(AbstractLaw):
         q = sigma[0] - 0.5 * (sigma[1] + sigma[2])
         tol = 1e-12 * jnp.sum(jnp.abs(sigma))
         active = [q >= -tol, q <= tol]
+        ids = (0, 1)
         if self.unloading:
-            A.append(isotropic_N(params["nu_u"]))
+            # Unloading: negative work, or a deviatoric strain increment against q
+            # (a union, listed as three entries of the same zone 2).
+            Nu = isotropic_N(params["nu_u"])
             Eu = params["k_u"] * self.stiffness.reference(params, jnp.sort(sigma)[::-1], v)
-            B.append(-Eu * eye)
-            g_eps.append(jnp.stack([-w, zero]))
+            for cond, act in (((-w, zero), True), ((-dev, zero), q >= -tol), ((dev, zero), q <= tol)):
+                A.append(Nu)
+                B.append(-Eu * eye)
+                g_eps.append(jnp.stack(cond))
+                active.append(jnp.asarray(act))
             names = names + ("unloading",)
-            active.append(jnp.asarray(True))
+            ids = (0, 1, 2, 2, 2)
         g_eps = jnp.stack(g_eps)
         return Zones(A=jnp.stack(A), B=jnp.stack(B), g_sig=jnp.zeros_like(g_eps), g_eps=g_eps,
-                     active=jnp.stack(active), names=names)
+                     active=jnp.stack(active), names=names, ids=ids)
 
     def nu(self, params, sigma):
         """``nu`` of the compression loading zone (the nu-law)."""

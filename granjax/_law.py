@@ -35,7 +35,9 @@ from ._conventions import mean_stress
 class Zones(eqx.Module):
     """A stack of ``nz`` zones: ``A, B`` of shape (nz, 3, 3); ``g_sig, g_eps`` of shape
     (nz, m, 3) hold ``m`` admissibility inequalities per zone (all must hold); ``active``
-    (nz,) booleans say which zones the current state allows (default: all)."""
+    (nz,) booleans say which zones the current state allows (default: all). A zone whose
+    admissibility is a union of conditions is listed once per condition set; ``ids``
+    (static, length nz) then maps each entry to the zone number reported."""
 
     A: jnp.ndarray
     B: jnp.ndarray
@@ -43,6 +45,7 @@ class Zones(eqx.Module):
     g_eps: jnp.ndarray
     active: jnp.ndarray | None = None
     names: tuple = eqx.field(static=True, default=())
+    ids: tuple | None = eqx.field(static=True, default=None)
 
 
 class AbstractLaw(eqx.Module):
@@ -95,9 +98,13 @@ class AbstractLaw(eqx.Module):
         raise NotImplementedError
 
     def domain(self, params, sigma, v, x):
-        """A scalar, positive inside the law's domain (default: all p_i > 0)."""
+        """A scalar, positive inside the law's domain.
+
+        Default: every principal stress above ``1e-6 (|p| + 1 kPa)``; the margin lets the
+        event fire before a stress reaches zero, where the law's formulas break down.
+        """
         del params, v, x
-        return jnp.min(sigma) / (jnp.abs(mean_stress(sigma)) + 1.0)
+        return jnp.min(sigma) / (jnp.abs(mean_stress(sigma)) + 1.0) - 1e-6
 
     domain_message: ClassVar[str] = "a principal stress reached zero (the law needs sigma_i > 0)"
 

@@ -1,0 +1,90 @@
+"""Property tests (hypothesis) over random admissible parameters and stress states."""
+
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import granjax as gj
+
+LAW = gj.EvesqueIsotropic()
+BASE = LAW.default_params()
+SETTINGS = settings(max_examples=40, deadline=None)
+
+M_ = st.floats(0.5, 4.0)
+S3 = st.floats(5.0, 2000.0)
+R = st.floats(1.0, 5.0)
+E0 = st.floats(0.55, 1.05)
+
+
+@SETTINGS
+@given(M=M_, s3=S3, e0=E0)
+def test_origin_dilatancy_any_state(M, s3, e0):
+    params = dict(BASE, M=M)
+    _, deps, _, _ = gj.response(LAW, params, gj.drained_triaxial(1e-3, "eps1 >= 1"), jnp.full(3, s3), 1 + e0)
+    assert abs(float(deps.sum() / deps[0]) - M / (1 + M)) < 1e-11
+
+
+@SETTINGS
+@given(M=M_, s3=S3, r=R, e0=E0)
+def test_drained_dilatancy_is_rowe(M, s3, r, e0):
+    """Along s3 = const: K = -depsv/deps1 = r/(1+M) - 1, independent of C0 (while loading)."""
+    params = dict(BASE, M=M)
+    sigma = jnp.array([r * s3, s3, s3])
+    _, deps, zone, _ = gj.response(LAW, params, gj.drained_triaxial(1e-3, "eps1 >= 1"), sigma, 1 + e0)
+    E = float(LAW.stiffness.stiffness(params, sigma, 1 + e0))
+    if E > 0:
+        assert int(zone) == 0
+        assert abs(float(-deps.sum() / deps[0]) - (r / (1 + M) - 1)) < 1e-9
+
+
+@SETTINGS
+@given(M=M_, s3=S3, r=R, e0=E0, k=st.floats(-1.0, 3.0))
+def test_every_preset_solves_its_rows(M, s3, r, e0, k):
+    params = dict(BASE, M=M)
+    sigma = jnp.array([r * s3, s3, s3])
+    for stage in (gj.isotropic(1.0, "p >= 1e9"), gj.drained_triaxial(1e-3, "eps1 >= 1"),
+                  gj.constant_p(1e-3, "eps1 >= 1"), gj.undrained(1e-3, "eps1 >= 1"),
+                  gj.oedometric(1.0, "sig1 >= 1e9"), gj.proportional(k, 1.0, "p >= 1e9"),
+                  gj.true_triaxial(0.3, 1e-3, "eps1 >= 1")):
+        dsig, deps, _, n_adm = gj.response(LAW, params, stage, sigma, 1 + e0)
+        if int(n_adm) == 0:
+            continue
+        lhs = stage.S @ dsig + stage.E @ deps
+        scale = 1.0 + float(jnp.max(jnp.abs(dsig)))
+        np.testing.assert_allclose(lhs, stage.b, atol=1e-9 * scale)
+
+
+@SETTINGS
+@given(M=M_, lo=st.floats(0.3, 3.0), hi=st.floats(0.3, 3.0), x1=st.floats(0.1, 1.0), x2=st.floats(0.1, 1.0))
+def test_power_nu_is_monotone_and_half_at_characteristic(M, lo, hi, x1, x2):
+    law = gj.PowerNu()
+    params = {"M": M, "beta_lo": lo, "beta_hi": hi}
+    nu = lambda x: float(law.nu(params, jnp.array([100.0, 100.0 * x, 100.0 * x])))  # noqa: E731
+    assert abs(nu(1 / (1 + M)) - 0.5) < 1e-12
+    if x1 < x2:
+        assert nu(x1) >= nu(x2)
+
+
+@SETTINGS
+@given(M=M_, r=R)
+def test_dissipation_laws(M, r):
+    params = {"M": M}
+    sigma = jnp.array([r * 100.0, 100.0, 100.0])
+    assert abs(float(gj.RoweDissipation().nu(params, sigma)) - float(gj.Rowe().nu(params, sigma))) < 1e-11
+    K = 2 * float(gj.SchofieldWroth().nu(params, sigma)) - 1
+    D = float(gj.schofield_wroth_dissipation(params, sigma[0], sigma[2], K))
+    assert abs(float(sigma[0] - sigma[2] * (1 + K)) - D) < 1e-9 * float(sigma[0])
+    # same characteristic state r = 1 + M for both
+    s_c = jnp.array([(1 + M) * 100.0, 100.0, 100.0])
+    assert abs(float(gj.SchofieldWroth().nu(params, s_c)) - 0.5) < 1e-12
+
+
+@SETTINGS
+@given(phi=st.floats(15.0, 45.0))
+def test_rowe_phi_round_trip(phi):
+    M = gj.rowe_M_from_phi(phi)
+    assert abs(float(gj.phi_from_rowe_M(M)) - phi) < 1e-9
+    s = np.sin(np.deg2rad(phi))
+    assert abs(float(1 + M) - np.tan(np.pi / 4 + np.deg2rad(phi) / 2) ** 2) < 1e-10
+    assert abs(float(1 + M) - (1 + s) / (1 - s)) < 1e-10
