@@ -55,46 +55,31 @@ def resolve_reference(ref: str, field: str):
         raise ConfigError(f"{field} = {ref!r}: {mod_name!r} has no attribute {attr!r}") from exc
 
 
-def _instantiate(obj, base, field):
+def _make_component(spec, registry, base, wrap, names, field, kind):
+    """A registered name, an instance, or ``module:attribute`` (class, instance or callable)."""
+    if isinstance(spec, base):
+        return spec
+    if isinstance(spec, str) and spec in registry:
+        return registry[spec]()
+    if not isinstance(spec, str) or ":" not in spec:
+        raise ConfigError(f"{field} = {spec!r}: unknown {kind}; use one of {', '.join(registry)} or 'module:attribute'")
+    obj = resolve_reference(spec, field)
     if inspect.isclass(obj) and issubclass(obj, base):
         return obj()
     if isinstance(obj, base):
         return obj
-    return None
+    if callable(obj):
+        return wrap(fn=obj, names=tuple(names))
+    raise ConfigError(f"{field} = {spec!r}: not a {kind} or a callable")
 
 
 def make_nu_law(spec, names=("M",)) -> AbstractNuLaw:
-    if isinstance(spec, AbstractNuLaw):
-        return spec
-    if spec in NU_LAWS:
-        return NU_LAWS[spec]()
-    if not isinstance(spec, str) or ":" not in spec:
-        raise ConfigError(f"law.nu = {spec!r}: unknown nu-law; use one of {', '.join(NU_LAWS)} or 'module:attribute'")
-    obj = resolve_reference(spec, "law.nu")
-    inst = _instantiate(obj, AbstractNuLaw, "law.nu")
-    if inst is not None:
-        return inst
-    if callable(obj):
-        return CallableNu(fn=obj, names=tuple(names))
-    raise ConfigError(f"law.nu = {spec!r}: not a nu-law or a callable")
+    return _make_component(spec, NU_LAWS, AbstractNuLaw, CallableNu, names, "law.nu", "nu-law")
 
 
 def make_stiffness(spec, names=()) -> AbstractStiffness:
-    if isinstance(spec, AbstractStiffness):
-        return spec
-    if spec in STIFFNESS:
-        return STIFFNESS[spec]()
-    if not isinstance(spec, str) or ":" not in spec:
-        raise ConfigError(
-            f"law.stiffness = {spec!r}: unknown stiffness law; use one of {', '.join(STIFFNESS)} or 'module:attribute'"
-        )
-    obj = resolve_reference(spec, "law.stiffness")
-    inst = _instantiate(obj, AbstractStiffness, "law.stiffness")
-    if inst is not None:
-        return inst
-    if callable(obj):
-        return CallableStiffness(fn=obj, names=tuple(names))
-    raise ConfigError(f"law.stiffness = {spec!r}: not a stiffness law or a callable")
+    return _make_component(spec, STIFFNESS, AbstractStiffness, CallableStiffness, names,
+                           "law.stiffness", "stiffness law")
 
 
 def make_law(name, nu="rowe", stiffness="density", unloading=True, nu_params=("M",),

@@ -48,3 +48,21 @@ def test_default_job(tmp_path):
             assert summary[key]["depsv_deps1_origin"] == pytest.approx(M / (1 + M), abs=1e-12)
     for name in ("drained.png", "undrained.png", "oedometric.png"):
         assert (tmp_path / name).stat().st_size > 10_000
+
+
+def test_user_file_nu_law_through_the_cli(tmp_path):
+    """A nu-law in the user's own file (module:attribute) gives the built-in Rowe result."""
+    (tmp_path / "my_nu.py").write_text(
+        "def rowe_again(params, sigma):\n    return sigma[0] / (2.0 * (1.0 + params['M']) * sigma[2])\n"
+    )
+    body = ('[initial]\np = 100.0\ne = 0.75\n[[stages]]\npreset = "drained_triaxial"\n'
+            'rate = 1e-3\nuntil = "eps1 >= 0.02"\n')
+    user = tmp_path / "user.toml"
+    user.write_text(f'[law]\nname = "evesque"\nnu = "{tmp_path / "my_nu.py"}:rowe_again"\n' + body)
+    ref = tmp_path / "ref.toml"
+    ref.write_text('[law]\nname = "evesque"\nnu = "rowe"\n' + body)
+    assert main(["simulate", str(user), "-o", str(tmp_path / "u.csv")]) == 0
+    assert main(["simulate", str(ref), "-o", str(tmp_path / "r.csv")]) == 0
+    a, b = gj.read_csv(tmp_path / "u.csv"), gj.read_csv(tmp_path / "r.csv")
+    np.testing.assert_allclose(a["q"], b["q"], rtol=1e-12)
+    np.testing.assert_allclose(a["epsv"], b["epsv"], rtol=1e-10, atol=1e-15)
