@@ -20,10 +20,6 @@ from ._io import write_csv, write_json
 from ._plot import plot_trajectories
 
 
-def _cols(traj):
-    return traj.columns()
-
-
 def paper_tests(outdir="granjax-out", p0=100.0, densities=(0.95, 0.82, 0.70), log=print):
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
@@ -36,7 +32,7 @@ def paper_tests(outdir="granjax-out", p0=100.0, densities=(0.95, 0.82, 0.70), lo
     items = []
     for e0 in densities:
         traj = check(simulate(law, params, drained, initial_state(p=p0, e=e0)), drained)
-        c = _cols(traj)
+        c = traj.columns()
         write_csv(traj, out / f"drained_e{e0:.2f}.csv")
         items.append((f"drained e0={e0:.2f}", c, None))
         s0 = initial_state(p=p0, e=e0)
@@ -56,7 +52,7 @@ def paper_tests(outdir="granjax-out", p0=100.0, densities=(0.95, 0.82, 0.70), lo
     for branch, style in (("characteristic", None), ("through", {"ls": "--"})):
         prog = st.program(st.undrained(1e-3, "eps1 >= 0.05", branch=branch))
         traj = check(simulate(law, params, prog, initial_state(p=p0, e=densities[-1])), prog)
-        c = _cols(traj)
+        c = traj.columns()
         write_csv(traj, out / f"undrained_{branch}.csv")
         items.append((f"undrained dense, branch={branch}", c, style))
         pre = c["branch"] == 0
@@ -76,7 +72,7 @@ def paper_tests(outdir="granjax-out", p0=100.0, densities=(0.95, 0.82, 0.70), lo
 
     oedo = st.program(st.oedometric(1.0, f"sig1 >= {100 * p0}"))
     traj = check(simulate(law, params, oedo, initial_state(p=p0, e=densities[1])), oedo)
-    c = _cols(traj)
+    c = traj.columns()
     write_csv(traj, out / "oedometric.csv")
     K0 = float(c["sig3"][-1] / c["sig1"][-1])
     summary["oedometric"] = {"K0_computed": K0, "K0_closed_form": float(oedometric_K0_rowe(M)),

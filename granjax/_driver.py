@@ -143,10 +143,9 @@ class Trajectory(eqx.Module):
 
     def column(self, name):
         """One output column by name (all points, valid or not)."""
-        simple = {"stage", "t", "v", "zone", "branch", "u_excess", "q", "eta", "epsq", "n_admissible"}
-        if name in simple:
-            return getattr(self, name)
-        if name in ("p", "epsv", "e"):
+        direct = {"stage", "t", "v", "zone", "branch", "u_excess", "q", "eta", "epsq", "n_admissible",
+                  "p", "epsv", "e"}
+        if name in direct:
             return getattr(self, name)
         if name in ("sig1", "sig2", "sig3"):
             return self.sigma[..., int(name[-1]) - 1]
@@ -353,7 +352,7 @@ def _characteristic_rows(S, E, bif_row, r_star):
     return S, E
 
 
-def _points(law, params, phase, grid, ys, options, stage_index, branch, valid):
+def _points(law, params, phase, grid, ys, stage_index, branch, valid):
     """Output columns at the saved points; ``branch="through"`` labels points past the
     sign change of the mixed-system determinant with 2."""
     q_kind = phase.stage.q_kind
@@ -390,9 +389,7 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
     prev_drained = True
     pieces, statuses, t_ends = [], [], []
     for k, stage in enumerate(program.stages):
-        if stage.drained:
-            u_ref = y[0][2]
-        elif prev_drained:
+        if stage.drained or prev_drained:  # a run of undrained stages keeps its reference
             u_ref = y[0][2]
         prev_drained = stage.drained
         phase = _Phase(S=stage.S, E=stage.E, stage=stage, t_stage0=t, u_ref=u_ref)
@@ -404,7 +401,7 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
         grid, ys, y_last, t_last, status = _solve_phase(law, params, phase, y, t, t1, watch, options)
         status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED)
         label = "through" if stage.bifurcation == "through" else 0
-        pieces.append(_points(law, params, phase, grid, ys, options, k, label, alive))
+        pieces.append(_points(law, params, phase, grid, ys, k, label, alive))
         if watch:
             # The paper's rule: leave the vertical, follow s1/s3 = r* reached.
             bif = status == err.BIFURCATED
@@ -415,7 +412,7 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
             grid2, ys2, y_last2, t_last2, status2 = _solve_phase(
                 law, params, phase2, y_last, t_last, t1b, False, options
             )
-            pieces.append(_points(law, params, phase2, grid2, ys2, options, k, 1, alive & bif))
+            pieces.append(_points(law, params, phase2, grid2, ys2, k, 1, alive & bif))
             status = jnp.where(bif, status2, status)
             y_last = jax.tree_util.tree_map(lambda a, b_: jnp.where(bif, a, b_), y_last2, y_last)
             t_last = jnp.where(bif, t_last2, t_last)

@@ -144,13 +144,19 @@ def _default_t_max(rate):
     return 1.0e6 / jnp.where(rate > 0, rate, 1.0)
 
 
-def _make(name, rows, rate_row, rate, until, t_max, labels, **kw):
-    S = jnp.array([r[0] for r in rows], dtype=float)
-    E = jnp.array([r[1] for r in rows], dtype=float)
+def _assemble(name, S, E, rate_row, rate, until, t_max, labels, **kw):
+    """A preset stage: rows ``S, E``, the driving ``rate`` on row ``rate_row``."""
     b = jnp.zeros(3).at[rate_row].set(jnp.asarray(rate, dtype=float))
     t_max = _default_t_max(rate) if t_max is None else jnp.asarray(t_max, dtype=float)
-    return Stage(S=S, E=E, b=b, until=parse_condition(until), t_max=t_max, name=name,
-                 row_labels=labels, **kw)
+    return Stage(S=jnp.asarray(S, dtype=float), E=jnp.asarray(E, dtype=float), b=b,
+                 until=parse_condition(until), t_max=t_max, name=name, row_labels=labels, **kw)
+
+
+def _make(name, rows, rate_row, rate, until, t_max, labels, **kw):
+    """A preset from ``(S row, E row)`` pairs."""
+    S = [r[0] for r in rows]
+    E = [r[1] for r in rows]
+    return _assemble(name, S, E, rate_row, rate, until, t_max, labels, **kw)
 
 
 def _check_control(name, control, allowed):
@@ -248,11 +254,8 @@ def proportional(k, rate, until, t_max=None):
         jnp.array([1.0, 0.0, -1.0]) - k * jnp.full(3, 1.0 / 3.0),  # dq - k dp = 0
         jnp.full(3, 1.0 / 3.0),                                    # dp = rate
     ])
-    E = jnp.zeros((3, 3))
-    b = jnp.zeros(3).at[2].set(jnp.asarray(rate, dtype=float))
-    t_max = _default_t_max(rate) if t_max is None else jnp.asarray(t_max, dtype=float)
-    return Stage(S=S, E=E, b=b, until=parse_condition(until), t_max=t_max, name="proportional",
-                 row_labels=("ds2 - ds3 = 0", "dq - k dp = 0", "dp = rate"))
+    return _assemble("proportional", S, jnp.zeros((3, 3)), 2, rate, until, t_max,
+                     ("ds2 - ds3 = 0", "dq - k dp = 0", "dp = rate"))
 
 
 def true_triaxial(b_lode, rate, until, t_max=None):
@@ -264,10 +267,8 @@ def true_triaxial(b_lode, rate, until, t_max=None):
         jnp.zeros(3),                                                   # (strain row)
     ])
     E = jnp.zeros((3, 3)).at[2, 0].set(1.0)                             # deps1 = rate
-    b = jnp.zeros(3).at[2].set(jnp.asarray(rate, dtype=float))
-    t_max = _default_t_max(rate) if t_max is None else jnp.asarray(t_max, dtype=float)
-    return Stage(S=S, E=E, b=b, until=parse_condition(until), t_max=t_max, name="true_triaxial",
-                 q_kind="mises", row_labels=("d(s2-s3) - b d(s1-s3) = 0", "dp = 0", "deps1 = rate"))
+    return _assemble("true_triaxial", S, E, 2, rate, until, t_max,
+                     ("d(s2-s3) - b d(s1-s3) = 0", "dp = 0", "deps1 = rate"), q_kind="mises")
 
 
 def rows(S, E, b, until, t_max=None, table_t=None, table_b=None, branch=None, bif_row=2,
@@ -283,11 +284,9 @@ def rows(S, E, b, until, t_max=None, table_t=None, table_b=None, branch=None, bi
             raise ValueError(
                 f"stage 'rows': table_b must have shape ({table_t.shape[0]}, 3), got {table_b.shape}"
             )
-        scale = jnp.max(jnp.abs(table_b))
         t_default = table_t[-1] if t_max is None else t_max
     else:
-        scale = jnp.max(jnp.abs(b))
-        t_default = _default_t_max(scale) if t_max is None else t_max
+        t_default = _default_t_max(jnp.max(jnp.abs(b))) if t_max is None else t_max
     return Stage(S=S, E=E, b=b, until=parse_condition(until), t_max=jnp.asarray(t_default, dtype=float),
                  table_t=table_t, table_b=table_b, bifurcation=branch, bif_row=bif_row,
                  drained=drained, q_kind=q_kind, name="rows")

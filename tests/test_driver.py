@@ -73,8 +73,10 @@ def test_rows_honoured_at_every_saved_point(runs, name):
         S2, E2 = S.copy(), E.copy()
         S2[stage.bif_row] = [1.0, 0.0, -r_star]
         E2[stage.bif_row] = 0.0
+        b2 = np.asarray(stage.b).copy()
+        b2[stage.bif_row] = 0.0
         lhs = (sig[post] - sig[k]) @ S2.T + (eps[post] - eps[k]) @ E2.T
-        np.testing.assert_allclose(lhs, np.outer(t[post] - t[k], np.asarray(stage.b)) * (S2 @ [0, 0, 0] == 0), atol=1e-10 * np.abs(sig).max())
+        np.testing.assert_allclose(lhs, np.outer(t[post] - t[k], b2), atol=1e-10 * np.abs(sig).max())
         np.testing.assert_allclose(eps[:, 0] + eps[:, 1] + eps[:, 2], 0.0, atol=1e-10)
 
 
