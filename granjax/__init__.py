@@ -45,6 +45,13 @@ from ._evesque import (  # noqa: E402
     oedometric_K0_rowe as oedometric_K0_rowe,
     undrained_slope_anisotropic as undrained_slope_anisotropic,
 )
+from ._camclay import (  # noqa: E402
+    CamClay as CamClay,
+    ModifiedCamClay as ModifiedCamClay,
+    OriginalCamClay as OriginalCamClay,
+    oedometric_eta as camclay_oedometric_eta,
+    oedometric_eta_limit as camclay_oedometric_eta_limit,
+)
 from ._law import AbstractLaw as AbstractLaw, Zones as Zones  # noqa: E402
 from ._nu import (  # noqa: E402
     AbstractNuLaw as AbstractNuLaw,

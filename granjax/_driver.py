@@ -200,14 +200,20 @@ def polynomial_det(M):
     return jnp.sum(jnp.prod(M[np.arange(6)[None, :], _PERMS6], axis=1) * _SIGNS6)
 
 
-def increments(law, params, S, E, b, sigma, v, x):
+def increments(law, params, S, E, b, sigma, v, x, before_switch=False):
     """Solve the mixed system for every zone, pick the admissible one.
+
+    ``before_switch`` (a boolean scalar): the phase watches the law's switch, so only
+    :meth:`~granjax.AbstractLaw.zones_before_switch` are allowed.
 
     Returns ``(dsig, deps, zone, n_admissible, det)`` where ``det`` is the determinant
     of the equilibrated system of the chosen zone (its sign change marks the
     bifurcation).
     """
     zones = law.zones(params, sigma, v, x)
+    if law.max_switches:
+        restricted = law.zones_before_switch(zones)
+        zones = jax.tree_util.tree_map(lambda a, b_: jnp.where(before_switch, a, b_), restricted, zones)
     Mn, norms, scale = _mixed_matrices(S, E, zones)
     rhs = jnp.concatenate([b, jnp.zeros(3)])
     rhs_n = rhs[None, :] / norms[..., 0]
@@ -264,13 +270,14 @@ class _Phase(eqx.Module):
     stage: Stage
     t_stage0: jnp.ndarray
     u_ref: jnp.ndarray
+    watch_switch: jnp.ndarray = eqx.field(default_factory=lambda: jnp.asarray(False))
 
 
 def _rhs(law, params):
     def f(t, y, phase):
         sigma, eps, v, x = y
         b = phase.stage.rate(t - phase.t_stage0)
-        dsig, deps, zone, _, _ = increments(law, params, phase.S, phase.E, b, sigma, v, x)
+        dsig, deps, zone, _, _ = increments(law, params, phase.S, phase.E, b, sigma, v, x, phase.watch_switch)
         dv = -v * jnp.sum(deps)
         dx = law.internal_rate(params, sigma, v, x, dsig, deps, zone)
         return dsig, deps, dv, dx
@@ -279,6 +286,9 @@ def _rhs(law, params):
 
 
 def _solve_phase(law, params, phase, y0, t0, t1, bifurcation, options):
+    """One diffeqsolve from ``t0`` to at most ``t1``; ends on the stop condition, leaving
+    the domain, losing every zone, the bifurcation (if watched) or a law switch (if
+    ``phase.watch_switch``)."""
     stage = phase.stage
     q_kind = stage.q_kind
 
@@ -292,14 +302,20 @@ def _solve_phase(law, params, phase, y0, t0, t1, bifurcation, options):
     def bif_fn(t, y, args, **kw):
         sigma, _, v, x = y
         b = stage.rate(t - args.t_stage0)
-        return increments(law, params, args.S, args.E, b, sigma, v, x)[4]
+        return increments(law, params, args.S, args.E, b, sigma, v, x, args.watch_switch)[4]
 
     def no_zone_fn(t, y, args, **kw):
         sigma, _, v, x = y
         b = stage.rate(t - args.t_stage0)
-        return increments(law, params, args.S, args.E, b, sigma, v, x)[3] == 0
+        return increments(law, params, args.S, args.E, b, sigma, v, x, args.watch_switch)[3] == 0
 
-    cond = (stop_fn, domain_fn, no_zone_fn) + ((bif_fn,) if bifurcation else ())
+    def switch_fn(t, y, args, **kw):
+        sigma, _, v, x = y
+        return jnp.where(args.watch_switch, law.switch(params, sigma, v, x), -1.0)
+
+    switching = law.max_switches > 0
+    cond = (stop_fn, domain_fn, no_zone_fn) + ((bif_fn,) if bifurcation else ()) + (
+        (switch_fn,) if switching else ())
     root = optx.Newton(rtol=options.event_tol, atol=options.event_tol)
     adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
     sol = dfx.diffeqsolve(
@@ -331,16 +347,17 @@ def _solve_phase(law, params, phase, y0, t0, t1, bifurcation, options):
     mask = sol.event_mask
     stop_hit, dom_hit, zone_lost = mask[0], mask[1], mask[2]
     bif_hit = mask[3] if bifurcation else jnp.asarray(False)
+    switch_hit = mask[-1] if switching else jnp.asarray(False)
     res = sol.result
     ran_ok = (res == dfx.RESULTS.successful) | (res == dfx.RESULTS.event_occurred)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y_last)]))
     status = jnp.where(
         stop_hit, err.OK,
         jnp.where(dom_hit, err.LEFT_DOMAIN, jnp.where(zone_lost, err.NO_ZONE,
-                  jnp.where(bif_hit, err.BIFURCATED,
+                  jnp.where(bif_hit, err.BIFURCATED, jnp.where(switch_hit, err.SWITCHED,
                             jnp.where(ran_ok, err.T_MAX,
                                       jnp.where(res == dfx.RESULTS.max_steps_reached, err.MAX_STEPS,
-                                                err.SOLVER_FAILURE))))))
+                                                err.SOLVER_FAILURE)))))))
     status = jnp.where(finite, status, err.SOLVER_FAILURE)
     return grid, ys, y_last, t_last, status
 
@@ -360,7 +377,7 @@ def _points(law, params, phase, grid, ys, stage_index, branch, valid):
     def one(t, y):
         sigma, eps, v, x = y
         b = phase.stage.rate(t - phase.t_stage0)
-        _, _, zone, n_adm, det = increments(law, params, phase.S, phase.E, b, sigma, v, x)
+        _, _, zone, n_adm, det = increments(law, params, phase.S, phase.E, b, sigma, v, x, phase.watch_switch)
         qs = _quantities(y, t, phase.u_ref, q_kind)
         return zone, n_adm, qs["q"], qs["eta"], qs["epsq"], qs["u_excess"], det
 
@@ -378,6 +395,28 @@ def _points(law, params, phase, grid, ys, stage_index, branch, valid):
     )
 
 
+def _run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, branch, stage_index,
+              options):
+    """Run one set of rows from ``(y, t)``: a phase, then up to ``law.max_switches``
+    further phases, each started where the previous one met a law switch.
+
+    Returns the output pieces, the status, the final state and time."""
+    pieces = []
+    status = jnp.asarray(err.SKIPPED)
+    for j in range(1 + law.max_switches):
+        watch_sw = (law.switch(params, y[0], y[2], y[3]) < -law.switch_tol) if law.max_switches else jnp.asarray(False)
+        phase = _Phase(S=S, E=E, stage=stage, t_stage0=t_stage0, u_ref=u_ref, watch_switch=watch_sw)
+        t1 = jnp.where(go, t_stage0 + stage.t_max, t)
+        grid, ys, y_last, t_last, st_j = _solve_phase(law, params, phase, y, t, t1, watch_bif, options)
+        pieces.append(_points(law, params, phase, grid, ys, stage_index, branch, go))
+        status = jnp.where(go, st_j, status)
+        y = jax.tree_util.tree_map(lambda a, b_: jnp.where(go, a, b_), y_last, y)
+        t = jnp.where(go, t_last, t)
+        go = go & (st_j == err.SWITCHED)
+    status = jnp.where(status == err.SWITCHED, err.MAX_SWITCHES, status)
+    return pieces, status, y, t
+
+
 def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState, options: Options):
     law.check_params(params)
     sigma0 = jnp.asarray(state0.sigma, dtype=float)
@@ -392,27 +431,24 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
         if stage.drained or prev_drained:  # a run of undrained stages keeps its reference
             u_ref = y[0][2]
         prev_drained = stage.drained
-        phase = _Phase(S=stage.S, E=stage.E, stage=stage, t_stage0=t, u_ref=u_ref)
         q0 = _quantities(y, t, u_ref, stage.q_kind)[stage.until.quantity]
         already = stage.until.residual(q0) >= 0.0
-        run = alive & ~already
-        t1 = jnp.where(run, t + stage.t_max, t)
         watch = stage.bifurcation == "characteristic"
-        grid, ys, y_last, t_last, status = _solve_phase(law, params, phase, y, t, t1, watch, options)
-        status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED)
         label = "through" if stage.bifurcation == "through" else 0
-        pieces.append(_points(law, params, phase, grid, ys, k, label, alive))
+        # The first phase is always output (a zero-length one for a skipped stage).
+        pcs, status, y_last, t_last = _run_rows(
+            law, params, stage, stage.S, stage.E, y, t, t, u_ref, alive & ~already, watch, label, k, options)
+        pcs[0]["valid"] = jnp.full_like(pcs[0]["valid"], alive)
+        pieces += pcs
+        status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED)
         if watch:
             # The paper's rule: leave the vertical, follow s1/s3 = r* reached.
-            bif = status == err.BIFURCATED
+            bif = alive & (status == err.BIFURCATED)
             r_star = y_last[0][0] / y_last[0][2]
             S2, E2 = _characteristic_rows(stage.S, stage.E, stage.bif_row, r_star)
-            phase2 = _Phase(S=S2, E=E2, stage=stage, t_stage0=t, u_ref=u_ref)
-            t1b = jnp.where(bif, t + stage.t_max, t_last)
-            grid2, ys2, y_last2, t_last2, status2 = _solve_phase(
-                law, params, phase2, y_last, t_last, t1b, False, options
-            )
-            pieces.append(_points(law, params, phase2, grid2, ys2, k, 1, alive & bif))
+            pcs, status2, y_last2, t_last2 = _run_rows(
+                law, params, stage, S2, E2, y_last, t_last, t, u_ref, bif, False, 1, k, options)
+            pieces += pcs
             status = jnp.where(bif, status2, status)
             y_last = jax.tree_util.tree_map(lambda a, b_: jnp.where(bif, a, b_), y_last2, y_last)
             t_last = jnp.where(bif, t_last2, t_last)
@@ -450,6 +486,8 @@ def validate(law, params, program, state0):
     v = float(np.asarray(state0.v))
     if not np.isfinite(v) or v <= 1.0:
         raise ValueError(f"initial: v = {v} (e = {v - 1:g}); the specific volume must be > 1")
+    x0 = law.init_internal(params, jnp.asarray(sigma), jnp.asarray(v)) if state0.x is None else state0.x
+    law.check_state(params, sigma, v, x0)
     for i, st in enumerate(program.stages):
         if _is_concrete(st):
             rows = np.concatenate([np.asarray(st.S), np.asarray(st.E)], axis=1)

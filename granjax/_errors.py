@@ -19,6 +19,8 @@ ALREADY_MET = 5
 SKIPPED = 6
 BIFURCATED = 7  # internal: phase A ended at the bifurcation
 NO_ZONE = 8
+SWITCHED = 9  # internal: a phase ended at a law switch (e.g. elastic -> plastic)
+MAX_SWITCHES = 10
 
 MESSAGES = {
     OK: "stop condition met",
@@ -30,6 +32,9 @@ MESSAGES = {
     ALREADY_MET: "the stop condition already holds at the start of the stage",
     SKIPPED: "not run: an earlier stage failed",
     BIFURCATED: "bifurcation",
+    SWITCHED: "zone switch",
+    MAX_SWITCHES: "the state crossed more zone switches (e.g. yield surfaces) in one stage than the law "
+    "allows (law.max_switches); split the stage",
     NO_ZONE: "no zone of the law admits an increment along these rows (e.g. a stress-controlled "
     "path beyond the peak, where only softening under strain control could continue)",
 }

@@ -82,6 +82,9 @@ class AbstractLaw(eqx.Module):
     def check_param_values(self, params) -> None:
         """Value checks on concrete parameters (called outside jit). Raise ValueError."""
 
+    def check_state(self, params, sigma, v, x) -> None:
+        """Value checks on a concrete initial state (called outside jit). Raise ValueError."""
+
     # --- internal state ------------------------------------------------------------
     def init_internal(self, params, sigma, v):
         """Internal variables at the initial state (a pytree of arrays)."""
@@ -107,6 +110,31 @@ class AbstractLaw(eqx.Module):
         return jnp.min(sigma) / (jnp.abs(mean_stress(sigma)) + 1.0) - 1e-6
 
     domain_message: ClassVar[str] = "a principal stress reached zero (the law needs sigma_i > 0)"
+
+    # --- state switches --------------------------------------------------------------
+    #: How many switch crossings one stage may contain (0: the law has no switch).
+    max_switches: ClassVar[int] = 0
+
+    def switch(self, params, sigma, v, x):
+        """A scalar, negative while the state is inside a region whose boundary changes
+        the zone (e.g. ``f / p_c^2`` inside a yield surface).
+
+        A phase that starts with ``switch < 0`` ends exactly where it reaches zero (a
+        diffrax event); the driver restarts from there, so that the kink of the
+        trajectory is located exactly and gradients see the moving switch point.
+        Only used when :attr:`max_switches` > 0.
+        """
+        del params, sigma, v, x
+        return jnp.asarray(-1.0)
+
+    #: A phase watches the switch when it starts with ``switch < -switch_tol``.
+    switch_tol: ClassVar[float] = 1e-9
+
+    def zones_before_switch(self, zones: Zones) -> Zones:
+        """The zones allowed in a phase that watches the switch (default: all). Cam-clay
+        keeps only the elastic zone, so that the Runge-Kutta step that crosses the yield
+        surface stays smooth and the event is located on an accurate interpolant."""
+        return zones
 
     def characteristic_ratio(self, params):
         """``s1/s3`` of the characteristic state (``1 + M`` for Rowe), if the law has one."""

@@ -9,12 +9,19 @@ import sys
 from pathlib import Path
 
 from ._errors import ConfigError
+from ._camclay import CamClay, ModifiedCamClay, OriginalCamClay
 from ._evesque import EvesqueAnisotropic, EvesqueIsotropic
 from ._law import AbstractLaw
 from ._nu import AbstractNuLaw, CallableNu, PowerNu, Rowe, RoweDissipation, SchofieldWroth
 from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, PowerStiffness
 
-LAWS = {"evesque": EvesqueIsotropic, "evesque_anisotropic": EvesqueAnisotropic}
+LAWS = {
+    "evesque": EvesqueIsotropic,
+    "evesque_anisotropic": EvesqueAnisotropic,
+    "mcc": ModifiedCamClay,
+    "occ": OriginalCamClay,
+    "camclay": CamClay,
+}
 NU_LAWS = {
     "rowe": Rowe,
     "rowe_dissipation": RoweDissipation,
