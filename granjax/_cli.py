@@ -2,6 +2,7 @@
 
     granjax                         the main job on an embedded default
     granjax simulate PROGRAM.toml [-o out.csv] [--plot out.png]
+    granjax paper [-o DIR]          the paper's claims (claims.json) and figures
 """
 
 from __future__ import annotations
@@ -44,6 +45,13 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _cmd_paper(args) -> int:
+    from ._paper import paper
+
+    rows = paper(args.output or "granjax-paper")
+    return 0 if all(r["passed"] for r in rows) else 1
+
+
 def _cmd_default(args) -> int:
     from ._demo import paper_tests
 
@@ -64,6 +72,9 @@ def build_parser():
     s.add_argument("-o", "--output", help="CSV file (default: PROGRAM.csv)")
     s.add_argument("--plot", help="PNG file with q-eps1, epsv-eps1, q-p, e-ln p")
     s.set_defaults(func=_cmd_simulate)
+    pp = sub.add_parser("paper", help="regenerate the paper's claims table and figures")
+    pp.add_argument("-o", "--output", help="output folder (default: granjax-paper)")
+    pp.set_defaults(func=_cmd_paper)
     return ap
 
 

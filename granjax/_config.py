@@ -129,12 +129,14 @@ def parse_law(spec: dict):
     return law, params
 
 
-def parse_initial(spec: dict) -> MaterialState:
+def parse_initial(spec: dict, law=None, params=None) -> MaterialState:
     if not isinstance(spec, dict):
         raise ConfigError(f"initial: expected a table, got {spec!r}")
-    unknown = set(spec) - {"p", "sigma", "e", "v"}
+    unknown = set(spec) - {"p", "sigma", "e", "v", "OCR", "p_c"}
     if unknown:
         raise ConfigError(f"initial: unknown key(s) {', '.join(sorted(unknown))} (use p or sigma, e or v)")
+    if "OCR" in spec or "p_c" in spec:
+        return _consolidated_state(spec, law, params)
     if ("p" in spec) == ("sigma" in spec):
         raise ConfigError("initial: give exactly one of p or sigma")
     if ("e" in spec) == ("v" in spec):
@@ -163,6 +165,30 @@ def parse_initial(spec: dict) -> MaterialState:
     return initial_state(p=p, sigma=sigma, v=v)
 
 
+def _consolidated_state(spec, law, params):
+    """``initial.OCR`` or ``initial.p_c`` (Cam-clay): ``v`` follows from the law."""
+    if law is None or not hasattr(law, "initial_state"):
+        raise ConfigError(f"initial: OCR / p_c need a law with a yield surface (Cam-clay), not {getattr(law, 'name', law)!r}")
+    if "e" in spec or "v" in spec:
+        raise ConfigError("initial: give e/v or OCR/p_c, not both (in Cam-clay v, p and p_c are tied by Gamma)")
+    if "OCR" in spec and "p_c" in spec:
+        raise ConfigError("initial: give one of OCR or p_c")
+    if "p" not in spec:
+        raise ConfigError("initial: OCR / p_c need the isotropic initial pressure p")
+    p = _number(spec["p"], "initial.p")
+    if p <= 0:
+        raise ConfigError(f"initial.p = {p}: must be > 0 (kPa, compression positive)")
+    if "OCR" in spec:
+        ocr = _number(spec["OCR"], "initial.OCR")
+        if ocr < 1:
+            raise ConfigError(f"initial.OCR = {ocr}: must be >= 1")
+        return law.initial_state(params, p=p, OCR=ocr)
+    p_c = _number(spec["p_c"], "initial.p_c")
+    if p_c < p:
+        raise ConfigError(f"initial.p_c = {p_c}: must be >= p = {p} (the state must lie inside the yield surface)")
+    return law.initial_state(params, p=p, p_c=p_c)
+
+
 def parse_options(spec: dict) -> Options:
     allowed = {"rtol", "atol", "max_steps", "n_save", "adjoint"}
     unknown = set(spec) - allowed
@@ -182,7 +208,7 @@ def parse_program(doc: dict, source="<dict>") -> Config:
     if unknown:
         raise ConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
     law, params = parse_law(_require(doc, "law", source))
-    state0 = parse_initial(_require(doc, "initial", source))
+    state0 = parse_initial(_require(doc, "initial", source), law, params)
     stages = _require(doc, "stages", source)
     if not isinstance(stages, list) or not stages:
         raise ConfigError(f"{source}: 'stages' must be a non-empty array of tables ([[stages]])")

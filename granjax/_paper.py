@@ -1,0 +1,282 @@
+"""``granjax paper``: the paper's checkable content regenerated from the code.
+
+Writes ``claims.json`` (claim, what the paper states, what granjax computes, the
+expected value, tolerance, pass/fail, the tests that compute the same thing, and a note
+for the three places where the printed paper slips), ``comparison.json`` (the appendix's
+incremental model vs Cam-clay, path by path, as numbers) and the figures:
+``fig2_undrained.png``, ``fig4_camclay.png``, ``k0_jaky.png``, ``hvorslev_roscoe.png``.
+
+The Evesque law uses Rowe's ``M = 2`` (phi = 30°), whose triaxial critical ratio is
+``M'' = 3M/(3+M) = 1.2``: the Cam-clay models use ``M = 1.2``, so both describe the same
+critical state.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import _stage as st
+from ._camclay import CamClay, oedometric_eta, oedometric_eta_limit
+from ._conventions import M_triaxial, rowe_M_from_phi
+from ._driver import Options, check, initial_state, response, simulate
+from ._evesque import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic
+from ._io import write_json
+from ._stiffness import PowerStiffness
+
+
+def _row(rows, id, claim, paper, expected, computed, tol, backed_by, note="", relative=False):
+    err = abs(computed - expected) / (abs(expected) if relative else 1.0)
+    rows.append(dict(
+        id=id, claim=claim, paper=paper, expected=float(expected), computed=float(computed),
+        tolerance=float(tol), relative=relative, error=float(err), passed=bool(err <= tol),
+        backed_by=list(backed_by), note=note,
+    ))
+
+
+def _dilatancy(law, params, stage, sigma, v):
+    _, deps, _, _ = response(law, params, stage, jnp.asarray(sigma, dtype=float), v)
+    return float(deps.sum() / deps[0])
+
+
+def claims_and_figures(out: Path, log=print):
+    import time
+
+    from ._plot import plt
+
+    t_start = time.perf_counter()
+
+    def lap(what):
+        log(f"  [{time.perf_counter() - t_start:6.1f} s] {what}")
+
+    rows, comparison, figs = [], [], {}
+    law = EvesqueIsotropic()
+    P = law.default_params()
+    M = P["M"]
+    M2 = float(M_triaxial(M))
+    drained = st.drained_triaxial(1e-3, "eps1 >= 0.25")
+
+    # --- contraction at the origin and Eq. 3's sign ------------------------------------
+    dil = [_dilatancy(law, P, drained, [s3] * 3, 1 + e) for s3 in (20.0, 100.0, 400.0) for e in (0.65, 0.80, 0.98)]
+    worst = max(dil, key=lambda d: abs(d - M / (1 + M)))
+    _row(rows, "origin_contraction", "drained test at constant s3 contracts at the isotropic origin, the same for every s3 and density",
+         "points i, v: depsv/deps1 = M/(1+M) at q = 0", M / (1 + M), worst, 1e-12,
+         ["tests/test_claims.py::test_contraction_at_origin_is_M_over_1_plus_M"])
+    nu_printed = 1.0 - 1.0 / (2.0 * (1.0 + M))  # Eq. 3 as printed at s1 = s2
+    _row(rows, "eq3_sign_slip", "Eq. 3 as printed, nu = 1 - s1/(2(1+M) s2), at the origin",
+         "Eq. 3 (printed)", -M / (1 + M), 1.0 - 2.0 * nu_printed, 1e-12,
+         ["tests/test_claims.py::test_contraction_at_origin_is_M_over_1_plus_M"],
+         note="SLIP: the printed Eq. 3 flips the sign of K; it would make the sample DILATE at the origin "
+         f"(depsv/deps1 = {1 - 2 * nu_printed:+.4f}), contradicting point i, and misses Jaky's K0. granjax uses "
+         "the sign-consistent nu = s1/(2(1+M) s3), which gives the contraction of the row above.")
+
+    lap("origin")
+    # --- characteristic state -----------------------------------------------------------
+    s3 = 100.0
+    d_char = _dilatancy(law, P, drained, [s3 * (1 + M), s3, s3], 1.8)
+    _row(rows, "characteristic_state", "drained: depsv = 0 exactly where s1/s3 = 1+M (q = M s3, eta = M'')",
+         "characteristic state, nu = 1/2", 0.0, d_char, 1e-12, ["tests/test_claims.py::test_characteristic_state_zero_volume_change"])
+
+    # --- undrained, isotropic: Fig. 2 --------------------------------------------------
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    bif = {}
+    for e0, color in ((0.70, "C0"), (0.75, "C1")):
+        for branch, ls in (("characteristic", "-"), ("through", "--")):
+            prog = st.program(st.undrained(1e-3, "eps1 >= 0.05", branch=branch))
+            c = check(simulate(law, P, prog, initial_state(p=100.0, e=e0)), prog).columns()
+            ax[0].plot(c["p"], c["q"], ls=ls, color=color, label=f"e0 = {e0:.2f}, {branch}")
+            ax[1].plot(c["eps1"] * 100, c["q"], ls=ls, color=color)
+            if branch == "characteristic":
+                pre = c["branch"] == 0
+                bif[e0] = dict(dp=float(np.max(np.abs(c["p"][pre] - 100.0))), eta=float(c["eta"][pre][-1]),
+                               p_end=float(c["p"][-1]), on_line=float(np.max(np.abs(c["eta"][~pre] - M2))))
+    pmax = ax[0].get_xlim()[1]
+    ax[0].plot([0, pmax], [0, M2 * pmax], ":", color="0.4", label="q = M'' p")
+    ax[0].set(xlabel="p [kPa]", ylabel="q [kPa]", title="undrained, dense: vertical, then along q = M s3")
+    ax[1].set(xlabel="ε1 [%]", ylabel="q [kPa]")
+    ax[0].legend(fontsize=7)
+    fig.tight_layout()
+    figs["fig2_undrained.png"] = fig
+    b = bif[0.70]
+    _row(rows, "undrained_vertical", "undrained (isotropic law): dp = 0 before the characteristic line",
+         "dp = 0 until eta = M''", 0.0, max(v["dp"] for v in bif.values()), 1e-8,
+         ["tests/test_claims.py::test_undrained_vertical_then_characteristic_line"])
+    _row(rows, "undrained_bifurcation", "the bifurcation (singular mixed system) is at eta = M''",
+         "transcritical bifurcation at q = M'' p", M2, b["eta"], 1e-6, ["tests/test_claims.py::test_undrained_vertical_then_characteristic_line"])
+    _row(rows, "undrained_characteristic_line", "after it, the path follows q = M s3 (eta = M'') with p rising",
+         "follow the characteristic line", 0.0, max(v["on_line"] for v in bif.values()), 1e-8,
+         ["tests/test_claims.py::test_undrained_vertical_then_characteristic_line"], note=f"p: 100 -> {b['p_end']:.0f} kPa by eps1 = 5 % (e0 = 0.70)")
+
+    lap("undrained")
+    # --- oedometric K0 and Jaky ----------------------------------------------------------
+    oedo = st.program(st.oedometric(1.0, "sig1 >= 10000"))
+    phis = (25.0, 30.0, 35.0, 40.0)
+    K0s = {}
+    for phi in phis:
+        Pm = dict(P, M=float(rowe_M_from_phi(phi)))
+        tr = check(simulate(law, Pm, oedo, initial_state(p=100.0, e=0.8)), oedo)
+        K0s[phi] = float(tr.final("sig3") / tr.final("sig1"))
+    _row(rows, "K0_phi30", "oedometric K0 = s3/s1 with the Rowe law, M = 2 (phi = 30°), at s1 = 100 s1,0",
+         "Eq. 9: K0 = 0.5 = 1 - sin 30°", 0.5, K0s[30.0], 1e-4, ["tests/test_claims.py::test_oedometric_K0"])
+    worst_phi = max(phis, key=lambda f: abs(K0s[f] - float(oedometric_K0_rowe(rowe_M_from_phi(f)))))
+    _row(rows, "K0_general", f"oedometric K0 for other phi (worst of {', '.join(f'{p:g}°' for p in phis)}: {worst_phi:g}°)",
+         "K0 = (1+sqrt(9+8M))/(4(1+M))", float(oedometric_K0_rowe(rowe_M_from_phi(worst_phi))), K0s[worst_phi], 1e-4,
+         ["tests/test_claims.py::test_oedometric_K0"])
+    for phi, paper in ((35.0, 0.442), (40.0, 0.3885)):
+        _row(rows, f"K0_paper_{phi:.0f}", f"closed-form K0 at phi = {phi:g}° (the paper's number)",
+             f"K0 = {paper} (close to Jaky 1 - sin phi = {1 - np.sin(np.deg2rad(phi)):.4f})", paper,
+             float(oedometric_K0_rowe(rowe_M_from_phi(phi))), 6e-4, ["tests/test_claims.py::test_K0_near_jaky"])
+    fig, axk = plt.subplots(figsize=(6, 4.5))
+    grid = np.linspace(20, 45, 101)
+    axk.plot(grid, [float(oedometric_K0_rowe(rowe_M_from_phi(f))) for f in grid], label="Rowe law (Eq. 9 limit)")
+    axk.plot(grid, 1 - np.sin(np.deg2rad(grid)), "--", label="Jaky 1 - sin φ")
+    axk.plot(list(K0s), list(K0s.values()), "o", label="simulated, s1 = 100 s1,0")
+    axk.set(xlabel="φ [°]", ylabel="K0 = σ3/σ1", title="oedometric K0")
+    axk.legend()
+    axk.grid(alpha=0.3)
+    figs["k0_jaky.png"] = fig
+
+    lap("K0")
+    # --- anisotropic undrained slope (Eq. 7) ---------------------------------------------
+    an = EvesqueAnisotropic(stiffness=PowerStiffness())
+    Pa = dict(an.default_params(), alpha=1.0, nu_prime=0.30, nu_dprime=0.28)
+    ust = st.undrained(1e-4, "eps1 >= 0.002")
+    sig = jnp.array([130.0, 100.0, 100.0])
+    dsig, _, _, _ = response(an, Pa, ust, sig, 1.8)
+    slope = float((dsig[0] - dsig[2]) / (dsig.sum() / 3))
+    nu = float(an.nu(Pa, sig))
+    a = 1.0 - 0.30 - 0.28
+    printed = -3 * (1 + 1.0 - 2 * nu - 0.30 - 0.28) / (2 * (1 - 1.0 - 2 * nu + 0.30 + 0.28))
+    _row(rows, "aniso_undrained_slope", "anisotropic law, undrained slope dq/dp before the characteristic line "
+         "(alpha = 1, nu' = 0.30, nu'' = 0.28, at s1/s3 = 1.3)",
+         f"Eq. 7 (printed) gives {printed:.4f}", float(undrained_slope_anisotropic(nu, 0.30, 0.28, 1.0)), slope, 1e-9,
+         ["tests/test_claims.py::test_anisotropic_undrained_slope"], relative=True,
+         note="SLIP: the printed Eq. 7 does not follow from Eq. 4; granjax derives dq/dp from Eq. 1: "
+         f"3 dp[(1-2nu) + 2(alpha-nu'-nu'')] + 2 dq[(1-2nu) - (alpha-nu'-nu'')] = 0 (alpha-nu'-nu'' = {a:.2f}).")
+
+    # --- Cam-clay ---------------------------------------------------------------------------
+    mcc, occ = CamClay(variant="modified"), CamClay(variant="original")
+    Pc = mcc.default_params()  # M = 1.2 = M'' of the Evesque law above
+    eta_m = {}
+    for variant, law_c, Mc in (("modified", mcc, 1.2), ("original", occ, 1.8)):
+        Pk = dict(Pc, M=Mc, kappa=1e-3 * Pc["lam"])
+        tr = check(simulate(law_c, Pk, st.program(st.oedometric(10.0, "sig1 >= 1e5")), law_c.initial_state(Pk, p=100.0),
+                            Options(max_steps=20_000)))
+        eta_m[variant] = float(tr.final("eta"))
+    lim = float(oedometric_eta_limit(1.2, "modified"))
+    _row(rows, "mcc_oedometric", "MCC oedometric eta as kappa/lam -> 0 (computed at kappa/lam = 1e-3), M = 1.2",
+         "appendix: eta = M'' - 1, K0 ~ 0.82", lim, eta_m["modified"], 5e-3,
+         ["tests/test_camclay.py::test_oedometric_stress_ratio", "tests/test_camclay.py::test_oedometric_limit_is_approached_linearly_in_kappa_over_lam"],
+         relative=True,
+         note=f"SLIP: the appendix drops the 2/3 in deps_q = 2/3 (deps1 - deps3); with it MCC gives "
+         f"eta = (-3+sqrt(9+4M^2))/2 = {lim:.4f}, K0 = (3-eta)/(3+2eta) = {(3 - lim) / (3 + 2 * lim):.3f}, "
+         f"not the printed 0.82 (eta = 0.2); original Cam-clay gives eta = M - 3/2 (M > 3/2).")
+    _row(rows, "occ_oedometric", "OCC oedometric eta as kappa/lam -> 0 (kappa/lam = 1e-3), M = 1.8",
+         "appendix (corrected): eta = M - 3/2", 0.3, eta_m["original"], 5e-3,
+         ["tests/test_camclay.py::test_oedometric_stress_ratio"], relative=True)
+    tr = check(simulate(mcc, Pc, st.program(st.undrained(1e-3, "eps1 >= 0.3")), mcc.initial_state(Pc, p=200.0)))
+    c = tr.columns()
+    pred = 200.0 * (1.44 / (1.44 + c["eta"] ** 2)) ** (1 - Pc["kappa"] / Pc["lam"])
+    _row(rows, "mcc_undrained_nc", "MCC undrained, normally consolidated: p/p0 = (M^2/(M^2+eta^2))^(1-kappa/lam)",
+         "closed form (SPEC §9)", 0.0, float(np.max(np.abs(c["p"] / pred - 1))), 1e-6,
+         ["tests/test_camclay.py::test_mcc_undrained_normally_consolidated_closed_form"])
+
+    lap("camclay claims")
+    # Fig. 4a-c: drained, undrained, oedometric Cam-clay paths
+    fig, ax4 = plt.subplots(1, 3, figsize=(15, 4.5))
+    csl_err = 0.0
+    for variant, law_c, ls in (("MCC", mcc, "-"), ("OCC", occ, "--")):
+        for OCR, color in ((1.0, "C0"), (2.0, "C1"), (8.0, "C2")):
+            c = check(simulate(law_c, Pc, st.program(st.drained_triaxial(1e-3, "eps1 >= 1.0")),
+                               law_c.initial_state(Pc, p=100.0, OCR=OCR))).columns()
+            csl_err = max(csl_err, abs(c["eta"][-1] / 1.2 - 1),
+                          abs(c["v"][-1] - (Pc["Gamma"] - Pc["lam"] * np.log(c["p"][-1] / Pc["p_ref"]))))
+            ax4[0].plot(c["eps1"] * 100, c["q"], ls=ls, color=color, label=f"{variant} OCR {OCR:g}")
+        for p0, color in ((100.0, "C0"), (300.0, "C3")):
+            c = check(simulate(law_c, Pc, st.program(st.undrained(1e-3, "eps1 >= 0.3", branch="through")),
+                               law_c.initial_state(Pc, p=p0))).columns()
+            ax4[1].plot(c["p"], c["q"], ls=ls, color=color, label=f"{variant} p0 = {p0:g}")
+        if variant == "MCC":  # OCC at M = 1.2 < 3/2 has no oedometric ray: the path sits at its vertex q = 0
+            c = check(simulate(law_c, Pc, st.program(st.oedometric(10.0, "sig1 >= 5000")),
+                               law_c.initial_state(Pc, p=100.0))).columns()
+            ax4[2].plot(c["p"], c["q"], ls=ls, label=f"{variant}")
+    _row(rows, "camclay_critical_state", "drained MCC and OCC from OCR 1, 2, 8 end on eta = M and v = Gamma - lam ln(p/p_ref)",
+         "critical state line", 0.0, csl_err, 1e-4, ["tests/test_camclay.py::test_drained_reaches_critical_state_line"])
+    ax4[0].set(xlabel="ε1 [%]", ylabel="q [kPa]", title="(a) drained")
+    ax4[1].set(xlabel="p [kPa]", ylabel="q [kPa]", title="(b) undrained, normally consolidated")
+    ax4[2].set(xlabel="p [kPa]", ylabel="q [kPa]", title="(c) oedometric (OCC: none for M < 3/2)")
+    for a_ in ax4:
+        a_.grid(alpha=0.3)
+        a_.legend(fontsize=7)
+    fig.tight_layout()
+    figs["fig4_camclay.png"] = fig
+
+    lap("fig 4")
+    # --- the appendix's comparison, as numbers -----------------------------------------
+    s0 = jnp.array([100.0, 100.0, 100.0])
+    for name, law_x, Px, v0 in (("evesque (M = 2, e0 = 0.80)", law, P, 1.8),
+                                ("modified Cam-clay (M = 1.2, NC)", mcc, Pc, float(mcc.initial_state(Pc, p=100.0).v))):
+        dsig, deps, _, _ = response(law_x, Px, drained, s0, v0)
+        und = st.program(st.undrained(1e-3, "eps1 >= 0.05", branch="characteristic"))
+        st0 = initial_state(p=100.0, v=v0) if law_x is law else mcc.initial_state(Pc, p=100.0)
+        cu = check(simulate(law_x, Px, und, st0)).columns()
+        co = check(simulate(law_x, Px, oedo, st0)).columns()
+        comparison.append(dict(
+            model=name,
+            drained_initial_dq_deps1_kPa=float((dsig[0] - dsig[2]) / deps[0]),
+            drained_initial_dilatancy=float(deps.sum() / deps[0]),
+            undrained_bifurcation=bool(np.any(cu["branch"] == 1)),
+            undrained_eta_at_bifurcation=float(cu["eta"][cu["branch"] == 0][-1]) if np.any(cu["branch"] == 1) else None,
+            undrained_p_end_over_p0=float(cu["p"][-1] / 100.0),
+            oedometric_K0=float(co["sig3"][-1] / co["sig1"][-1]),
+        ))
+
+    lap("comparison")
+    # --- Hvorslev-Roscoe: several densities reaching one critical state ----------------
+    fig = plt.figure(figsize=(7, 6))
+    ax3 = fig.add_subplot(projection="3d")
+    s3c = 150.0
+    p_cs = s3c * (1 + M / 3)
+    v_cs = P["Gamma"] - P["lam"] * np.log(p_cs / P["p_ref"])
+    hr = []
+    for e0 in (0.68, 0.74, 0.80):
+        c = check(simulate(law, P, st.program(st.drained_triaxial(1e-3, "eps1 >= 0.6")), initial_state(p=s3c, e=e0))).columns()
+        ax3.plot(c["p"], c["q"], c["v"], color="C0")
+        hr.append(dict(path="drained", p0=s3c, e0=e0, distance=float(np.hypot(c["p"][-1] / p_cs - 1, c["v"][-1] - v_cs))))
+    for p0 in (40.0, 60.0):
+        c = check(simulate(law, P, st.program(st.undrained(1e-3, f"p >= {0.999 * p_cs}")),
+                           initial_state(p=p0, v=v_cs))).columns()
+        ax3.plot(c["p"], c["q"], c["v"], color="C1")
+        hr.append(dict(path="undrained", p0=p0, e0=v_cs - 1, distance=float(np.hypot(c["p"][-1] / p_cs - 1, c["v"][-1] - v_cs))))
+    ax3.scatter([p_cs], [M2 * p_cs], [v_cs], color="k", s=30)
+    ax3.set(xlabel="p [kPa]", ylabel="q [kPa]", zlabel="v", title="Hvorslev-Roscoe: one critical state, many paths")
+    figs["hvorslev_roscoe.png"] = fig
+    return rows, comparison, dict(critical_state=dict(p=p_cs, q=M2 * p_cs, v=v_cs), paths=hr), figs
+
+
+def paper(outdir="granjax-paper", log=print):
+    """Run every claim, write ``claims.json``, ``comparison.json`` and the figures."""
+    from ._plot import plt
+
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows, comparison, hr, figs = claims_and_figures(out, log=log)
+    for name, fig in figs.items():
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+    write_json({"claims": rows, "all_passed": all(r["passed"] for r in rows)}, out / "claims.json")
+    write_json({"comparison": comparison, "hvorslev_roscoe": hr}, out / "comparison.json")
+    w = max(len(r["id"]) for r in rows)
+    log(f"{'claim':<{w}}  {'expected':>12}  {'computed':>14}  {'tol':>7}  result")
+    for r in rows:
+        log(f"{r['id']:<{w}}  {r['expected']:12.6g}  {r['computed']:14.8g}  {r['tolerance']:7.0e}  "
+            f"{'pass' if r['passed'] else 'FAIL'}")
+        if r["note"]:
+            log(f"{'':<{w}}  {r['note']}")
+    log("\nincremental model vs Cam-clay:")
+    for c in comparison:
+        log("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in c.items()))
+    log(f"\nwrote {out}/ (claims.json, comparison.json, {', '.join(figs)})")
+    return rows
