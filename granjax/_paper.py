@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _stage as st
-from ._camclay import CamClay, oedometric_eta, oedometric_eta_limit
+from ._camclay import CamClay, oedometric_eta_limit
 from ._conventions import M_triaxial, rowe_M_from_phi
 from ._driver import Options, check, initial_state, response, simulate
 from ._evesque import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic

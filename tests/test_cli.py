@@ -1,6 +1,5 @@
-"""The command line: every example program runs; the default job writes its files."""
+"""The command line: every example program runs (the default job: tests/test_calibration.py)."""
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -34,20 +33,6 @@ def test_example_undrained_shape(tmp_path):
     pre, post = d["branch"] == 0, d["branch"] == 1
     np.testing.assert_allclose(d["p"][pre], 100.0, atol=1e-9)
     np.testing.assert_allclose(d["eta"][post], 1.2, atol=1e-9)
-
-
-@pytest.mark.slow
-def test_default_job(tmp_path):
-    assert main(["-o", str(tmp_path)]) == 0
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["oedometric"]["K0_computed"] == pytest.approx(0.5, abs=1e-4)
-    assert summary["undrained_characteristic"]["eta_at_bifurcation"] == pytest.approx(1.2, abs=1e-9)
-    M = summary["params"]["M"]
-    for key in summary:
-        if key.startswith("drained_e"):
-            assert summary[key]["depsv_deps1_origin"] == pytest.approx(M / (1 + M), abs=1e-12)
-    for name in ("drained.png", "undrained.png", "oedometric.png"):
-        assert (tmp_path / name).stat().st_size > 10_000
 
 
 def test_user_file_nu_law_through_the_cli(tmp_path):

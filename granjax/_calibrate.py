@@ -1,0 +1,457 @@
+"""Calibration: exact-gradient fitting of a law to lab tests (SPEC §6).
+
+Each test is simulated along its own measured path (drained at its cell pressure,
+undrained, oedometric with its loading / unloading / reloading segments) and compared at
+``n_points`` measured values of its controlling variable (``eps1``; ``sig1`` for the
+oedometer). Tests of one kind and one segment count form a **group** that is simulated
+in one ``vmap`` (one compilation, whatever the number of tests).
+
+Residuals, per test and compared quantity, are ``w_test w_qty (model - data) / (scale
+sqrt(n_points))``; ``scale`` is the test's largest |value| for stresses and the group's
+largest range for strains and void ratios, so tests of very different length and
+stress level count alike.
+
+Fitting works in unconstrained coordinates ``theta``: ``phi = lo + (hi - lo) sigmoid(theta)``
+for bounded parameters, ``exp(theta)`` for positive ones. Two methods:
+
+- ``"lm"`` (default): Levenberg-Marquardt on the residual Jacobian from ``jax.jacfwd``
+  through diffrax (``ForwardMode``), i.e. exact derivatives; a handful of parameters make
+  forward mode cheap;
+- ``"adam"``: optax Adam on the sum of squares with ``jax.grad`` (checkpointed reverse
+  mode), then a short LM polish.
+
+On the KFS drained set and on the demo data LM reaches a lower loss in fewer model
+evaluations (benchmarks/README.md has the numbers); it is the default.
+Standard errors come from ``s^2 (J^T J)^-1`` in physical parameters with
+``s^2 = SSR / (m - k)``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _stage as st
+from ._data import LabTest
+from ._driver import MaterialState, Options, simulate
+
+# --- parameter spaces ------------------------------------------------------------------
+BOUNDS = {
+    "M": (0.3, 6.0), "E_ref": (1e3, 1e6), "n": (0.0, 1.0), "Gamma": (1.2, 3.0), "lam": (1e-3, 0.3),
+    "k_p": (0.0, 20.0), "k_u": (1.0, 20.0), "nu_u": (0.0, 0.45), "kappa": (1e-4, 0.1), "nu_e": (0.0, 0.45),
+    "beta_lo": (0.2, 5.0), "beta_hi": (0.2, 5.0), "alpha": (0.5, 2.0), "nu_prime": (0.0, 0.5),
+    "nu_dprime": (0.0, 0.5),
+}
+DEFAULT_FREE = {
+    "evesque": ("M", "E_ref", "n", "Gamma", "lam", "k_p"),
+    "mcc": ("M", "lam", "kappa", "Gamma"),
+    "occ": ("M", "lam", "kappa", "Gamma"),
+    "camclay": ("M", "lam", "kappa", "Gamma"),
+}
+COMPARED = {"drained": ("q", "epsv"), "undrained": ("q", "p"), "oedometric": ("e",)}
+STRESS_LIKE = {"q", "p", "sig1", "sig3"}
+
+
+class Space:
+    """Map between physical parameters ``phi`` and unconstrained ``theta``."""
+
+    def __init__(self, names, bounds):
+        self.names = tuple(names)
+        self.bounds = {k: bounds.get(k, BOUNDS.get(k)) for k in self.names}
+
+    def to_phys(self, theta):
+        out = {}
+        for i, k in enumerate(self.names):
+            b = self.bounds[k]
+            out[k] = jnp.exp(theta[i]) if b is None else b[0] + (b[1] - b[0]) * jax.nn.sigmoid(theta[i])
+        return out
+
+    def to_theta(self, phys):
+        th = []
+        for k in self.names:
+            b, x = self.bounds[k], float(phys[k])
+            if b is None:
+                th.append(np.log(x))
+            else:
+                u = np.clip((x - b[0]) / (b[1] - b[0]), 1e-9, 1 - 1e-9)
+                th.append(np.log(u / (1 - u)))
+        return jnp.asarray(th)
+
+
+# --- measured paths as programs ----------------------------------------------------------
+def _segments(x):
+    """Monotone segments of an oedometer's sig1: list of (start, end, direction)."""
+    d = np.sign(np.diff(x))
+    d[d == 0] = 1
+    cuts = [0] + [i + 1 for i in range(1, len(d)) if d[i] != d[i - 1]] + [len(x) - 1]
+    return [(cuts[j], cuts[j + 1], int(d[cuts[j]])) for j in range(len(cuts) - 1) if cuts[j + 1] > cuts[j]]
+
+
+class _Prepared(eqx.Module):
+    """A group of tests simulated in one vmap: arrays are leaves, the rest static."""
+
+    kind: str = eqx.field(static=True)
+    n_seg: int = eqx.field(static=True)
+    program: st.Program
+    state0: MaterialState          # batched over tests
+    stops: jnp.ndarray             # (n_tests, n_seg)
+    x: jnp.ndarray                 # (n_tests, N) measured control values
+    seg: jnp.ndarray               # (n_tests, N) segment index of each point
+    data: dict                     # quantity -> (n_tests, N)
+    weight: dict                   # quantity -> (n_tests,)
+    tests: tuple = eqx.field(static=True, default=())
+
+
+FIT_OPTIONS = Options(rtol=1e-6, atol=1e-8, n_save=201, adjoint="forward")
+OEDO_MIN_STRESS = 5.0  # kPa: the law needs sigma > 0; oedometer records start at zero
+
+
+def test_initial(test: LabTest, law=None, params=None):
+    """Initial state of a test's simulation: isotropic ``p0`` and ``e0`` (oedometer:
+    ``sig1 = max(first sig1, 5 kPa)``, ``sig3 = sig1 / 2``)."""
+    if test.kind == "oedometric":
+        s1 = max(float(test.data["sig1"][0]), OEDO_MIN_STRESS)
+        return s1, jnp.array([s1, 0.5 * s1, 0.5 * s1])
+    return test.p0, jnp.full((3,), float(test.p0))
+
+
+def _program_for(test: LabTest, rate=1e-3):
+    if test.kind == "drained":
+        return st.program(st.drained_triaxial(rate, f"eps1 >= {float(test.data['eps1'][-1])}")), 1
+    if test.kind == "undrained":
+        return st.program(st.undrained(rate, f"eps1 >= {float(test.data['eps1'][-1])}")), 1
+    sig = np.maximum(test.data["sig1"], OEDO_MIN_STRESS * 1.001)
+    stages = []
+    for a, b, d in _segments(sig):
+        stages.append(st.oedometric(d * 1.0, f"sig1 {'>=' if d > 0 else '<='} {float(sig[b])}"))
+    return st.program(stages), len(stages)
+
+
+def _stops_of(test):
+    if test.kind != "oedometric":
+        return [float(test.data["eps1"][-1])]
+    sig = np.maximum(test.data["sig1"], OEDO_MIN_STRESS * 1.001)
+    return [float(sig[b]) for a, b, d in _segments(sig)]
+
+
+def _pick(test: LabTest, n_points):
+    ctrl = test.data[test.control]
+    if test.kind == "oedometric":
+        idx = np.unique(np.round(np.linspace(0, len(ctrl) - 1, n_points)).astype(int))
+        idx = np.resize(idx, n_points)
+        return np.sort(idx)
+    targets = np.linspace(ctrl[0], ctrl[-1], n_points)
+    return np.clip(np.searchsorted(ctrl, targets), 0, len(ctrl) - 1)
+
+
+def prepare(tests, n_points=40, weights=None, quantity_weights=None, law=None, params=None):
+    """Group tests (kind, segment count) and sample ``n_points`` per test."""
+    weights = weights or {}
+    quantity_weights = quantity_weights or {}
+    groups = {}
+    for t in tests:
+        prog, n_seg = _program_for(t)
+        groups.setdefault((t.kind, n_seg), []).append((t, prog))
+    out = []
+    for (kind, n_seg), items in groups.items():
+        qtys = COMPARED[kind]
+        xs, segs, stops, sigmas, vs = [], [], [], [], []
+        data = {q: [] for q in qtys}
+        for t, _ in items:
+            idx = _pick(t, n_points)
+            ctrl = t.data[t.control]
+            if kind == "oedometric":
+                sig = np.maximum(t.data["sig1"], OEDO_MIN_STRESS * 1.001)
+                seg_of = np.zeros(len(sig), dtype=int)
+                for j, (a, b, d) in enumerate(_segments(sig)):
+                    seg_of[a + (1 if j else 0): b + 1] = j
+                xs.append(sig[idx])
+                segs.append(seg_of[idx])
+            else:
+                xs.append(ctrl[idx])
+                segs.append(np.zeros(n_points, dtype=int))
+            for q in qtys:
+                if q not in t.data:
+                    raise ValueError(f"test {t.id}: no column {q!r} to compare for a {kind} test")
+                data[q].append(t.data[q][idx])
+            stops.append(_stops_of(t))
+            _, sigma0 = test_initial(t)
+            sigmas.append(sigma0)
+            vs.append(1.0 + t.e0)
+        w = {}
+        for q in qtys:
+            arr = np.asarray(data[q])
+            if q in STRESS_LIKE:
+                scale = np.max(np.abs(arr), axis=1)
+            else:
+                scale = np.full(len(items), np.max(np.ptp(arr, axis=1)))
+            scale = np.where(scale > 0, scale, 1.0)
+            w[q] = jnp.asarray(
+                np.array([weights.get(t.id, 1.0) for t, _ in items]) * quantity_weights.get(q, 1.0)
+                / (scale * np.sqrt(n_points))
+            )
+        state0 = MaterialState(sigma=jnp.asarray(np.stack(sigmas)), eps=jnp.zeros((len(items), 3)),
+                               v=jnp.asarray(vs), x=None)
+        out.append(_Prepared(kind=kind, n_seg=n_seg, program=items[0][1], state0=state0,
+                             stops=jnp.asarray(stops), x=jnp.asarray(np.stack(xs)), seg=jnp.asarray(np.stack(segs)),
+                             data={q: jnp.asarray(np.stack(v)) for q, v in data.items()}, weight=w,
+                             tests=tuple(t for t, _ in items)))
+    return out
+
+
+def _with_stops(program, stops):
+    return st.Program(stages=tuple(_replace_stop(s, stops[k]) for k, s in enumerate(program.stages)))
+
+
+def _replace_stop(stage, value):
+    return eqx.tree_at(lambda s: s.until.value, stage, jnp.asarray(value, dtype=float))
+
+
+def _interp_column(tr, x, seg, kind, quantity, n_seg):
+    """Model ``quantity`` at measured control values ``x`` (segment ``seg``)."""
+    valid = tr.valid
+    col = tr.e if quantity == "e" else tr.column(quantity)
+    if kind != "oedometric":
+        xp = jax.lax.cummax(jnp.where(valid, tr.eps[:, 0], -jnp.inf))
+        xp = jnp.where(jnp.isfinite(xp), xp, tr.eps[0, 0])
+        return jnp.interp(x, xp, col)
+    out = jnp.zeros_like(x)
+    s1 = tr.sigma[:, 0]
+    for k in range(n_seg):
+        in_k = valid & (tr.stage == k)
+        # loading segments have increasing s1, unloading decreasing: interpolate on +-s1
+        sign = jnp.where(jnp.sum(jnp.where(in_k, jnp.sign(jnp.gradient(s1)), 0.0)) >= 0, 1.0, -1.0)
+        xp = jax.lax.cummax(jnp.where(in_k, sign * s1, -1e30))
+        out = jnp.where(seg == k, jnp.interp(sign * x, xp, col), out)
+    return out
+
+
+def group_trajectories(law, params, g: _Prepared, options):
+    """Trajectories of every test of a group along its measured path (one vmap)."""
+
+    def one(sigma, v, stops):
+        prog = _with_stops(g.program, stops)
+        return simulate(law, params, prog, MaterialState(sigma=sigma, eps=jnp.zeros(3), v=v, x=None), options)
+
+    return jax.vmap(one)(g.state0.sigma, g.state0.v, g.stops)
+
+
+def model_values(tr, g: _Prepared):
+    """Model values of every compared quantity at the sampled points (batched trajectories)."""
+    def one(tr_i, x, seg):
+        return {q: _interp_column(tr_i, x, seg, g.kind, q, g.n_seg) for q in g.data}
+
+    return jax.vmap(one)(tr, g.x, g.seg)
+
+
+def group_model(law, params, g: _Prepared, options):
+    """``(values, status)`` of a group: model values at the sampled points, stage status."""
+    tr = group_trajectories(law, params, g, options)
+    return model_values(tr, g), tr.status
+
+
+_jitted = {}
+
+
+def group_trajectories_jit(law, params, g: _Prepared, options):
+    """:func:`group_trajectories` under one ``filter_jit`` (reused by scores, plots, reports)."""
+    if "traj" not in _jitted:
+        _jitted["traj"] = eqx.filter_jit(group_trajectories)
+    params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
+    return _jitted["traj"](law, params, g, options)
+
+
+def group_model_jit(law, params, g: _Prepared, options):
+    tr = group_trajectories_jit(law, params, g, options)
+    return model_values(tr, g), tr.status
+
+
+def residual_fn(law, base_params, space, groups, options):
+    """Residual vector as a function of ``theta`` (``space``: a :class:`Space`, or a tuple
+    of names for physical coordinates)."""
+    to_phys = space.to_phys if isinstance(space, Space) else (lambda th: {k: th[i] for i, k in enumerate(space)})
+
+    def r(theta):
+        params = dict(base_params, **to_phys(theta))
+        parts = []
+        for g in groups:
+            vals, _ = group_model(law, params, g, options)
+            for q in g.data:
+                parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
+        return jnp.concatenate(parts)
+
+    return r
+
+
+# --- optimisers ---------------------------------------------------------------------------
+def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-10, xtol=1e-10, lam0=1e-3, log=None):
+    """Levenberg-Marquardt with Marquardt scaling; ``r_and_J(theta) -> (r, J)``."""
+    r, J = r_and_J(theta)
+    loss = float(r @ r)
+    lam = lam0
+    history = [loss]
+    n_eval = 1
+    for it in range(max_iter):
+        A = J.T @ J
+        g = J.T @ r
+        D = jnp.diag(jnp.maximum(jnp.diag(A), 1e-12))
+        improved = False
+        for _ in range(12):
+            step = -jnp.linalg.solve(A + lam * D, g)
+            theta_new = theta + step
+            r_new, J_new = r_and_J(theta_new)
+            n_eval += 1
+            loss_new = float(r_new @ r_new)
+            if np.isfinite(loss_new) and loss_new < loss:
+                improved = True
+                break
+            lam *= 4.0
+        if not improved:
+            break
+        rel = (loss - loss_new) / max(loss, 1e-300)
+        small_step = float(jnp.linalg.norm(step)) < xtol * (1.0 + float(jnp.linalg.norm(theta)))
+        theta, r, J, loss = theta_new, r_new, J_new, loss_new
+        lam = max(lam / 3.0, 1e-12)
+        history.append(loss)
+        if log:
+            log(f"    LM {it + 1:3d}  loss {loss:.6e}  lambda {lam:.1e}  |step| {float(jnp.linalg.norm(step)):.2e}")
+        if rel < ftol or small_step:
+            break
+    return theta, loss, history, n_eval
+
+
+def adam(loss_and_grad, theta, steps=200, lr=0.05, log=None):
+    import optax
+
+    opt = optax.adam(lr)
+    state = opt.init(theta)
+    best = (np.inf, theta)
+    history = []
+    for i in range(steps):
+        loss, g = loss_and_grad(theta)
+        loss = float(loss)
+        history.append(loss)
+        if np.isfinite(loss) and loss < best[0]:
+            best = (loss, theta)
+        if not np.all(np.isfinite(np.asarray(g))):
+            break
+        upd, state = opt.update(g, state)
+        theta = optax.apply_updates(theta, upd)
+        if log and (i % 20 == 0 or i == steps - 1):
+            log(f"    Adam {i:4d}  loss {loss:.6e}")
+    return best[1], best[0], history, steps
+
+
+@dataclass
+class FitResult:
+    law: object
+    params: dict
+    free: tuple
+    theta: jnp.ndarray
+    loss: float
+    se: dict
+    correlation: np.ndarray
+    starts: list
+    history: list
+    groups: list
+    seconds: float
+    n_residuals: int
+    method: str
+
+
+def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm", starts=1, seed=0,
+        max_iter=60, weights=None, quantity_weights=None, options=None, log=print):
+    """Fit ``free`` parameters of ``law`` to ``tests``; returns a :class:`FitResult`."""
+    t0 = time.perf_counter()
+    base = dict(law.default_params())
+    base.update(start or {})
+    free = tuple(free or DEFAULT_FREE.get(law.name if law.name != "camclay" else "camclay", base))
+    unknown = [k for k in free if k not in base]
+    if unknown:
+        raise ValueError(f"fit: free parameter(s) {unknown} not parameters of law {law.name!r} "
+                         f"({', '.join(law.parameter_names())})")
+    space = Space(free, dict(BOUNDS, **(bounds or {})))
+    for k in free:
+        b = space.bounds[k]
+        if b is not None and not (b[0] < float(base[k]) < b[1]):
+            raise ValueError(f"fit: start {k} = {base[k]} outside its bounds {b}")
+    law.check_param_values(base)
+    options = options or FIT_OPTIONS
+    groups = prepare(tests, n_points, weights, quantity_weights)
+    r = residual_fn(law, base, space, groups, options)
+    r_and_J = jax.jit(lambda th: (r(th), jax.jacfwd(r)(th)))
+    theta0 = space.to_theta(base)
+    rng = np.random.default_rng(seed)
+    results = []
+    for s in range(starts):
+        th = theta0 if s == 0 else theta0 + jnp.asarray(rng.normal(0.0, 0.5, theta0.shape))
+        if log:
+            log(f"  start {s + 1}/{starts}: " + ", ".join(f"{k}={float(v):.4g}" for k, v in space.to_phys(th).items()))
+        if method == "lm":
+            th, loss, hist, n_eval = levenberg_marquardt(r_and_J, th, max_iter=max_iter, log=log)
+        elif method == "adam":
+            rev = Options(rtol=options.rtol, atol=options.atol, n_save=options.n_save, adjoint="reverse")
+            r_rev = residual_fn(law, base, space, groups, rev)
+            lg = jax.jit(jax.value_and_grad(lambda t: jnp.sum(r_rev(t) ** 2)))
+            th, loss, hist, n_eval = adam(lg, th, steps=max_iter * 5, log=log)
+            th, loss, hist2, n2 = levenberg_marquardt(r_and_J, th, max_iter=10, log=log)
+            hist, n_eval = hist + hist2, n_eval + n2
+        else:
+            raise ValueError(f"fit: method = {method!r}; use 'lm' or 'adam'")
+        results.append(dict(theta=th, loss=loss, history=hist, n_eval=n_eval,
+                            params={k: float(v) for k, v in space.to_phys(th).items()}))
+    best = min(results, key=lambda d: d["loss"] if np.isfinite(d["loss"]) else np.inf)
+    params = dict(base, **best["params"])
+    # standard errors in physical parameters
+    r_phys = residual_fn(law, base, free, groups, options)
+    r_opt, J = jax.jit(lambda t: (r_phys(t), jax.jacfwd(r_phys)(t)))(jnp.asarray([params[k] for k in free]))
+    J = np.asarray(J)  # d r / d phi
+    m, k = J.shape
+    ssr = float(np.sum(np.asarray(r_opt) ** 2))
+    s2 = ssr / max(m - k, 1)
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+        corr = cov / np.outer(se, se)
+    except np.linalg.LinAlgError:
+        se = np.full(k, np.nan)
+        corr = np.full((k, k), np.nan)
+    return FitResult(law=law, params=params, free=free, theta=best["theta"], loss=ssr,
+                     se={name: float(se[i]) for i, name in enumerate(free)}, correlation=corr,
+                     starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],
+                     history=best["history"], groups=groups, seconds=time.perf_counter() - t0,
+                     n_residuals=m, method=method)
+
+
+# --- scores and predictions -----------------------------------------------------------------
+def simulate_test(law, params, test: LabTest, options=None):
+    """Simulate one test along its measured path; returns the trajectory."""
+    prog, _ = _program_for(test)
+    _, sigma0 = test_initial(test)
+    state0 = MaterialState(sigma=sigma0, eps=jnp.zeros(3), v=jnp.asarray(1.0 + test.e0), x=None)
+    return simulate(law, params, prog, state0, options or FIT_OPTIONS)
+
+
+def scores(law, params, tests, n_points=40, options=None):
+    """R^2 and RMSE per test and compared quantity (at the sampled points)."""
+    options = options or FIT_OPTIONS
+    out = {}
+    for g in prepare(tests, n_points):
+        vals, status = group_model_jit(law, params, g, options)
+        for i, t in enumerate(g.tests):
+            d = {}
+            for q in g.data:
+                y = np.asarray(g.data[q][i])
+                f = np.asarray(vals[q][i])
+                ss_res = float(np.sum((f - y) ** 2))
+                ss_tot = float(np.sum((y - y.mean()) ** 2))
+                d[q] = {"R2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"),
+                        "RMSE": float(np.sqrt(ss_res / len(y)))}
+            d["status"] = [int(s) for s in np.asarray(status[i])]
+            out[t.id] = d
+    return out

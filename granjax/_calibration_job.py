@@ -1,0 +1,261 @@
+"""``granjax calibrate``: configs, the embedded demo, and the job itself (SPEC §6-7).
+
+Config schema (TOML; see ``docs/calibration.md``)::
+
+    [law]                     # as in programs: name, nu, stiffness; params = start values
+    name = "evesque"
+    [fit]                     # free, method ("lm" | "adam"), starts, seed, n_points, max_iter
+    free = ["M", "E_ref", "n", "Gamma", "lam", "k_p"]
+    [fit.bounds]              # name = [lo, hi]
+    [weights.quantity]        # q, epsv, p, e
+    [weights.test]            # test id = weight
+    [[data]]                  # fitted: format = "kfs" (a file or a folder) or "csv"
+    [[validate]]              # predicted with the fitted parameters and scored, never fitted
+    [compare]
+    law = "mcc"               # the same fit with another law, side by side ("none": skip)
+
+Paths are relative to the config file; ``${GRANJAX_KFS_DIR}`` expands to the environment
+variable (default ``../shared/data/kfs``, relative to the working directory).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ._calibrate import DEFAULT_FREE, fit
+from ._data import KINDS, DataWarning, read_csv_tests, read_kfs, read_kfs_dir, read_meta
+from ._errors import ConfigError
+
+KFS_DEFAULT = "../shared/data/kfs"
+CALIBRATION_DIR = Path(__file__).resolve().parents[1] / "calibration"
+
+# The documented parameters of the demo data (calibration/demo/README.md).
+DEMO_TRUE = {"M": 2.3, "E_ref": 25_000.0, "n": 0.8, "Gamma": 1.97, "lam": 0.032, "k_p": 3.3}
+DEMO_DRAINED = [(50.0, 0.95), (100.0, 0.96), (200.0, 0.93), (50.0, 0.78), (100.0, 0.76), (200.0, 0.74)]
+DEMO_UNDRAINED = [(100.0, 0.80), (200.0, 0.76)]
+DEMO_NOISE = 0.01  # 1 % of each test's largest |q|; 1 % of the largest epsv range
+
+
+def kfs_dir():
+    return Path(os.environ.get("GRANJAX_KFS_DIR", KFS_DEFAULT))
+
+
+def _expand(path: str, base: Path) -> Path:
+    def env(m):
+        name = m.group(1)
+        return os.environ.get(name, KFS_DEFAULT if name == "GRANJAX_KFS_DIR" else "")
+
+    text = re.sub(r"\$\{(\w+)\}", env, path)
+    p = Path(text)
+    if text.startswith(("../shared", "./")) or p.is_absolute():
+        return p if p.is_absolute() or p.exists() else base / p
+    return base / p
+
+
+def load_tests(specs, base: Path, where="data"):
+    """Read the ``[[data]]`` / ``[[validate]]`` tables into LabTests."""
+    tests = []
+    for i, spec in enumerate(specs):
+        w = f"{where}[{i}]"
+        if not isinstance(spec, dict) or "path" not in spec:
+            raise ConfigError(f"{w}: expected a table with 'path'")
+        fmt = spec.get("format", "kfs")
+        path = _expand(str(spec["path"]), base)
+        only = spec.get("tests")
+        kinds = spec.get("kinds", list(KINDS))
+        if fmt == "kfs":
+            unknown = set(spec) - {"format", "path", "tests", "kinds"}
+            if unknown:
+                raise ConfigError(f"{w}: unknown key(s) {', '.join(sorted(unknown))} for format 'kfs'")
+            if path.is_dir():
+                got = read_kfs_dir(path, kinds=kinds)
+            else:
+                meta_path = path.parent.parent / "tests_meta.csv"
+                got = [read_kfs(path, meta=read_meta(meta_path) if meta_path.exists() else None)]
+        elif fmt == "csv":
+            allowed = {"format", "path", "tests", "kind", "columns", "units", "sign", "strain", "test_id", "p0", "e0"}
+            unknown = set(spec) - allowed
+            if unknown:
+                raise ConfigError(f"{w}: unknown key(s) {', '.join(sorted(unknown))} for format 'csv'")
+            if "kind" not in spec:
+                raise ConfigError(f"{w}: format 'csv' needs kind = one of {', '.join(KINDS)}")
+            got = read_csv_tests(path, spec["kind"], columns=spec.get("columns"), units=spec.get("units"),
+                                 sign=float(spec.get("sign", 1.0)), strain=spec.get("strain", "logarithmic"),
+                                 test_id=spec.get("test_id"), p0=spec.get("p0"), e0=spec.get("e0"))
+        else:
+            raise ConfigError(f"{w}.format = {fmt!r}: use 'kfs' or 'csv'")
+        if only is not None:
+            missing = set(only) - {t.id for t in got}
+            if missing:
+                raise ConfigError(f"{w}.tests: {', '.join(sorted(missing))} not found in {path}")
+            got = [t for t in got if t.id in only]
+        tests += got
+    return tests
+
+
+def load_config(path):
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"calibration config {str(path)!r} not found")
+    try:
+        doc = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    return parse_config(doc, base=path.parent, source=str(path))
+
+
+def parse_config(doc, base=Path("."), source="<dict>"):
+    from ._config import parse_law
+
+    unknown = set(doc) - {"title", "law", "fit", "weights", "data", "validate", "compare", "output"}
+    if unknown:
+        raise ConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
+    if "law" not in doc:
+        raise ConfigError(f"{source}: missing [law]")
+    law, params = parse_law(doc["law"])
+    fit_spec = dict(doc.get("fit", {}))
+    allowed = {"free", "method", "starts", "seed", "n_points", "max_iter", "bounds"}
+    bad = set(fit_spec) - allowed
+    if bad:
+        raise ConfigError(f"fit: unknown key(s) {', '.join(sorted(bad))} (allowed: {', '.join(sorted(allowed))})")
+    free = fit_spec.get("free", list(DEFAULT_FREE.get(law.name, ())))
+    for k in free:
+        if k not in law.parameter_names():
+            raise ConfigError(f"fit.free: {k!r} is not a parameter of law {law.name!r} ({', '.join(law.parameter_names())})")
+    bounds = {}
+    for k, b in fit_spec.get("bounds", {}).items():
+        if not (isinstance(b, list) and len(b) == 2 and b[0] < b[1]):
+            raise ConfigError(f"fit.bounds.{k} = {b!r}: expected [lo, hi] with lo < hi")
+        bounds[k] = (float(b[0]), float(b[1]))
+    if fit_spec.get("method", "lm") not in ("lm", "adam"):
+        raise ConfigError(f"fit.method = {fit_spec['method']!r}: use 'lm' or 'adam'")
+    weights = doc.get("weights", {})
+    if "data" not in doc or not doc["data"]:
+        raise ConfigError(f"{source}: no [[data]] to fit")
+    data = load_tests(doc["data"], base, "data")
+    validate = load_tests(doc.get("validate", []), base, "validate")
+    compare = doc.get("compare", {}).get("law", "mcc")
+    return dict(law=law, params=params, free=tuple(free), bounds=bounds, method=fit_spec.get("method", "lm"),
+                starts=int(fit_spec.get("starts", 1)), seed=int(fit_spec.get("seed", 0)),
+                n_points=int(fit_spec.get("n_points", 40)), max_iter=int(fit_spec.get("max_iter", 60)),
+                test_weights=dict(weights.get("test", {})), quantity_weights=dict(weights.get("quantity", {})),
+                data=data, validate=validate, compare=compare, source=source, title=doc.get("title", ""))
+
+
+def _compare_fit(name, tests, cfg, log):
+    from ._camclay import CamClay
+    from ._registry import make_law
+
+    law = make_law(name)
+    start = dict(law.default_params())
+    if isinstance(law, CamClay):
+        # Start on the dense side of every sample: Gamma above every e0 at its p0.
+        need = max(1.0 + t.e0 + start["lam"] * np.log(t.p0 / start["p_ref"]) for t in tests) + 0.05
+        start["Gamma"] = max(start["Gamma"], float(need))
+    if log:
+        log(f"side-by-side fit with {name}:")
+    return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=cfg["max_iter"],
+               weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], log=log)
+
+
+def run(cfg, out, log=print):
+    from ._report import write_report
+
+    fitted = [t for t in cfg["data"]]
+    if log:
+        log(f"calibrating {cfg['law'].name} on {len(fitted)} test(s): {', '.join(t.id for t in fitted)}")
+        log(f"free: {', '.join(cfg['free'])}; method {cfg['method']}, {cfg['starts']} start(s), seed {cfg['seed']}")
+    res = fit(cfg["law"], fitted, free=cfg["free"], start=cfg["params"], bounds=cfg["bounds"],
+              n_points=cfg["n_points"], method=cfg["method"], starts=cfg["starts"], seed=cfg["seed"],
+              max_iter=cfg["max_iter"], weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"],
+              log=log)
+    compare = None
+    if cfg["compare"] and cfg["compare"] != "none":
+        try:
+            compare = _compare_fit(cfg["compare"], fitted, cfg, log)
+        except Exception as exc:  # noqa: BLE001 - the comparison must not lose the main fit
+            if log:
+                log(f"  comparison fit with {cfg['compare']} failed: {exc}")
+    settings = {k: cfg[k] for k in ("free", "method", "starts", "seed", "n_points", "max_iter",
+                                    "test_weights", "quantity_weights", "source")}
+    settings["bounds"] = {k: list(v) for k, v in cfg["bounds"].items()}
+    doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None)
+    if log:
+        w = max(len(k) for k in res.free)
+        log(f"\nfitted in {res.seconds:.1f} s (loss {res.loss:.4e}, {res.n_residuals} residuals):")
+        for k in res.free:
+            log(f"  {k:<{w}} = {res.params[k]:12.6g} ± {res.se[k]:.2g}")
+        for tid, d in doc["fit"].items():
+            log(f"  {tid:>8}: " + ", ".join(f"R²({q}) = {v['R2']:.3f}" for q, v in d.items() if q != "status"))
+        for tid, d in doc.get("validation", {}).items():
+            log(f"  {tid:>8} (validation): " + ", ".join(f"R²({q}) = {v['R2']:.3f}, RMSE {v['RMSE']:.3g}"
+                                                        for q, v in d.items() if q != "status"))
+        if compare is not None:
+            log(f"  {compare.law.name}: loss {compare.loss:.4e} (vs {res.loss:.4e})")
+        log(f"report -> {out}/ (fit.json, fit.png, stress_dilatancy.png, residuals.png"
+            + (", validation.png" if cfg["validate"] else "") + ")")
+    return res, doc
+
+
+# --- the embedded demo ------------------------------------------------------------------
+def generate_demo(folder, seed=0):
+    """Write the demo data set (generated by granjax from :data:`DEMO_TRUE`, with noise)."""
+    from . import _stage as st
+    from ._driver import Options, check, initial_state, simulate
+    from ._evesque import EvesqueIsotropic
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    law = EvesqueIsotropic()
+    P = dict(law.default_params(), **DEMO_TRUE)
+    rng = np.random.default_rng(seed)
+    opts = Options(rtol=1e-6, atol=1e-8, n_save=201)
+    runs = []
+    for i, (p0, e0) in enumerate(DEMO_DRAINED):
+        prog = st.program(st.drained_triaxial(1e-3, "eps1 >= 0.25"))
+        runs.append((f"D{i + 1}", "drained", check(simulate(law, P, prog, initial_state(p=p0, e=e0), opts)).columns()))
+    for i, (p0, e0) in enumerate(DEMO_UNDRAINED):
+        prog = st.program(st.undrained(1e-3, "eps1 >= 0.05"))
+        runs.append((f"U{i + 1}", "undrained", check(simulate(law, P, prog, initial_state(p=p0, e=e0), opts)).columns()))
+    ev_range = max(np.ptp(c["epsv"]) for _, k, c in runs if k == "drained")
+    files = {"drained": [], "undrained": []}
+    for tid, kind, c in runs:
+        qn = c["q"] + DEMO_NOISE * np.max(np.abs(c["q"])) * rng.standard_normal(len(c["q"]))
+        evn = c["epsv"] + (DEMO_NOISE * ev_range * rng.standard_normal(len(c["q"])) if kind == "drained" else 0.0)
+        pn = c["p"] + (DEMO_NOISE * np.max(np.abs(c["p"])) * rng.standard_normal(len(c["q"])) if kind == "undrained" else 0.0)
+        for j in range(len(c["t"])):
+            noisy = [tid, c["eps1"][j], qn[j], pn[j] if kind == "undrained" else c["p"][j], evn[j], c["e"][j]]
+            files[kind].append(noisy)
+        # the first point is the measured initial state: keep it exact
+        files[kind][-len(c["t"])][2:5] = [c["q"][0], c["p"][0], c["epsv"][0]]
+    header = "test_id,eps1,q,p,epsv,e\n"
+    for kind, data in files.items():
+        with (folder / f"demo_{kind}.csv").open("w") as fh:
+            fh.write(header)
+            for r in data:
+                fh.write(f"{r[0]},{float(r[1])!r},{float(r[2])!r},{float(r[3])!r},{float(r[4])!r},{float(r[5])!r}\n")
+    return folder
+
+
+def demo_config(folder=None):
+    """The embedded default: fit the demo's drained tests, predict its undrained ones."""
+    folder = Path(folder) if folder is not None else CALIBRATION_DIR / "demo"
+    if not (folder / "demo_drained.csv").exists():
+        generate_demo(folder)
+    drained = {"format": "csv", "path": str(folder / "demo_drained.csv"), "kind": "drained", "test_id": "test_id"}
+    undrained = {"format": "csv", "path": str(folder / "demo_undrained.csv"), "kind": "undrained", "test_id": "test_id"}
+    doc = {"title": "demo: recover the documented parameters from granjax-generated noisy data",
+           "law": {"name": "evesque"}, "fit": {"free": list(DEMO_TRUE)},
+           "data": [drained], "validate": [undrained],
+           # The Cam-clay comparison doubles the run time (its compile); the KFS config and
+           # `granjax calibrate FILE...` include it.
+           "compare": {"law": "none"}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DataWarning)
+        return parse_config(doc, base=folder, source="<embedded demo>")

@@ -1,0 +1,339 @@
+"""Lab data readers: the Karlsruhe fine sand (KFS) ``.dat`` format and generic CSV (SPEC §6).
+
+Every reader returns :class:`LabTest` objects in granjax's convention (SPEC §1):
+compression positive, kPa, **logarithmic** strain (engineering strains are converted with
+``eps_log = -ln(1 - eps_eng)``, per component and for the volumetric strain), void ratio
+``e``. Errors name the file, the line and the column; suspicious data gives a
+``DataWarning`` (never silence).
+
+- ``kind = "drained"``: columns ``eps1, epsv, q, p`` (and ``e`` when given); cell pressure
+  ``sigma3 = p0`` (isotropic consolidation).
+- ``kind = "undrained"``: ``eps1, q, p`` (and ``u``).
+- ``kind = "oedometric"``: ``sig1, eps1`` (and ``e``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._errors import ConfigError
+
+KINDS = ("drained", "undrained", "oedometric")
+NEEDED = {"drained": ("eps1", "epsv", "q", "p"), "undrained": ("eps1", "q", "p"), "oedometric": ("sig1", "eps1")}
+STRAINS = ("eps1", "epsv", "eps3", "epsq")
+STRESSES = ("q", "p", "sig1", "sig3", "u")
+UNITS = {
+    "%": ("strain", 0.01), "percent": ("strain", 0.01), "-": ("strain", 1.0), "fraction": ("strain", 1.0),
+    "kpa": ("stress", 1.0), "mpa": ("stress", 1000.0), "pa": ("stress", 1e-3),
+}
+
+
+class DataWarning(UserWarning):
+    """Suspicious but usable lab data (e.g. a void ratio outside the physical range)."""
+
+
+@dataclass(eq=False)
+class LabTest:
+    """One measured test, in granjax's convention."""
+
+    id: str
+    kind: str
+    data: dict
+    p0: float
+    e0: float | None
+    source: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n(self):
+        return len(next(iter(self.data.values())))
+
+    @property
+    def control(self):
+        """The controlling variable the model is compared on."""
+        return "sig1" if self.kind == "oedometric" else "eps1"
+
+
+def _fail(where, msg):
+    raise ConfigError(f"{where}: {msg}")
+
+
+def log_strain(eps_eng):
+    """Engineering (compression positive) to logarithmic strain: ``-ln(1 - eps)``."""
+    eps_eng = np.asarray(eps_eng, dtype=float)
+    return -np.log1p(-eps_eng)
+
+
+def _check_columns(test: LabTest, where):
+    for name in NEEDED[test.kind]:
+        if name not in test.data:
+            _fail(where, f"missing column {name!r} for a {test.kind} test (has {', '.join(test.data)})")
+    for name, col in test.data.items():
+        bad = np.flatnonzero(~np.isfinite(col))
+        if bad.size:
+            _fail(where, f"column {name!r} has a NaN or infinite value at data row {bad[0] + 1}")
+    if test.n < 3:
+        _fail(where, f"only {test.n} data rows; need at least 3")
+    ctrl = test.data[test.control]
+    if test.kind != "oedometric":
+        # Logger noise makes small backward steps; a real reversal (> 1 % of the range) is an error.
+        running = np.maximum.accumulate(ctrl)
+        back = running - ctrl
+        span = max(float(running[-1] - ctrl[0]), 1e-12)
+        if np.any(back > 0.01 * span):
+            i = int(np.flatnonzero(back > 0.01 * span)[0])
+            _fail(where, f"control variable {test.control!r} is not monotonic: it falls back to {ctrl[i]:g} after "
+                  f"reaching {running[i]:g} (data row {i + 1}); compression tests need increasing eps1 "
+                  f"(extension: flip the sign; cycles: split the file)")
+        keep = ctrl >= running
+        if not np.all(keep):
+            warnings.warn(f"{where}: {int((~keep).sum())} row(s) where {test.control} steps back by less than "
+                          f"1 % of its range (logger noise) were dropped", DataWarning, stacklevel=3)
+            test.data = {k: v[keep] for k, v in test.data.items()}
+    if test.e0 is not None:
+        if not (0.2 < test.e0 < 2.5):
+            warnings.warn(f"{where}: initial void ratio e0 = {test.e0:g} is outside the physical range (0.2, 2.5)",
+                          DataWarning, stacklevel=3)
+    if "e" in test.data and np.any((test.data["e"] <= 0.2) | (test.data["e"] > 2.5)):
+        warnings.warn(f"{where}: void ratios outside (0.2, 2.5) in column 'e'", DataWarning, stacklevel=3)
+    if not test.p0 > 0:
+        _fail(where, f"initial mean stress p0 = {test.p0:g} kPa must be > 0")
+
+
+# --- KFS .dat --------------------------------------------------------------------------
+_KFS_LAYOUT = {
+    "drained": ("eps1", "epsv", "eps3", "epsq", "e", "q", "p", "eta"),
+    "undrained": ("eps1", "u", "sig3_total", "sig3", "sig1_total", "sig1", "p", "q"),
+    "oedometric": ("sig1", "eps1", "e"),
+}
+
+
+_KFS_UNITS = {
+    "drained": ("%", "%", "%", "%", "-", "kPa", "kPa", "-"),
+    "undrained": ("%", "kPa", "kPa", "kPa", "kPa", "kPa", "kPa", "kPa"),
+    "oedometric": ("kPa", "%", "-"),
+}
+
+
+def _kfs_kind(header: str, n_cols: int, where):
+    h = header.lower()
+    if "epsv" in h and n_cols == 8:
+        return "drained"
+    if "sigma3'" in h and n_cols == 8:
+        return "undrained"
+    if "sigma1" in h and "void" in h and n_cols == 3:
+        return "oedometric"
+    _fail(where, f"not a KFS drained/undrained/oedometer file (header {header.strip()!r}, {n_cols} columns)")
+
+
+def read_meta(path) -> dict:
+    """``tests_meta.csv`` of the KFS folder: ``{test_id: {p0_kPa, e0, ...}}``."""
+    path = Path(path)
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return {r["test_id"]: r for r in rows}
+
+
+def read_kfs(path, meta: dict | None = None, e0=None, strain="engineering") -> LabTest:
+    """Read one KFS ``.dat`` file (two header lines, names then units; tab/space separated).
+
+    ``e0`` comes from the file (drained, oedometric), else from ``meta`` (``tests_meta.csv``,
+    needed for the undrained files, which hold no void ratio), else from the argument.
+    """
+    path = Path(path)
+    where = str(path)
+    if not path.exists():
+        _fail(where, "file not found")
+    lines = path.read_text(errors="replace").splitlines()
+    if len(lines) < 4:
+        _fail(where, f"only {len(lines)} lines; a KFS file has two header lines then numbers")
+    units = re.findall(r"\[([^\]]*)\]", lines[1])
+    first = 2 if units else 1
+    rows = []
+    for k, line in enumerate(lines[first:], start=first + 1):
+        if not line.strip():
+            continue
+        cells = line.split()
+        try:
+            rows.append([float(c) for c in cells])
+        except ValueError:
+            bad = next(c for c in cells if not _is_number(c))
+            _fail(f"{where}:{k}", f"non-numeric cell {bad!r}")
+        if len(rows[-1]) != len(rows[0]):
+            _fail(f"{where}:{k}", f"{len(rows[-1])} values, expected {len(rows[0])} like the first data row")
+    if not rows:
+        _fail(where, "no data rows")
+    arr = np.asarray(rows)
+    kind = _kfs_kind(lines[0], arr.shape[1], where)
+    names = _KFS_LAYOUT[kind]
+    if not units:
+        units = list(_KFS_UNITS[kind])
+        warnings.warn(f"{where}: no units line; assuming the KFS units {units}", DataWarning, stacklevel=2)
+    if len(units) != len(names):
+        _fail(where, f"units line {lines[1].strip()!r} has {len(units)} entries, expected {len(names)}")
+    data = {}
+    for j, name in enumerate(names):
+        col = arr[:, j]
+        unit = units[j].strip().lower()
+        if name == "e" or name == "eta":
+            data[name] = col  # the drained header says [%] for the void ratio, the value is e
+            continue
+        if unit not in UNITS:
+            _fail(where, f"unknown unit {units[j]!r} for column {name!r} (known: {', '.join(UNITS)})")
+        dim, factor = UNITS[unit]
+        col = col * factor
+        if name in STRAINS:
+            if dim != "strain":
+                _fail(where, f"column {name!r} has stress unit {units[j]!r}")
+            col = log_strain(col) if strain == "engineering" else col
+        data[name] = col
+    test_id = path.stem
+    m = (meta or {}).get(test_id, {})
+    if "e" in data:
+        e_start = float(data["e"][0])
+    elif m.get("e0"):
+        e_start = float(m["e0"])
+    else:
+        e_start = e0
+    if kind == "oedometric":
+        p0 = max(float(data["sig1"][0]), 1.0)
+    else:
+        p0 = float(data["p"][0])
+    test = LabTest(id=test_id, kind=kind, data=data, p0=p0, e0=e_start, source=where, meta=dict(m))
+    if kind == "undrained" and e_start is None:
+        _fail(where, "undrained KFS files hold no void ratio: give a tests_meta.csv (meta=) or e0")
+    if kind == "undrained" and np.all(data["eps1"] <= 0):
+        _fail(where, "an extension test (eps1 < 0): only compression tests are compared (flip the sign to use it)")
+    _check_columns(test, where)
+    return test
+
+
+def _is_number(s):
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+def read_kfs_dir(folder, kinds=KINDS, pattern="*.dat", skip_extension=True) -> list[LabTest]:
+    """All KFS files of a folder tree (``TMD/``, ``TMU/``, ``OE/``), with its ``tests_meta.csv``."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        _fail(str(folder), "KFS data folder not found (set GRANJAX_KFS_DIR)")
+    metas = [m for m in (folder / "tests_meta.csv", folder.parent / "tests_meta.csv") if m.exists()]
+    meta = read_meta(metas[0]) if metas else {}
+    tests = []
+    for p in sorted(folder.rglob(pattern), key=lambda q: (q.parent.name, _natural(q.stem))):
+        try:
+            t = read_kfs(p, meta=meta)
+        except ConfigError as exc:
+            if skip_extension and "extension test" in str(exc):
+                continue
+            raise
+        if t.kind in kinds:
+            tests.append(t)
+    return tests
+
+
+def _natural(s):
+    m = re.match(r"(\D*)(\d*)", s)
+    return (m.group(1), int(m.group(2) or 0))
+
+
+# --- generic CSV -------------------------------------------------------------------------
+def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logarithmic", test_id=None,
+                   p0=None, e0=None, meta=None) -> list[LabTest]:
+    """Read one or several tests from a CSV file with a header line.
+
+    ``columns``: granjax name -> CSV header (default: the same names); ``units``: granjax
+    name -> ``"%"``, ``"-"``/``"fraction"``, ``"kPa"``, ``"MPa"``, ``"Pa"`` (default: ``-``
+    and kPa); ``sign = -1`` for tension-positive files; ``strain``: ``"engineering"`` or
+    ``"logarithmic"``; ``test_id``: the header of a column holding several tests. Initial
+    state: ``p0``/``e0`` arguments, else ``meta[test]`` (``{"p0": .., "e0": ..}``), else the
+    first row (``p``, ``e``).
+    """
+    path = Path(path)
+    where = str(path)
+    if kind not in KINDS:
+        _fail(where, f"kind = {kind!r}; use one of {', '.join(KINDS)}")
+    if strain not in ("engineering", "logarithmic"):
+        _fail(where, f"strain = {strain!r}; use 'engineering' or 'logarithmic'")
+    if not path.exists():
+        _fail(where, "file not found")
+    columns = dict(columns or {})
+    units = {k: str(v) for k, v in (units or {}).items()}
+    with path.open(newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            _fail(where, "empty file")
+        body = [(k, r) for k, r in enumerate(reader, start=2) if any(c.strip() for c in r)]
+    wanted = {name: columns.get(name, name) for name in
+              set(NEEDED[kind]) | {k for k in columns if k != "test_id"} | ({"e"} if "e" in header or "e" in columns else set())}
+    for name, col in wanted.items():
+        if col not in header:
+            if name in NEEDED[kind]:
+                _fail(where, f"missing column {col!r} (for {name!r}); header has {', '.join(header)}")
+    present = {name: header.index(col) for name, col in wanted.items() if col in header}
+    id_col = None
+    if test_id is not None:
+        if test_id not in header:
+            _fail(where, f"missing test-id column {test_id!r}; header has {', '.join(header)}")
+        id_col = header.index(test_id)
+    groups: dict[str, dict[str, list]] = {}
+    for k, row in body:
+        if len(row) < len(header):
+            _fail(f"{where}:{k}", f"{len(row)} cells, the header has {len(header)}")
+        tid = row[id_col].strip() if id_col is not None else path.stem
+        g = groups.setdefault(tid, {n: [] for n in present})
+        for name, j in present.items():
+            cell = row[j].strip()
+            try:
+                val = float(cell)
+            except ValueError:
+                _fail(f"{where}:{k}", f"non-numeric cell {cell!r} in column {header[j]!r}")
+            if math.isnan(val):
+                _fail(f"{where}:{k}", f"NaN in column {header[j]!r}")
+            g[name].append(val)
+    if not groups:
+        _fail(where, "no data rows")
+    tests = []
+    for tid, g in groups.items():
+        data = {}
+        for name, vals in g.items():
+            col = np.asarray(vals, dtype=float)
+            unit = units.get(name, "-" if name in STRAINS else "kPa" if name in STRESSES else None)
+            if unit is not None and name != "e":
+                if unit.lower() not in UNITS:
+                    _fail(where, f"units.{name} = {unit!r}: unknown unit (known: %, -, fraction, kPa, MPa, Pa)")
+                dim, factor = UNITS[unit.lower()]
+                expected = "strain" if name in STRAINS else "stress"
+                if dim != expected:
+                    _fail(where, f"units.{name} = {unit!r}: a {dim} unit for a {expected} column")
+                col = col * factor
+            if name in STRAINS or name in STRESSES or name == "sig1":
+                col = sign * col
+            if name in STRAINS and strain == "engineering":
+                col = log_strain(col)
+            data[name] = col
+        m = (meta or {}).get(tid, {})
+        p_start = p0 if p0 is not None else m.get("p0")
+        if p_start is None:
+            p_start = data["p"][0] if "p" in data else max(data["sig1"][0], 1.0)
+        e_start = e0 if e0 is not None else m.get("e0", data["e"][0] if "e" in data else None)
+        test = LabTest(id=tid, kind=kind, data=data, p0=float(p_start),
+                       e0=None if e_start is None else float(e_start), source=where, meta=dict(m))
+        if test.e0 is None:
+            _fail(f"{where} ({tid})", "no initial void ratio: give an 'e' column, meta or e0")
+        _check_columns(test, f"{where} ({tid})")
+        tests.append(test)
+    return tests

@@ -1,0 +1,268 @@
+"""Calibration: readers (every error path), parameter recovery, the KFS run, the CLI."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+import granjax as gj
+from granjax import _calibrate as cal
+from granjax import _calibration_job as job
+from granjax._data import DataWarning, LabTest, log_strain, read_csv_tests, read_kfs, read_kfs_dir
+
+# --- readers -------------------------------------------------------------------------------
+
+DRAINED_HEAD = "eps1\tepsv\teps3\tepsq\tVoid ratio\tq\tp\teta = q/p\n[%]\t[%]\t[%]\t[%]\t[%]\t[kPa]\t[kPa]\t[-]\n\n"
+
+
+def _kfs_file(tmp_path, body, head=DRAINED_HEAD, name="TMD99.dat"):
+    f = tmp_path / name
+    f.write_text(head + body)
+    return f
+
+
+def _rows(n=10):
+    e1 = np.linspace(0, 10, n)
+    return "".join(f"{a}\t{0.1 * a}\t{-0.45 * a}\t{0.6 * a}\t{0.8 - 0.001 * a}\t{20 * a}\t{100 + 6 * a}\t{0.1}\n" for a in e1)
+
+
+def test_kfs_reader_converts_units_and_strain(tmp_path):
+    t = read_kfs(_kfs_file(tmp_path, _rows()))
+    assert t.kind == "drained" and t.id == "TMD99" and t.p0 == 100.0 and t.e0 == 0.8
+    np.testing.assert_allclose(t.data["eps1"][-1], -np.log(1 - 0.10), rtol=1e-14)  # % -> log strain
+    np.testing.assert_allclose(t.data["q"][-1], 200.0)
+    assert log_strain(0.5) == pytest.approx(np.log(2.0))
+
+
+@pytest.mark.parametrize("body, msg", [
+    ("0\t0\t0\t0\t0.8\t0\t100\t0\n1\t0.1\tabc\t0\t0.8\t10\t101\t0.1\n", "non-numeric cell 'abc'"),
+    ("0\t0\t0\t0\t0.8\t0\t100\t0\n1\t0.1\t0\t0\t0.8\t10\t101\n", "7 values, expected 8"),
+    ("0\t0\t0\t0\t0.8\t0\t100\t0\n1\t0.1\t0\t0\t0.8\tnan\t101\t0.1\n2\t0.2\t0\t0\t0.8\t20\t102\t0.2\n", "NaN"),
+    ("0\t0\t0\t0\t0.8\t0\t100\t0\n5\t0.1\t0\t0\t0.8\t10\t101\t0.1\n1\t0.2\t0\t0\t0.8\t20\t102\t0.2\n", "not monotonic"),
+    ("0\t0\t0\t0\t0.8\t0\t100\t0\n", "only 1 data rows"),
+])
+def test_kfs_reader_errors(tmp_path, body, msg):
+    with pytest.raises(gj.ConfigError, match=msg):
+        read_kfs(_kfs_file(tmp_path, body))
+
+
+def test_kfs_reader_errors_on_headers_and_files(tmp_path):
+    with pytest.raises(gj.ConfigError, match="file not found"):
+        read_kfs(tmp_path / "missing.dat")
+    with pytest.raises(gj.ConfigError, match="not a KFS"):
+        read_kfs(_kfs_file(tmp_path, "1\t2\n3\t4\n", head="a\tb\n[-]\t[-]\n\n"))
+    bad_units = DRAINED_HEAD.replace("[kPa]\t[kPa]", "[bar]\t[kPa]")
+    with pytest.raises(gj.ConfigError, match="unknown unit 'bar'"):
+        read_kfs(_kfs_file(tmp_path, _rows(), head=bad_units))
+    und = "eps1 u sigma3 sigma3' sigma1 sigma1' p q\n[%] [kPa] [kPa] [kPa] [kPa] [kPa] [kPa] [kPa]\n\n"
+    with pytest.raises(gj.ConfigError, match="no void ratio"):
+        read_kfs(_kfs_file(tmp_path, "0 200 300 100 300 100 100 0\n1 210 300 90 400 190 123 100\n2 220 300 80 420 200 120 120\n",
+                           head=und, name="TMU99.dat"))
+    with pytest.raises(gj.ConfigError, match="KFS data folder not found"):
+        read_kfs_dir(tmp_path / "nowhere")
+
+
+def test_kfs_reader_warnings(tmp_path):
+    # a tiny backward step is logger noise: dropped with a warning; a silly e0 warns too
+    body = _rows(6) + "10.01\t1\t-4.5\t6\t0.79\t200\t160\t1.2\n10.005\t1\t-4.5\t6\t0.79\t201\t160\t1.2\n10.02\t1\t-4.5\t6\t0.79\t202\t160\t1.2\n"
+    with pytest.warns(DataWarning, match="steps back"):
+        t = read_kfs(_kfs_file(tmp_path, body))
+    assert np.all(np.diff(t.data["eps1"]) >= 0)
+    with pytest.warns(DataWarning, match="outside the physical range"):
+        read_kfs(_kfs_file(tmp_path, _rows().replace("\t0.8", "\t3.1")))
+    headless = "** eps1 epsv eps3 epsq Porenzahl q p eta\n\n"
+    with pytest.warns(DataWarning, match="no units line"):
+        t = read_kfs(_kfs_file(tmp_path, _rows(), head=headless))
+    assert t.data["eps1"][-1] == pytest.approx(-np.log(0.9))
+
+
+def test_csv_reader_column_map_units_sign_and_ids(tmp_path):
+    f = tmp_path / "lab.csv"
+    lines = ["id,ax,vol,dev,mean,void"]
+    for tid, p0 in (("A", 0.1), ("B", 0.2)):
+        for a in range(5):
+            lines.append(f"{tid},{-a},{-0.1 * a},{-(0.05 * a)},{-(p0 + 0.01 * a)},0.8")
+    f.write_text("\n".join(lines) + "\n")
+    tests = read_csv_tests(f, "drained", columns={"eps1": "ax", "epsv": "vol", "q": "dev", "p": "mean", "e": "void"},
+                           units={"eps1": "%", "epsv": "%", "q": "MPa", "p": "MPa"}, sign=-1, strain="engineering",
+                           test_id="id")
+    assert [t.id for t in tests] == ["A", "B"]
+    assert tests[1].p0 == pytest.approx(200.0)
+    assert tests[0].data["q"][-1] == pytest.approx(200.0)
+    assert tests[0].data["eps1"][-1] == pytest.approx(-np.log(1 - 0.04))
+
+
+@pytest.mark.parametrize("text, kw, msg", [
+    ("eps1,q,p\n0,0,100\n", {}, "missing column 'epsv'"),
+    ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,x,1,101,0.8\n", {}, "non-numeric cell 'x'"),
+    ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,nan,1,101,0.8\n", {}, "NaN in column 'epsv'"),
+    ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,0,1,101,0.8\n0.2,0,2,102,0.8\n", {"units": {"q": "psi"}}, "unknown unit"),
+    ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,0,1,101,0.8\n0.2,0,2,102,0.8\n", {"units": {"q": "%"}}, "a strain unit for a stress"),
+    ("eps1,epsv,q,p\n0,0,0,100\n0.1,0,1,101\n0.2,0,2,102\n", {}, "no initial void ratio"),
+    ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,0,1,101,0.8\n0.2,0,2,102,0.8\n", {"test_id": "test"}, "missing test-id column"),
+    ("eps1,epsv,q,p,e\n", {}, "no data rows"),
+    ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,0,1\n", {}, "3 cells"),
+])
+def test_csv_reader_errors(tmp_path, text, kw, msg):
+    f = tmp_path / "bad.csv"
+    f.write_text(text)
+    with pytest.raises(gj.ConfigError, match=msg):
+        read_csv_tests(f, "drained", **kw)
+
+
+def test_csv_reader_bad_kind_and_strain(tmp_path):
+    f = tmp_path / "x.csv"
+    f.write_text("eps1,epsv,q,p,e\n0,0,0,100,0.8\n")
+    with pytest.raises(gj.ConfigError, match="kind = 'sheared'"):
+        read_csv_tests(f, "sheared")
+    with pytest.raises(gj.ConfigError, match="strain = 'true'"):
+        read_csv_tests(f, "drained", strain="true")
+
+
+def test_config_errors(tmp_path):
+    base = {"law": {"name": "evesque"}, "data": [{"format": "csv", "path": "x.csv", "kind": "drained"}]}
+    for doc, msg in [
+        ({**base, "fit": {"free": ["E_typo"]}}, "fit.free: 'E_typo'"),
+        ({**base, "fit": {"bounds": {"M": [3, 1]}}}, r"fit.bounds.M"),
+        ({**base, "fit": {"method": "bfgs"}}, "fit.method"),
+        ({**base, "fit": {"tol": 1}}, "unknown key"),
+        ({"law": {"name": "evesque"}}, "no \\[\\[data\\]\\]"),
+        ({**base, "data": [{"format": "xls", "path": "a"}]}, "format = 'xls'"),
+        ({**base, "data": [{"format": "csv", "path": "a.csv"}]}, "needs kind"),
+        ({**base, "extra": 1}, "unknown top-level"),
+    ]:
+        with pytest.raises(gj.ConfigError, match=msg):
+            job.parse_config(doc, base=tmp_path)
+
+
+# --- fitting -------------------------------------------------------------------------------
+
+def _synthetic(P, cases, noise=0.0, seed=1):
+    law = gj.EvesqueIsotropic()
+    rng = np.random.default_rng(seed)
+    tests = []
+    for i, (p0, e0) in enumerate(cases):
+        prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))
+        c = gj.check(gj.simulate(law, P, prog, gj.initial_state(p=p0, e=e0), cal.FIT_OPTIONS)).columns()
+        q = c["q"] + noise * np.max(c["q"]) * rng.standard_normal(len(c["q"]))
+        ev = c["epsv"] + noise * 0.05 * rng.standard_normal(len(c["q"]))
+        tests.append(LabTest(id=f"S{i}", kind="drained", data={"eps1": c["eps1"], "q": q, "epsv": ev, "p": c["p"], "e": c["e"]},
+                             p0=p0, e0=e0))
+    return tests
+
+
+TRUE = dict(gj.EvesqueIsotropic().default_params(), M=2.3, E_ref=25_000.0, n=0.8, Gamma=1.97, lam=0.032, k_p=3.3)
+CASES = [(50.0, 0.95), (200.0, 0.93), (100.0, 0.76), (200.0, 0.74)]
+
+
+@pytest.mark.slow
+def test_recovers_parameters_from_noise_free_data():
+    tests = _synthetic(TRUE, CASES)
+    start = dict(M=2.0, E_ref=40_000.0, n=0.6, Gamma=1.92, lam=0.04, k_p=4.0)
+    res = cal.fit(gj.EvesqueIsotropic(), tests, start=start, n_points=30, log=None)
+    for k in ("M", "E_ref", "n", "Gamma", "lam", "k_p"):
+        assert res.params[k] == pytest.approx(TRUE[k], rel=1e-3), (k, res.params[k])
+    assert res.loss < 1e-10
+
+
+@pytest.mark.slow
+def test_noisy_recovery_within_two_standard_errors_and_multistart():
+    tests = _synthetic(TRUE, CASES, noise=0.01, seed=3)
+    res = cal.fit(gj.EvesqueIsotropic(), tests, n_points=40, starts=2, seed=0, log=None)
+    for k in res.free:
+        assert abs(res.params[k] - TRUE[k]) <= 2 * res.se[k], (k, res.params[k], res.se[k])
+        assert res.se[k] > 0
+    assert len(res.starts) == 2
+    corr = np.asarray(res.correlation)
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-12)
+    # reproducible with the seed
+    again = cal.fit(gj.EvesqueIsotropic(), tests, n_points=40, starts=2, seed=0, log=None)
+    assert again.params == res.params
+
+
+def test_fit_argument_errors():
+    tests = _synthetic(TRUE, CASES[:1])
+    with pytest.raises(ValueError, match="free parameter"):
+        cal.fit(gj.EvesqueIsotropic(), tests, free=("phi",), log=None)
+    with pytest.raises(ValueError, match="outside its bounds"):
+        cal.fit(gj.EvesqueIsotropic(), tests, start={"M": 10.0}, log=None)
+    with pytest.raises(ValueError, match="method"):
+        cal.fit(gj.EvesqueIsotropic(), tests, method="bfgs", max_iter=1, log=None)
+
+
+def test_residuals_and_jacobian_match_finite_differences():
+    """The LM Jacobian (jacfwd through the vmapped group) equals central differences."""
+    import jax
+    import jax.numpy as jnp
+
+    tests = _synthetic(TRUE, CASES[:2])
+    law = gj.EvesqueIsotropic()
+    free = ("M", "E_ref", "k_p")
+    groups = cal.prepare(tests, 15)
+    tight = gj.Options(rtol=1e-11, atol=1e-11, n_save=201, adjoint="forward")
+    r = cal.residual_fn(law, TRUE, free, groups, tight)
+    th = jnp.array([2.2, 30_000.0, 3.0])
+    J = np.asarray(jax.jacfwd(r)(th))
+    for i in range(3):
+        h = 1e-5 * float(th[i])
+        F = (np.asarray(r(th.at[i].add(h))) - np.asarray(r(th.at[i].add(-h)))) / (2 * h)
+        assert np.allclose(J[:, i], F, rtol=1e-5, atol=1e-7 * np.abs(F).max())
+
+
+# --- the KFS run ---------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_kfs_drained_calibration(kfs, tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DataWarning)
+        cfg = job.load_config(job.CALIBRATION_DIR / "kfs.toml")
+    assert len(cfg["data"]) == 16 and all(t.kind == "drained" for t in cfg["data"])
+    cfg["validate"] = [t for t in cfg["validate"] if t.kind == "undrained"][:1]
+    cfg["compare"] = "none"
+    res, doc = job.run(cfg, tmp_path, log=None)
+    assert res.starts[0]["history"][-1] < res.starts[0]["history"][0]  # converged from the default start
+    M = res.params["M"]
+    loose = [t for t in cfg["data"] if t.id in ("TMD1", "TMD2", "TMD3", "TMD5")]
+    eta_end = np.mean([t.data["q"][-1] / t.data["p"][-1] for t in loose])
+    assert abs(3 * M / (3 + M) / eta_end - 1) < 0.05
+    fitdoc = json.loads((tmp_path / "fit.json").read_text())
+    assert set(fitdoc["fit"]) == {t.id for t in cfg["data"]} and "validation" in fitdoc
+    assert all(v["q"]["R2"] > 0.3 for v in fitdoc["fit"].values())
+    for name in ("fit.png", "stress_dilatancy.png", "residuals.png", "validation.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+
+
+# --- the command line ----------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_calibrate_files_on_the_command_line(tmp_path):
+    from granjax._cli import main
+
+    tests = _synthetic(TRUE, CASES[:2], noise=0.005)
+    f = tmp_path / "lab.csv"
+    with f.open("w") as fh:
+        fh.write("test,eps1,q,p,epsv,e\n")
+        for t in tests:
+            for j in range(t.n):
+                fh.write(f"{t.id},{t.data['eps1'][j]},{t.data['q'][j]},{t.data['p'][j]},{t.data['epsv'][j]},{t.data['e'][j]}\n")
+    out = tmp_path / "report"
+    assert main(["calibrate", str(f), "--kind", "drained", "--test-id", "test", "--free", "M,E_ref",
+                 "--validate", str(f), "--compare", "mcc", "-o", str(out)]) == 0
+    doc = json.loads((out / "fit.json").read_text())
+    assert set(doc["parameters"]) == {"M", "E_ref"} and doc["validation"] and doc["comparison"]["law"] == "camclay"
+    assert doc["parameters"]["M"]["value"] == pytest.approx(2.3, rel=0.02)
+    assert main(["calibrate", str(f), "-o", str(out)]) == 2  # a CSV needs --kind
+
+
+@pytest.mark.slow
+def test_default_job_is_the_demo_calibration(tmp_path):
+    from granjax._cli import main
+
+    assert main(["-o", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "fit.json").read_text())
+    for k, v in job.DEMO_TRUE.items():
+        p = doc["parameters"][k]
+        assert abs(p["value"] - v) <= 2 * p["se"], (k, p, v)
+    assert set(doc["validation"]) == {"U1", "U2"}
+    assert all(d["q"]["R2"] > 0.95 for d in doc["validation"].values())
