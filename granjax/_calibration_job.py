@@ -160,7 +160,7 @@ def _compare_fit(name, tests, cfg, log):
         start["Gamma"] = max(start["Gamma"], float(need))
     if log:
         log(f"side-by-side fit with {name}:")
-    return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=cfg["max_iter"],
+    return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=min(cfg["max_iter"], 20),
                weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], log=log)
 
 

@@ -122,22 +122,8 @@ def build_parser():
     return ap
 
 
-def _compilation_cache():
-    """Persist XLA compilations between runs (``GRANJAX_CACHE_DIR``; ``GRANJAX_CACHE_DIR=``
-    empty disables it): a second run of the same job skips most of its compile time."""
-    import os
-
-    import jax
-
-    path = os.environ.get("GRANJAX_CACHE_DIR", str(Path.home() / ".cache" / "granjax" / "xla"))
-    if path:
-        jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    _compilation_cache()
     func = getattr(args, "func", _cmd_default)
     try:
         return func(args)

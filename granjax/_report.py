@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._calibrate import COMPARED, scores, simulate_test
+from ._calibrate import COMPARED, scores
 from ._io import write_json
 from ._plot import plt
 
@@ -48,11 +48,17 @@ def fit_summary(res, tests, validate=(), settings=None):
 
 
 def _curves(law, params, tests):
-    out = []
-    for t in tests:
-        tr = simulate_test(law, params, t)
-        out.append((t, tr.columns()))
-    return out
+    """``(test, columns)`` per test, from the batched (vmapped, jitted) group runs."""
+    import jax
+
+    from ._calibrate import FIT_OPTIONS, group_trajectories_jit, prepare
+
+    by_id = {}
+    for g in prepare(tests):
+        tr = group_trajectories_jit(law, params, g, FIT_OPTIONS)
+        for i, t in enumerate(g.tests):
+            by_id[id(t)] = jax.tree_util.tree_map(lambda a, i=i: a[i], tr).columns()
+    return [(t, by_id[id(t)]) for t in tests]
 
 
 def plot_fit(res, tests, path, title=None, compare=None):
@@ -154,7 +160,11 @@ def write_report(out, res, tests, validate=(), settings=None, compare=None, log=
     out.mkdir(parents=True, exist_ok=True)
     doc = fit_summary(res, tests, validate, settings)
     if compare is not None:
-        doc["comparison"] = fit_summary(compare, tests, validate, settings)
+        try:
+            doc["comparison"] = fit_summary(compare, tests, validate, settings)
+        except Exception as exc:  # noqa: BLE001 - the comparison must not lose the main report
+            doc["comparison"] = {"law": compare.law.name, "error": str(exc)}
+            compare = None
     write_json(doc, out / "fit.json")
     plot_fit(res, tests, out / "fit.png", compare=compare)
     plot_stress_dilatancy(res, tests, out / "stress_dilatancy.png")

@@ -132,10 +132,11 @@ def test_parameter_and_state_errors():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("law", [MCC, OCC], ids=["mcc", "occ"])
-def test_gradients_through_the_elastic_plastic_switch(law):
+def test_gradients_through_the_elastic_plastic_switch():
     """d(outputs)/d(M, lam, kappa, nu_e, OCR) with jacfwd vs central differences, for an
-    over-consolidated drained test (elastic, switch event, plastic) and an undrained one."""
+    over-consolidated drained test (elastic, switch event, plastic) and an undrained one.
+    (MCC; OCC shares the switch and zone code.)"""
+    law = MCC
     base = _params(law)
     names = ("M", "lam", "kappa", "nu_e")
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.03"), gj.undrained(1e-3, "eps1 >= 0.05", branch="through"))

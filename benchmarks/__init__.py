@@ -1,0 +1,1 @@
+"""granjax benchmarks: ``python -m benchmarks [--quick]`` (see README.md)."""

@@ -1,0 +1,195 @@
+"""``python -m benchmarks [--quick] [--kfs]``: granjax against scipy baselines, in one run.
+
+Every figure is a ratio against a baseline timed in the same process on the same machine;
+the machine (CPU, cores, JAX version, device) is recorded. Results: a printed table and
+``benchmarks/results.json``. The numpy reference law is checked against granjax before
+anything is timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _best(fn, repeat=5):
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def machine():
+    import jax
+
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "jax": jax.__version__,
+            "device": str(jax.devices()[0]), "platform": platform.platform()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m benchmarks")
+    ap.add_argument("--quick", action="store_true", help="smaller batches (within 5 minutes on 2 cores)")
+    ap.add_argument("--kfs", action="store_true", help="also time the 16-test KFS calibration against scipy")
+    ap.add_argument("-o", "--output", default=str(Path(__file__).parent / "results.json"))
+    args = ap.parse_args(argv)
+
+    import jax
+    import jax.numpy as jnp
+
+    import granjax as gj
+
+    from .numpy_ref import drained_path
+
+    res = {"machine": machine(), "quick": args.quick}
+    law = gj.EvesqueIsotropic()
+    P = law.default_params()
+    opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101)
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))
+    p0, e0 = 100.0, 0.72
+
+    # --- single path: check, then time --------------------------------------------------
+    t0 = time.perf_counter()
+    tr = gj.simulate(law, P, prog, gj.initial_state(p=p0, e=e0), opts)
+    jax.block_until_ready(tr.sigma)
+    compile_s = time.perf_counter() - t0
+    c = tr.columns()
+    ref = drained_path(P, p0, e0, t_eval=np.clip(c["t"], 0.0, 0.2 / 1e-3))
+    q_ref = ref.y[0] - p0
+    err = float(np.max(np.abs(q_ref - c["q"])) / np.max(np.abs(c["q"])))
+    assert err < 1e-4, f"numpy reference disagrees with granjax: {err}"
+    res["reference_max_rel_diff_q"] = err
+    state = gj.initial_state(p=p0, e=e0)
+    t_gj = _best(lambda: jax.block_until_ready(gj.simulate(law, P, prog, state, opts).sigma), 10)
+    t_rk45 = _best(lambda: drained_path(P, p0, e0, method="RK45"), 5)
+    t_lsoda = _best(lambda: drained_path(P, p0, e0, method="LSODA"), 5)
+    res.update(single_path_s=t_gj, scipy_rk45_s=t_rk45, scipy_lsoda_s=t_lsoda, compile_s=compile_s,
+               single_path_speedup_vs_scipy_rk45=t_rk45 / t_gj, single_path_speedup_vs_scipy_lsoda=t_lsoda / t_gj)
+
+    # --- batches -----------------------------------------------------------------------
+    sizes = (100, 1000, 10_000) if args.quick else (100, 1000, 10_000, 100_000)
+    batch = {}
+    run = jax.jit(jax.vmap(lambda e: gj._driver._simulate(law, P, prog, gj.initial_state(p=p0, e=e), opts).sigma[-1]))
+    for n in sizes:
+        es = jnp.linspace(0.65, 0.95, n)
+        jax.block_until_ready(run(es))
+        t = _best(lambda: jax.block_until_ready(run(es)), 2 if n >= 10_000 else 3)
+        batch[str(n)] = {"total_s": t, "per_path_s": t / n, "speedup_vs_scipy_rk45_loop": t_rk45 / (t / n)}
+    res["batch"] = batch
+    res["batch_1e4_per_path_speedup_vs_scipy"] = batch["10000"]["speedup_vs_scipy_rk45_loop"]
+
+    # --- gradients of a fitting loss ----------------------------------------------------
+    names = ("M", "E_ref", "n", "Gamma", "lam", "k_p")
+    q_data = jnp.asarray(c["q"])
+
+    def loss(theta, options):
+        params = dict(P, **{k: theta[i] for i, k in enumerate(names)})
+        t_ = gj.simulate(law, params, prog, state, options)
+        return jnp.sum((t_.q - q_data) ** 2)
+
+    th = jnp.array([P[k] for k in names])
+    fwd = jax.jit(lambda t_: loss(t_, opts))
+    grd = jax.jit(jax.grad(lambda t_: loss(t_, opts)))
+    fopts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101, adjoint="forward")
+    jfw = jax.jit(jax.jacfwd(lambda t_: loss(t_, fopts)))
+    for f in (fwd, grd, jfw):
+        jax.block_until_ready(f(th))
+    t_f = _best(lambda: jax.block_until_ready(fwd(th)), 10)
+    t_g = _best(lambda: jax.block_until_ready(grd(th)), 10)
+    t_j = _best(lambda: jax.block_until_ready(jfw(th)), 10)
+    res.update(forward_s=t_f, grad_s=t_g, jacfwd_s=t_j, grad_over_forward=t_g / t_f, jacfwd_over_forward=t_j / t_f)
+
+    # --- the simulate command, cold (no compilation cache) --------------------------------
+    example = Path(__file__).resolve().parents[1] / "examples" / "drained_triaxial.toml"
+    env = dict(os.environ, MPLBACKEND="Agg")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "granjax", "simulate", str(example), "-o", "/tmp/granjax_bench.csv"],
+                   check=True, env=env, capture_output=True)
+    res["simulate_cli_wall_s"] = time.perf_counter() - t0
+
+    if args.kfs:
+        res["kfs_calibration"] = kfs_benchmark(args.quick)
+
+    Path(args.output).write_text(json.dumps(res, indent=2))
+    print(f"machine: {res['machine']['cpu']} ({res['machine']['cores']} cores), jax {res['machine']['jax']}, "
+          f"{res['machine']['device']}")
+    rows = [
+        ("single drained path to 20 % (after compile)", f"{t_gj * 1e3:.2f} ms", f"RK45 {t_rk45 * 1e3:.1f} ms",
+         f"{t_rk45 / t_gj:.1f}x"),
+        ("  vs LSODA", "", f"{t_lsoda * 1e3:.1f} ms", f"{t_lsoda / t_gj:.1f}x"),
+    ] + [(f"batch {n} paths, per path", f"{b['per_path_s'] * 1e6:.1f} us", f"RK45 {t_rk45 * 1e3:.1f} ms",
+          f"{b['speedup_vs_scipy_rk45_loop']:.0f}x") for n, b in batch.items()] + [
+        ("grad of a loss / forward", f"{t_g * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_g / t_f:.2f}"),
+        ("jacfwd (6 params) / forward", f"{t_j * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_j / t_f:.2f}"),
+        ("first simulate (compile)", f"{compile_s:.1f} s", "", ""),
+        ("granjax simulate CLI, cold", f"{res['simulate_cli_wall_s']:.1f} s", "", ""),
+    ]
+    for r in rows:
+        print(f"{r[0]:<45} {r[1]:>12} {r[2]:>16} {r[3]:>8}")
+    if "kfs_calibration" in res:
+        print(json.dumps(res["kfs_calibration"], indent=2))
+    print(f"-> {args.output}")
+    return res
+
+
+def kfs_benchmark(quick):
+    """The 16 KFS drained tests on one loss: granjax LM (exact jacfwd) vs scipy
+    ``least_squares`` (finite-difference Jacobian) vs Nelder-Mead, all on the same jitted
+    forward model."""
+    import warnings
+
+    import jax
+    from scipy.optimize import least_squares, minimize
+
+    import granjax as gj
+    from granjax import _calibrate as cal
+    from granjax._calibration_job import kfs_dir
+    from granjax._data import read_kfs_dir
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        tests = read_kfs_dir(kfs_dir() / "TMD")
+    law = gj.EvesqueIsotropic()
+    qw = {"epsv": 0.3}
+    t0 = time.perf_counter()
+    res = cal.fit(law, tests, n_points=30, quantity_weights=qw, log=None)
+    t_gj = time.perf_counter() - t0
+    base = dict(law.default_params())
+    space = cal.Space(res.free, cal.BOUNDS)
+    groups = cal.prepare(tests, 30, quantity_weights=qw)
+    r = jax.jit(cal.residual_fn(law, base, space, groups, cal.FIT_OPTIONS))
+    th0 = np.asarray(space.to_theta(base))
+    np.asarray(r(th0))
+    out = {"granjax_lm_s_incl_compile": t_gj, "granjax_loss": res.loss, "n_tests": len(tests)}
+    t0 = time.perf_counter()
+    ls = least_squares(lambda t_: np.asarray(r(t_)), th0, jac="2-point", method="lm", max_nfev=400 if quick else 4000)
+    out.update(scipy_least_squares_s=time.perf_counter() - t0, scipy_least_squares_loss=float(ls.cost * 2),
+               scipy_least_squares_nfev=int(ls.nfev))
+    t0 = time.perf_counter()
+    nm = minimize(lambda t_: float(np.sum(np.asarray(r(t_)) ** 2)), th0, method="Nelder-Mead",
+                  options={"maxfev": 300 if quick else 5000, "xatol": 1e-8, "fatol": 1e-12})
+    out.update(nelder_mead_s=time.perf_counter() - t0, nelder_mead_loss=float(nm.fun), nelder_mead_nfev=int(nm.nfev))
+    out["speedup_vs_least_squares"] = out["scipy_least_squares_s"] / t_gj
+    out["speedup_vs_nelder_mead"] = out["nelder_mead_s"] / t_gj
+    return out
+
+
+if __name__ == "__main__":
+    main()
