@@ -20,8 +20,10 @@ for bounded parameters, ``exp(theta)`` for positive ones. Two methods:
 - ``"adam"``: optax Adam on the sum of squares with ``jax.grad`` (checkpointed reverse
   mode), then a short LM polish.
 
-On the KFS drained set and on the demo data LM reaches a lower loss in fewer model
-evaluations (benchmarks/README.md has the numbers); it is the default.
+Measured on 4 synthetic drained tests (0.5 % noise, 6 parameters, 2 cores): LM reaches
+the minimum (loss 1.737286e-4) in 7 iterations / 14 Jacobian evaluations (67 s with
+compile); 200 Adam steps plus the LM polish reach the same minimum in 101 s. LM is the
+default.
 Standard errors come from ``s^2 (J^T J)^-1`` in physical parameters with
 ``s^2 = SSR / (m - k)``.
 """

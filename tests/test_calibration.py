@@ -250,7 +250,9 @@ def test_kfs_drained_calibration(kfs, tmp_path):
 def test_calibrate_files_on_the_command_line(tmp_path):
     from granjax._cli import main
 
-    tests = _synthetic(TRUE, CASES[:2], noise=0.005)
+    # only M and E_ref are fitted: the other parameters of the data are the law's defaults
+    truth = dict(gj.EvesqueIsotropic().default_params(), M=2.3, E_ref=25_000.0)
+    tests = _synthetic(truth, CASES[:2], noise=0.005)
     f = tmp_path / "lab.csv"
     with f.open("w") as fh:
         fh.write("test,eps1,q,p,epsv,e\n")
