@@ -52,6 +52,15 @@ from ._camclay import (  # noqa: E402
     oedometric_eta as camclay_oedometric_eta,
     oedometric_eta_limit as camclay_oedometric_eta_limit,
 )
+from ._calibrate import FitResult as FitResult, fit as fit, scores as scores, simulate_test as simulate_test  # noqa: E402
+from ._data import (  # noqa: E402
+    DataWarning as DataWarning,
+    LabTest as LabTest,
+    read_csv_tests as read_csv_tests,
+    read_kfs as read_kfs,
+    read_kfs_dir as read_kfs_dir,
+)
+from ._report import write_report as write_report  # noqa: E402
 from ._law import AbstractLaw as AbstractLaw, Zones as Zones  # noqa: E402
 from ._nu import (  # noqa: E402
     AbstractNuLaw as AbstractNuLaw,
