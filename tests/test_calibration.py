@@ -261,9 +261,11 @@ def test_calibrate_files_on_the_command_line(tmp_path):
                 fh.write(f"{t.id},{t.data['eps1'][j]},{t.data['q'][j]},{t.data['p'][j]},{t.data['epsv'][j]},{t.data['e'][j]}\n")
     out = tmp_path / "report"
     assert main(["calibrate", str(f), "--kind", "drained", "--test-id", "test", "--free", "M,E_ref",
-                 "--compare", "mcc", "-o", str(out)]) == 0
+                 "--compare", "evesque", "-o", str(out)]) == 0
     doc = json.loads((out / "fit.json").read_text())
-    assert set(doc["parameters"]) == {"M", "E_ref"} and doc["comparison"]["law"] == "camclay"
+    # the side-by-side fit (here the law's full default parameter set; mcc in kfs.toml)
+    assert set(doc["parameters"]) == {"M", "E_ref"} and doc["comparison"]["law"] == "evesque"
+    assert set(doc["comparison"]["parameters"]) == {"M", "E_ref", "n", "Gamma", "lam", "k_p"}
     assert "error" not in doc["comparison"] and doc["comparison"]["loss"] > 0
     assert doc["parameters"]["M"]["value"] == pytest.approx(2.3, rel=0.02)
     assert main(["calibrate", str(f), "-o", str(out)]) == 2  # a CSV needs --kind
