@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import os
 import re
-import tomllib
 import warnings
 from pathlib import Path
 
@@ -100,14 +99,11 @@ def load_tests(specs, base: Path, where="data"):
 
 
 def load_config(path):
+    """Read a calibration config (TOML)."""
+    from ._config import read_toml
+
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(f"calibration config {str(path)!r} not found")
-    try:
-        doc = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    return parse_config(doc, base=path.parent, source=str(path))
+    return parse_config(read_toml(path, "calibration config"), base=path.parent, source=str(path))
 
 
 def parse_config(doc, base=Path("."), source="<dict>"):

@@ -218,13 +218,17 @@ def parse_program(doc: dict, source="<dict>") -> Config:
                   law_spec=doc["law"], output=doc.get("output", {}), source=source)
 
 
-def load_program(path) -> Config:
-    """Read a TOML program file."""
+def read_toml(path, what="program file") -> dict:
+    """Parse a TOML file; a missing file or bad TOML is a :class:`ConfigError`."""
     path = Path(path)
     if not path.exists():
-        raise ConfigError(f"program file {str(path)!r} not found")
+        raise ConfigError(f"{what} {str(path)!r} not found")
     try:
-        doc = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    return parse_program(doc, source=str(path))
+
+
+def load_program(path) -> Config:
+    """Read a TOML program file."""
+    return parse_program(read_toml(path), source=str(path))
