@@ -113,13 +113,13 @@ FIT_OPTIONS = Options(rtol=1e-6, atol=1e-8, n_save=201, adjoint="forward")
 OEDO_MIN_STRESS = 5.0  # kPa: the law needs sigma > 0; oedometer records start at zero
 
 
-def test_initial(test: LabTest, law=None, params=None):
-    """Initial state of a test's simulation: isotropic ``p0`` and ``e0`` (oedometer:
+def initial_sigma(test: LabTest):
+    """Initial principal stresses of a test's simulation: isotropic ``p0`` (oedometer:
     ``sig1 = max(first sig1, 5 kPa)``, ``sig3 = sig1 / 2``)."""
     if test.kind == "oedometric":
         s1 = max(float(test.data["sig1"][0]), OEDO_MIN_STRESS)
-        return s1, jnp.array([s1, 0.5 * s1, 0.5 * s1])
-    return test.p0, jnp.full((3,), float(test.p0))
+        return jnp.array([s1, 0.5 * s1, 0.5 * s1])
+    return jnp.full((3,), float(test.p0))
 
 
 def _program_for(test: LabTest, rate=1e-3):
@@ -182,8 +182,7 @@ def prepare(tests, n_points=40, weights=None, quantity_weights=None, law=None, p
                     raise ValueError(f"test {t.id}: no column {q!r} to compare for a {kind} test")
                 data[q].append(t.data[q][idx])
             stops.append(_stops_of(t))
-            _, sigma0 = test_initial(t)
-            sigmas.append(sigma0)
+            sigmas.append(initial_sigma(t))
             vs.append(1.0 + t.e0)
         w = {}
         for q in qtys:
@@ -434,7 +433,7 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
 def simulate_test(law, params, test: LabTest, options=None):
     """Simulate one test along its measured path; returns the trajectory."""
     prog, _ = _program_for(test)
-    _, sigma0 = test_initial(test)
+    sigma0 = initial_sigma(test)
     state0 = MaterialState(sigma=sigma0, eps=jnp.zeros(3), v=jnp.asarray(1.0 + test.e0), x=None)
     return simulate(law, params, prog, state0, options or FIT_OPTIONS)
 
