@@ -167,18 +167,18 @@ class Trajectory(eqx.Module):
         return jnp.all(self.status == err.OK)
 
 
-def _mixed_matrices(S, E, zones):
+def _mixed_matrices(S, E, A, B):
     """Row- and column-equilibrated mixed matrices of every zone.
 
     The stress columns are scaled by ``s = |B| / |A|`` (a stiffness, kPa) so that the
     unknowns ``(dsig / s, deps)`` are of one size; then every row is normalised. The
     determinant of the result is O(1) and changes sign where the system is singular.
     """
-    nA = jnp.linalg.norm(zones.A, axis=(1, 2))
-    nB = jnp.linalg.norm(zones.B, axis=(1, 2))
+    nA = jnp.linalg.norm(A, axis=(1, 2))
+    nB = jnp.linalg.norm(B, axis=(1, 2))
     scale = jnp.where((nA > 0) & (nB > 0), nB / jnp.where(nA > 0, nA, 1.0), 1.0)
-    top = jnp.concatenate([S[None] * scale[:, None, None], jnp.broadcast_to(E, zones.B.shape)], axis=2)
-    bottom = jnp.concatenate([zones.A * scale[:, None, None], zones.B], axis=2)
+    top = jnp.concatenate([S[None] * scale[:, None, None], jnp.broadcast_to(E, B.shape)], axis=2)
+    bottom = jnp.concatenate([A * scale[:, None, None], B], axis=2)
     M = jnp.concatenate([top, bottom], axis=1)
     norms = jnp.linalg.norm(M, axis=-1, keepdims=True)
     return M / norms, norms, scale
@@ -214,10 +214,17 @@ def increments(law, params, S, E, b, sigma, v, x, before_switch=False):
     if law.max_switches:
         restricted = law.zones_before_switch(zones)
         zones = jax.tree_util.tree_map(lambda a, b_: jnp.where(before_switch, a, b_), restricted, zones)
-    Mn, norms, scale = _mixed_matrices(S, E, zones)
+    # Entries of one zone id share (A, B) (the Zones contract): solve each system once.
+    ids = None if zones.ids is None else np.asarray(zones.ids)
+    if ids is None:
+        first = inverse = np.arange(zones.A.shape[0])
+    else:
+        uniq, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    Mn, norms, scale = _mixed_matrices(S, E, zones.A[first], zones.B[first])
     rhs = jnp.concatenate([b, jnp.zeros(3)])
     rhs_n = rhs[None, :] / norms[..., 0]
-    d = jnp.linalg.solve(Mn, rhs_n[..., None])[..., 0]
+    d = jnp.linalg.solve(Mn, rhs_n[..., None])[..., 0][inverse]
+    scale = scale[inverse]
     dsig, deps = d[:, :3] * scale[:, None], d[:, 3:]
     d = jnp.concatenate([dsig, deps], axis=1)
     crit = jnp.sum(zones.g_sig * dsig[:, None, :], axis=-1) + jnp.sum(zones.g_eps * deps[:, None, :], axis=-1)
@@ -227,13 +234,12 @@ def increments(law, params, S, E, b, sigma, v, x, before_switch=False):
     admissible = jnp.all(crit >= -1e-10 * size, axis=-1)
     if zones.active is not None:
         admissible = admissible & zones.active
-    if zones.ids is None:
+    if ids is None:
         n_adm = jnp.sum(admissible)
     else:
-        ids = np.asarray(zones.ids)
-        n_adm = sum(jnp.any(admissible[ids == i]) for i in np.unique(ids)).astype(int)
+        n_adm = sum(jnp.any(admissible[ids == i]) for i in uniq).astype(int)
     zone = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(jnp.min(crit, axis=-1)))
-    det = polynomial_det(Mn[zone])
+    det = polynomial_det(Mn[jnp.asarray(inverse)[zone]])
     reported = zone if zones.ids is None else jnp.asarray(zones.ids)[zone]
     return dsig[zone], deps[zone], reported, n_adm, det
 

@@ -37,7 +37,9 @@ class Zones(eqx.Module):
     (nz, m, 3) hold ``m`` admissibility inequalities per zone (all must hold); ``active``
     (nz,) booleans say which zones the current state allows (default: all). A zone whose
     admissibility is a union of conditions is listed once per condition set; ``ids``
-    (static, length nz) then maps each entry to the zone number reported."""
+    (static, length nz) then maps each entry to the zone number reported. Entries of one
+    id must share ``A`` and ``B`` (only the conditions differ): the driver solves each
+    zone's mixed system once."""
 
     A: jnp.ndarray
     B: jnp.ndarray
