@@ -61,6 +61,26 @@ from ._data import (  # noqa: E402
     read_kfs_dir as read_kfs_dir,
 )
 from ._report import write_report as write_report  # noqa: E402
+from ._designs import (  # noqa: E402
+    Design as Design,
+    Variable as Variable,
+    grid as grid,
+    latin_hypercube as latin_hypercube,
+    make_design as make_design,
+    saltelli as saltelli,
+    sobol as sobol,
+)
+from ._qoi import QUANTITIES as QUANTITIES, Quantity as Quantity, Run as Run, parse_quantity as parse_quantity  # noqa: E402
+from ._sensitivity import sobol_indices as sobol_indices  # noqa: E402
+from ._sweep import (  # noqa: E402
+    ChunkStore as ChunkStore,
+    Sweep as Sweep,
+    SweepResult as SweepResult,
+    local_sensitivities as local_sensitivities,
+    make_sweep as make_sweep,
+)
+from ._sweep import evaluate as evaluate_sweep  # noqa: E402
+from ._sweep_job import load_sweep as load_sweep, run_sweep as run_sweep  # noqa: E402
 from ._law import AbstractLaw as AbstractLaw, Zones as Zones  # noqa: E402
 from ._nu import (  # noqa: E402
     AbstractNuLaw as AbstractNuLaw,

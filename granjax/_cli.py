@@ -4,6 +4,7 @@
     granjax calibrate [CONFIG.toml | FILE... --law NAME --validate FILE...] [-o DIR]
     granjax simulate PROGRAM.toml [-o out.csv] [--plot out.png]
     granjax paper [-o DIR]          the paper's claims (claims.json) and figures
+    granjax sweep CONFIG.toml [-o DIR] [--fresh]   a sensitivity study (docs/sweep.md)
 """
 
 from __future__ import annotations
@@ -51,6 +52,31 @@ def _cmd_paper(args) -> int:
 
     rows = paper(args.output or "granjax-paper")
     return 0 if all(r["passed"] for r in rows) else 1
+
+
+def _cmd_sweep(args) -> int:
+    import shutil
+
+    from ._sweep_job import load_sweep, run_sweep, summary
+
+    sweep, design, settings = load_sweep(args.config)
+    if args.chunk:
+        settings["chunk"] = args.chunk
+    if args.no_local:
+        settings["local"] = False
+    out = Path(args.output or Path(args.config).stem + "-sweep")
+    if args.fresh and (out / "chunks").exists():
+        shutil.rmtree(out / "chunks")
+    print(f"granjax sweep: {len(design)} runs ({design.kind}) of {len(sweep.labels)} quantities over "
+          f"{', '.join(design.names)} -> {out}/", file=sys.stderr)
+    try:
+        result = run_sweep(sweep, design, settings, out)
+    except KeyboardInterrupt:
+        print(f"interrupted: finished chunks are kept in {out}/chunks; rerun the same command to resume",
+              file=sys.stderr)
+        return 130
+    print(summary(result))
+    return 0
 
 
 def _cmd_calibrate(args) -> int:
@@ -116,6 +142,13 @@ def build_parser():
     c.add_argument("--compare", default="mcc", help="law fitted side by side ('none' to skip)")
     c.add_argument("-o", "--output", help="report folder (default: granjax-calibration)")
     c.set_defaults(func=_cmd_calibrate)
+    w = sub.add_parser("sweep", help="sensitivity study: design, vmapped runs, Sobol indices, plots")
+    w.add_argument("config", help="SWEEP.toml (schema: docs/sweep.md)")
+    w.add_argument("-o", "--output", help="output folder (default: CONFIG-sweep); an unfinished sweep there resumes")
+    w.add_argument("--fresh", action="store_true", help="discard finished chunks in the output folder")
+    w.add_argument("--chunk", type=int, help="runs per vmapped call (memory is bounded by it)")
+    w.add_argument("--no-local", dest="no_local", action="store_true", help="skip the local Jacobians")
+    w.set_defaults(func=_cmd_sweep)
     pp = sub.add_parser("paper", help="regenerate the paper's claims table and figures")
     pp.add_argument("-o", "--output", help="output folder (default: granjax-paper)")
     pp.set_defaults(func=_cmd_paper)

@@ -1,0 +1,330 @@
+"""Vmapped sensitivity studies: ``granjax sweep CONFIG.toml`` (docs/sweep.md).
+
+A :class:`Sweep` maps one row ``x`` of a design (law parameters, initial state, program
+values) to the quantities of interest of one simulation, as a pure JAX function
+(:meth:`Sweep.evaluate`). :func:`run_sweep` evaluates a whole design
+
+* in chunks of fixed size (one compilation; the last chunk is padded), so memory is
+  bounded by the chunk, not by the design;
+* sharded over all local devices (``jax.shard_map`` over a 1-D mesh ``"batch"``; each
+  device integrates its own slice, no communication inside the loop);
+* streaming every finished chunk to ``DIR/chunks/`` (atomic writes), so an interrupted
+  sweep keeps what it finished and a second call with the same config resumes.
+
+Variable names: a law parameter (``"M"``, or ``"params.M"``), ``"initial.p"``,
+``"initial.e"``, ``"initial.v"``, ``"initial.OCR"``, ``"initial.p_c"``, or a program
+value ``"stages.K.until"`` (the stop value of stage ``K``) and ``"stages.K.rate"`` (its
+driving rate; a rows stage's rates are scaled together).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _errors as err
+from ._designs import Design
+from ._driver import Options, _simulate, initial_state, validate
+from ._qoi import Run, parse_quantity
+
+_INITIAL = ("p", "e", "v", "OCR", "p_c")
+
+
+class Sweep(eqx.Module):
+    """One simulation per design row, reduced to quantities of interest.
+
+    ``law, params`` (base values), ``program`` (base program), ``initial`` (base
+    initial-state numbers: ``p`` or ``sigma``, ``e``/``v`` or ``OCR``/``p_c``),
+    ``names`` (the design's variables, static), ``quantities`` (static), ``options``.
+    """
+
+    law: object
+    params: dict
+    program: object
+    initial: dict
+    names: tuple = eqx.field(static=True)
+    quantities: tuple = eqx.field(static=True)
+    options: Options = Options(rtol=1e-6, atol=1e-8)
+
+    def __check_init__(self):
+        known = set(self.law.parameter_names())
+        for name in self.names:
+            kind, key = _target(name)
+            if kind == "param" and key not in known:
+                raise ValueError(f"sweep.variables.{name}: not a parameter of law {self.law.name!r} "
+                                 f"({', '.join(sorted(known))}), nor initial.* / stages.K.until / stages.K.rate")
+            if kind == "initial" and key not in _INITIAL:
+                raise ValueError(f"sweep.variables.{name}: initial.{key} cannot be swept (use one of "
+                                 f"{', '.join('initial.' + k for k in _INITIAL)})")
+            if kind == "initial" and key == "p" and "p" not in self.initial:
+                raise ValueError(f"sweep.variables.{name}: the base initial state gives sigma, not p")
+            if kind == "stage":
+                k, what = key
+                if not 0 <= k < len(self.program.stages):
+                    raise ValueError(f"sweep.variables.{name}: the program has {len(self.program.stages)} stage(s)")
+                if what not in ("until", "rate"):
+                    raise ValueError(f"sweep.variables.{name}: use stages.{k}.until or stages.{k}.rate")
+        if not self.quantities:
+            raise ValueError("sweep.quantities: give at least one quantity")
+
+    @property
+    def labels(self):
+        return tuple(q.label for q in self.quantities)
+
+    def build(self, x):
+        """``(params, state0, program)`` of design row ``x`` (in the order of ``names``)."""
+        params = dict(self.params)
+        initial = dict(self.initial)
+        program = self.program
+        for i, name in enumerate(self.names):
+            kind, key = _target(name)
+            if kind == "param":
+                params[key] = x[i]
+            elif kind == "initial":
+                initial[key] = x[i]
+                if key in ("e", "v"):
+                    initial.pop("v" if key == "e" else "e", None)
+                    initial.pop("OCR", None), initial.pop("p_c", None)
+                if key in ("OCR", "p_c"):
+                    for other in ("e", "v", "OCR", "p_c"):
+                        if other != key:
+                            initial.pop(other, None)
+            else:
+                k, what = key
+                if what == "until":
+                    program = eqx.tree_at(lambda p: p.stages[k].until.value, program, x[i])
+                else:
+                    b0 = program.stages[k].b
+                    ref = b0[jnp.argmax(jnp.abs(b0))]
+                    program = eqx.tree_at(lambda p: p.stages[k].b, program, b0 * (x[i] / ref))
+        return params, _state(self.law, params, initial), program
+
+    def trajectory(self, x):
+        params, state0, program = self.build(x)
+        return _simulate(self.law, params, program, state0, self.options)
+
+    def evaluate(self, x):
+        """``(quantities (k,), status)`` of design row ``x``: ``status`` is 0 when every
+        stage met its stop condition, else the first failing stage's code
+        (``granjax.results``)."""
+        params, state0, program = self.build(x)
+        traj = _simulate(self.law, params, program, state0, self.options)
+        run = Run(self.law, params, program, state0)
+        qs = jnp.stack([q(traj, run) for q in self.quantities])
+        bad = traj.status != err.OK
+        status = jnp.where(jnp.any(bad), traj.status[jnp.argmax(bad)], err.OK)
+        return qs, status
+
+    def check(self, x):
+        """Concrete checks of one design row (named errors before anything is traced)."""
+        params, state0, program = self.build(jnp.asarray(x, dtype=float))
+        validate(self.law, params, program, state0)
+
+
+def make_sweep(law, params, program, initial, names, quantities, options=None) -> Sweep:
+    """A :class:`Sweep` with every number made an array leaf (so new values never
+    recompile) and quantities parsed (:func:`granjax._qoi.parse_quantity`)."""
+    as_leaf = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
+    quantities = tuple(parse_quantity(q) for q in quantities)
+    labels = [q.label for q in quantities]
+    dup = sorted({lab for lab in labels if labels.count(lab) > 1})
+    if dup:
+        raise ValueError(f"sweep.quantities: duplicate label(s) {', '.join(dup)}")
+    return Sweep(law=law, params={k: as_leaf(v) for k, v in params.items()}, program=program,
+                 initial={k: as_leaf(v) for k, v in initial.items()}, names=tuple(names),
+                 quantities=quantities, options=Options(rtol=1e-6, atol=1e-8) if options is None else options)
+
+
+def _target(name):
+    parts = name.split(".")
+    if parts[0] == "initial" and len(parts) == 2:
+        return "initial", parts[1]
+    if parts[0] == "stages" and len(parts) == 3 and parts[1].isdigit():
+        return "stage", (int(parts[1]), parts[2])
+    if parts[0] == "params" and len(parts) == 2:
+        return "param", parts[1]
+    if len(parts) == 1:
+        return "param", name
+    raise ValueError(f"sweep.variables.{name}: expected a parameter, initial.<key> or stages.<K>.<until|rate>")
+
+
+def _state(law, params, initial):
+    if "OCR" in initial or "p_c" in initial:
+        if not hasattr(law, "initial_state"):
+            raise ValueError(f"initial: OCR / p_c need a law with a yield surface (Cam-clay), not {law.name!r}")
+        kw = {"OCR": initial["OCR"]} if "OCR" in initial else {"p_c": initial["p_c"]}
+        return law.initial_state(params, p=initial["p"], **kw)
+    return initial_state(p=initial.get("p"), sigma=initial.get("sigma"), e=initial.get("e"), v=initial.get("v"))
+
+
+# --- batched, chunked, sharded evaluation ---------------------------------------------------------
+
+
+def _batch_fn():
+    """``f(sweep, xs) -> (qs, status)`` over a batch: vmapped and jitted (one
+    compilation per device and chunk shape)."""
+    return eqx.filter_jit(lambda sweep, xs: jax.vmap(sweep.evaluate)(xs))
+
+
+_BATCH = _batch_fn()
+
+
+def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=None):
+    """Quantities ``(N, k)`` and status codes ``(N,)`` of every row of ``x`` (N, d).
+
+    ``chunk``: rows per vmapped call (the last chunk is padded, so there is one compiled
+    shape); ``devices``: how many local devices to use (default: all). With several,
+    consecutive chunks are committed one per device and dispatched asynchronously, so
+    the devices integrate concurrently with no communication inside the solver loop;
+    every device runs the same chunk shape, so the results do not depend on the device
+    count (bit for bit). (diffrax's event root finder does not trace under
+    ``shard_map``/GSPMD-sharded arguments in this JAX/equinox version; per-device
+    dispatch needs neither.) ``store``: a :class:`ChunkStore` that finished chunks are
+    written to and resumed from.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 2 or x.shape[1] != len(sweep.names):
+        raise ValueError(f"sweep: design rows have shape {x.shape}; expected (N, {len(sweep.names)})")
+    n_dev = jax.local_device_count() if devices is None else int(devices)
+    if not 1 <= n_dev <= jax.local_device_count():
+        raise ValueError(f"sweep: devices = {devices}; this process sees {jax.local_device_count()}")
+    chunk = max(1, min(int(chunk), max(len(x), 1)))
+    device_list = jax.local_devices()[:n_dev] if n_dev > 1 else [None]
+    n_chunks = -(-len(x) // chunk)
+    qs = np.full((len(x), len(sweep.quantities)), np.nan)
+    status = np.full((len(x),), err.SKIPPED, dtype=np.int32)
+    todo = []
+    for c in range(n_chunks):
+        lo, hi = c * chunk, min((c + 1) * chunk, len(x))
+        cached = store.load(c, lo, hi) if store is not None else None
+        if cached is None:
+            todo.append((c, lo, hi))
+        else:
+            qs[lo:hi], status[lo:hi] = cached
+    placed = {d: (sweep if d is None else jax.device_put(sweep, d)) for d in device_list}
+    t0, done = time.perf_counter(), 0
+    for g in range(0, len(todo), n_dev):
+        group = todo[g:g + n_dev]
+        outs = []
+        for (c, lo, hi), d in zip(group, device_list):
+            xc = x[lo:hi]
+            if hi - lo < chunk:  # pad with the last row
+                xc = np.concatenate([xc, np.repeat(xc[-1:], chunk - (hi - lo), axis=0)])
+            xc = jnp.asarray(xc) if d is None else jax.device_put(xc, d)
+            outs.append(_BATCH(placed[d], xc))  # asynchronous dispatch
+        for (c, lo, hi), (q, s) in zip(group, outs):
+            qs[lo:hi], status[lo:hi] = np.asarray(q)[: hi - lo], np.asarray(s)[: hi - lo]
+            if store is not None:
+                store.save(c, lo, hi, qs[lo:hi], status[lo:hi])
+            done += hi - lo
+        if progress:
+            rate = done / (time.perf_counter() - t0)
+            left = sum(hi - lo for _, lo, hi in todo[g + n_dev:]) / rate if rate > 0 else float("nan")
+            n_bad = int(sum((status[lo:hi] != err.OK).sum() for _, lo, hi in group))
+            print(f"[sweep] chunks {g + len(group)}/{len(todo)}: {done} runs, {rate:.0f} runs/s (incl. compile), "
+                  f"{n_bad} failed, ETA {left:.0f} s", file=sys.stderr, flush=True)
+    return qs, status
+
+
+@dataclass
+class ChunkStore:
+    """Finished chunks in ``folder/chunks/NNNNN.npz``, tagged with the sweep's key; a
+    chunk written by another sweep (a different key or row range) is never reused."""
+
+    folder: Path
+    key: str
+
+    def __post_init__(self):
+        self.folder = Path(self.folder)
+        (self.folder / "chunks").mkdir(parents=True, exist_ok=True)
+
+    def _path(self, c):
+        return self.folder / "chunks" / f"{c:05d}.npz"
+
+    def load(self, c, lo, hi):
+        path = self._path(c)
+        if not path.exists():
+            return None
+        with np.load(path) as z:
+            if str(z["key"]) != self.key or int(z["lo"]) != lo or int(z["hi"]) != hi:
+                return None
+            return z["quantities"], z["status"]
+
+    def save(self, c, lo, hi, q, s):
+        tmp = self._path(c).with_suffix(".tmp.npz")
+        np.savez(tmp, key=self.key, lo=lo, hi=hi, quantities=q, status=s)
+        os.replace(tmp, self._path(c))
+
+
+def sweep_key(design: Design, sweep: Sweep, chunk, extra="") -> str:
+    """A digest of everything the results depend on (design values, law, program, options)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(design.x).tobytes())
+    h.update(repr((design.names, sweep.labels, chunk, extra)).encode())
+    for leaf in jax.tree_util.tree_leaves((sweep.params, sweep.program, sweep.initial)):
+        h.update(np.asarray(leaf).tobytes())
+    h.update(repr(jax.tree_util.tree_structure((sweep.law, sweep.program, sweep.options))).encode())
+    return h.hexdigest()[:16]
+
+
+# --- local sensitivities ----------------------------------------------------------------------
+
+
+def local_sensitivities(sweep: Sweep, x0):
+    """Jacobian ``d q_i / d x_j`` at ``x0`` (forward mode through the whole simulation)
+    and the normalised elasticities ``(x_j / q_i) d q_i / d x_j``."""
+    fwd = eqx.tree_at(lambda s: s.options, sweep, _forward(sweep.options))
+    x0 = jnp.asarray(x0, dtype=float)
+    q0, status = eqx.filter_jit(fwd.evaluate)(x0)
+    J = eqx.filter_jit(jax.jacfwd(lambda x: fwd.evaluate(x)[0]))(x0)
+    q0, J = np.asarray(q0), np.asarray(J)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        elasticity = J * np.asarray(x0)[None, :] / q0[:, None]
+    return {"x0": np.asarray(x0), "q0": q0, "status": int(status), "jacobian": J, "elasticity": elasticity}
+
+
+def _forward(options):
+    return Options(rtol=options.rtol, atol=options.atol, max_steps=options.max_steps, n_save=options.n_save,
+                   adjoint="forward", event_tol=options.event_tol)
+
+
+def tornado(sweep: Sweep, design: Design, chunk=1024, devices=None):
+    """Quantities at the nominal point and with each variable alone at its low and high
+    value (:attr:`~granjax._designs.Variable.range`): rows ``nominal, low_1, high_1, ...``."""
+    x0 = np.array([v.center for v in design.variables])
+    rows = [x0]
+    for j, v in enumerate(design.variables):
+        for val in v.range:
+            r = x0.copy()
+            r[j] = val
+            rows.append(r)
+    q, s = evaluate(sweep, np.stack(rows), chunk=chunk, devices=devices)
+    return {"x0": x0, "nominal": q[0], "low": q[1::2], "high": q[2::2], "status": s}
+
+
+@dataclass
+class SweepResult:
+    """A finished (or partial) sweep: the design, ``quantities`` (N, k) with their
+    ``labels``, ``status`` (N,), and the indices/local sensitivities when computed."""
+
+    design: Design
+    labels: tuple
+    quantities: np.ndarray
+    status: np.ndarray
+    sobol: dict | None = None
+    local: dict | None = None
+    tornado: dict | None = None
+    info: dict = field(default_factory=dict)
+
+    @property
+    def ok(self):
+        return self.status == err.OK
