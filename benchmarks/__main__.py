@@ -56,7 +56,7 @@ def main(argv=None):
 
     import granjax as gj
 
-    from .numpy_ref import drained_path
+    from .numpy_ref import drained_path, oedometric_path, undrained_path
 
     res = {"machine": machine(), "quick": args.quick}
     law = gj.EvesqueIsotropic()
@@ -83,17 +83,46 @@ def main(argv=None):
     res.update(single_path_s=t_gj, scipy_rk45_s=t_rk45, scipy_lsoda_s=t_lsoda, compile_s=compile_s,
                single_path_speedup_vs_scipy_rk45=t_rk45 / t_gj, single_path_speedup_vs_scipy_lsoda=t_lsoda / t_gj)
 
-    # --- batches -----------------------------------------------------------------------
+    # --- undrained (through the bifurcation) and oedometric paths ------------------------
+    res["paths"] = {}
+    for name, gprog, p_0, e_0, ref_fn, check in (
+        ("undrained", gj.program(gj.undrained(1e-3, "eps1 >= 0.2")), 100.0, 0.8,
+         lambda m: undrained_path(P, 100.0, 0.8, method=m), lambda c, r: (c["sig1"][-1], r[1].y[0][-1])),
+        ("oedometric", gj.program(gj.oedometric(1.0, "sig1 >= 2000")), 20.0, 0.7,
+         lambda m: oedometric_path(P, 20.0, 0.7, method=m), lambda c, r: (c["eps1"][-1], r.y[2][-1])),
+    ):
+        st0 = gj.initial_state(p=p_0, e=e_0)
+        cols = gj.simulate(law, P, gprog, st0, opts).columns()
+        a, b = check(cols, ref_fn("RK45"))
+        assert abs(a - b) < 1e-4 * abs(b), f"numpy {name} reference disagrees with granjax: {a} vs {b}"
+        tg = _best(lambda: jax.block_until_ready(gj.simulate(law, P, gprog, st0, opts).sigma), 10)
+        tr_ = _best(lambda: ref_fn("RK45"), 5)
+        tl_ = _best(lambda: ref_fn("LSODA"), 5)
+        res["paths"][name] = {"granjax_s": tg, "scipy_rk45_s": tr_, "scipy_lsoda_s": tl_,
+                              "speedup_vs_scipy_rk45": tr_ / tg, "reference_rel_diff": abs(a - b) / abs(b)}
+
+    # --- batches: the sweep's chunked, vmapped evaluation ----------------------------------
     sizes = (100, 1000, 10_000) if args.quick else (100, 1000, 10_000, 100_000)
     batch = {}
-    run = jax.jit(jax.vmap(lambda e: gj._driver._simulate(law, P, prog, gj.initial_state(p=p0, e=e), opts).sigma[-1]))
-    for n in sizes:
-        es = jnp.linspace(0.65, 0.95, n)
-        jax.block_until_ready(run(es))
-        t = _best(lambda: jax.block_until_ready(run(es)), 2 if n >= 10_000 else 3)
-        batch[str(n)] = {"total_s": t, "per_path_s": t / n, "speedup_vs_scipy_rk45_loop": t_rk45 / (t / n)}
+    for max_steps in ((4096, 1024) if args.quick else (4096, 1024, 256)):
+        bopts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101, max_steps=max_steps)
+        sweep = gj.make_sweep(law, P, prog, {"p": p0, "e": e0}, ["initial.e"], ["peak_eta"], bopts)
+        per = {}
+        for n in sizes:
+            xs = np.linspace(0.65, 0.95, n)[:, None]
+            chunk = min(n, 2000)
+            gj.evaluate_sweep(sweep, xs[:chunk], chunk=chunk)  # compile this chunk shape
+            t0 = time.perf_counter()
+            q, status = gj.evaluate_sweep(sweep, xs, chunk=chunk)
+            t = time.perf_counter() - t0
+            assert np.all(status == 0), f"batch of {n}: {np.sum(status != 0)} failed runs"
+            per[str(n)] = {"total_s": t, "per_path_s": t / n, "chunk": chunk,
+                           "speedup_vs_scipy_rk45_loop": t_rk45 / (t / n)}
+        batch[f"max_steps_{max_steps}"] = per
     res["batch"] = batch
-    res["batch_1e4_per_path_speedup_vs_scipy"] = batch["10000"]["speedup_vs_scipy_rk45_loop"]
+    res["batch_1e4_per_path_speedup_vs_scipy"] = batch["max_steps_4096"]["10000"]["speedup_vs_scipy_rk45_loop"]
+    res["batch_1e4_per_path_speedup_vs_scipy_max_steps_1024"] = (
+        batch["max_steps_1024"]["10000"]["speedup_vs_scipy_rk45_loop"])
 
     # --- gradients of a fitting loss ----------------------------------------------------
     names = ("M", "E_ref", "n", "Gamma", "lam", "k_p")
@@ -124,6 +153,9 @@ def main(argv=None):
                    check=True, env=env, capture_output=True)
     res["simulate_cli_wall_s"] = time.perf_counter() - t0
 
+    # --- peak memory of a reverse-mode gradient over a 10^4-step path ----------------------
+    res["memory"] = memory_benchmark()
+
     if args.kfs:
         res["kfs_calibration"] = kfs_benchmark(args.quick)
 
@@ -134,8 +166,14 @@ def main(argv=None):
         ("single drained path to 20 % (after compile)", f"{t_gj * 1e3:.2f} ms", f"RK45 {t_rk45 * 1e3:.1f} ms",
          f"{t_rk45 / t_gj:.1f}x"),
         ("  vs LSODA", "", f"{t_lsoda * 1e3:.1f} ms", f"{t_lsoda / t_gj:.1f}x"),
-    ] + [(f"batch {n} paths, per path", f"{b['per_path_s'] * 1e6:.1f} us", f"RK45 {t_rk45 * 1e3:.1f} ms",
-          f"{b['speedup_vs_scipy_rk45_loop']:.0f}x") for n, b in batch.items()] + [
+    ] + [(f"{k} path (after compile)", f"{v['granjax_s'] * 1e3:.2f} ms", f"RK45 {v['scipy_rk45_s'] * 1e3:.1f} ms",
+          f"{v['speedup_vs_scipy_rk45']:.1f}x") for k, v in res["paths"].items()] + [
+        (f"batch {n} paths ({ms.replace('_', ' ')}), per path", f"{b['per_path_s'] * 1e6:.0f} us",
+         f"RK45 {t_rk45 * 1e3:.1f} ms", f"{b['speedup_vs_scipy_rk45_loop']:.1f}x")
+        for ms, per in batch.items() for n, b in per.items()] + [
+        ("grad peak memory, 1e4-step path (RSS over forward)",
+         f"{res['memory'].get('grad_extra_MiB', float('nan')):.0f} MiB",
+         f"fwd {res['memory'].get('forward_peak_MiB', float('nan')):.0f} MiB", ""),
         ("grad of a loss / forward", f"{t_g * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_g / t_f:.2f}"),
         ("jacfwd (6 params) / forward", f"{t_j * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_j / t_f:.2f}"),
         ("first simulate (compile)", f"{compile_s:.1f} s", "", ""),
@@ -147,6 +185,44 @@ def main(argv=None):
         print(json.dumps(res["kfs_calibration"], indent=2))
     print(f"-> {args.output}")
     return res
+
+
+_MEMORY_SCRIPT = """
+import resource, sys, jax, jax.numpy as jnp, numpy as np
+import granjax as gj
+mode = sys.argv[1]
+law = gj.EvesqueIsotropic(); P = law.default_params()
+n = 10_000  # a time table with 10^4 knots: the step controller must stop at every one (jump_ts)
+tt = jnp.linspace(0.0, 200.0, n)
+stage = gj.rows(S=[[0, 1, 0], [0, 0, 1], [0, 0, 0]], E=[[0, 0, 0], [0, 0, 0], [1, 0, 0]], b=None,
+                until="eps1 >= 0.199", table_t=tt, table_b=jnp.stack([0 * tt, 0 * tt, 1e-3 + 0 * tt], 1))
+prog = gj.program(stage)
+opts = gj.Options(rtol=1e-6, atol=1e-8, max_steps=12_000)
+s0 = gj.initial_state(p=100.0, e=0.72)
+def loss(M):
+    return gj.simulate(law, dict(P, M=M), prog, s0, opts).final("q")
+assert int(gj.simulate(law, P, prog, s0, opts).status[0]) == 0  # 10^4 knots within max_steps (both modes)
+f = jax.jit(jax.grad(loss) if mode == "grad" else loss)
+out = float(f(2.0))
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, out)
+"""
+
+
+def memory_benchmark():
+    """Peak resident memory of a forward run and of a reverse-mode ``grad`` over a path of
+    10^4 steps (each in its own process; diffrax's RecursiveCheckpointAdjoint)."""
+    out = {}
+    for mode in ("forward", "grad"):
+        r = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT, mode], capture_output=True, text=True,
+                           env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1])))
+        if r.returncode != 0:
+            return {"error": r.stderr[-2000:]}
+        peak, value = r.stdout.split()[-2:]
+        out[f"{mode}_peak_MiB"] = float(peak)
+        out[f"{mode}_value"] = float(value)
+    out["grad_extra_MiB"] = out["grad_peak_MiB"] - out["forward_peak_MiB"]
+    out["steps"] = 10_000
+    return out
 
 
 def kfs_benchmark(quick):

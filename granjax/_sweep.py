@@ -178,7 +178,7 @@ def _batch_fn():
 _BATCH = _batch_fn()
 
 
-def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=None):
+def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=None, timeout=86400.0):
     """Quantities ``(N, k)`` and status codes ``(N,)`` of every row of ``x`` (N, d).
 
     ``chunk``: rows per vmapped call (the last chunk is padded, so there is one compiled
@@ -190,6 +190,11 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
     ``shard_map``/GSPMD-sharded arguments in this JAX/equinox version; per-device
     dispatch needs neither.) ``store``: a :class:`ChunkStore` that finished chunks are
     written to and resumed from.
+
+    **Several hosts** (after ``jax.distributed.initialize``): process ``r`` of ``P``
+    integrates chunks ``r, r + P, ...`` on its local devices and writes them to the
+    store, which must be a folder every host sees; then each process waits (at most
+    ``timeout`` s) for the others' chunks and returns the whole result.
     """
     x = np.asarray(x, dtype=float)
     if x.ndim != 2 or x.shape[1] != len(sweep.names):
@@ -202,12 +207,16 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
     n_chunks = -(-len(x) // chunk)
     qs = np.full((len(x), len(sweep.quantities)), np.nan)
     status = np.full((len(x),), err.SKIPPED, dtype=np.int32)
+    n_proc, rank = jax.process_count(), jax.process_index()
+    if n_proc > 1 and store is None:
+        raise ValueError("sweep: a multi-host run (jax.distributed) needs an output folder shared by all hosts")
     todo = []
     for c in range(n_chunks):
         lo, hi = c * chunk, min((c + 1) * chunk, len(x))
         cached = store.load(c, lo, hi) if store is not None else None
         if cached is None:
-            todo.append((c, lo, hi))
+            if c % n_proc == rank:  # multi-host: every process takes every n_proc-th chunk
+                todo.append((c, lo, hi))
         else:
             qs[lo:hi], status[lo:hi] = cached
     placed = {d: (sweep if d is None else jax.device_put(sweep, d)) for d in device_list}
@@ -232,7 +241,30 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
             n_bad = int(sum((status[lo:hi] != err.OK).sum() for _, lo, hi in group))
             print(f"[sweep] chunks {g + len(group)}/{len(todo)}: {done} runs, {rate:.0f} runs/s (incl. compile), "
                   f"{n_bad} failed, ETA {left:.0f} s", file=sys.stderr, flush=True)
+    if n_proc > 1:
+        _gather(store, qs, status, chunk, timeout)
     return qs, status
+
+
+def _gather(store, qs, status, chunk, timeout):
+    """Multi-host: wait for the other processes' chunks in the shared folder, read them."""
+    t0 = time.perf_counter()
+    missing = list(range(-(-len(qs) // chunk)))
+    while missing:
+        left = []
+        for c in missing:
+            lo, hi = c * chunk, min((c + 1) * chunk, len(qs))
+            got = store.load(c, lo, hi)
+            if got is None:
+                left.append(c)
+            else:
+                qs[lo:hi], status[lo:hi] = got
+        missing = left
+        if missing:
+            if time.perf_counter() - t0 > timeout:
+                raise TimeoutError(f"sweep: chunks {missing[:5]}... of other hosts did not appear in "
+                                   f"{store.folder}/chunks within {timeout} s")
+            time.sleep(0.5)
 
 
 @dataclass

@@ -278,3 +278,31 @@ def sw_from(cfg):
     from granjax._sweep_job import load_sweep
 
     return load_sweep(cfg)
+
+
+@pytest.mark.slow
+def test_two_host_sweep_equals_one_process(tmp_path):
+    """Two processes joined by jax.distributed.initialize share the chunks through one
+    folder; each returns the whole result, equal to a one-process run."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = str(s.getsockname()[1])
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("XLA_FLAGS", None)
+    script = str(ROOT / "tests" / "_multihost_sweep.py")
+    procs = [subprocess.Popen([sys.executable, script, str(r), port, str(tmp_path)], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for r in (0, 1)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (out, errs) in zip(procs, outs):
+        assert p.returncode == 0, errs[-3000:]
+    q0, q1 = np.load(tmp_path / "q0.npy"), np.load(tmp_path / "q1.npy")
+    assert np.array_equal(q0, q1)
+    law = gj.EvesqueIsotropic()
+    v = [ds.Variable("M", "uniform", 1.6, 2.4), ds.Variable("initial.p", "uniform", 50, 200)]
+    s = sw.make_sweep(law, law.default_params(), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1")),
+                      {"p": 100.0, "e": 0.7}, [x.name for x in v], ["peak_eta", "epsv_at(eps1=0.05)"],
+                      gj.Options(rtol=1e-6, atol=1e-8, max_steps=512))
+    q, _ = sw.evaluate(s, ds.latin_hypercube(v, 14, seed=0).x, chunk=3)
+    assert np.array_equal(q, q0)
