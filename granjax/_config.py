@@ -205,6 +205,8 @@ def parse_program(doc: dict, source="<dict>") -> Config:
     if not isinstance(doc, dict):
         raise ConfigError(f"{source}: expected a TOML table")
     unknown = set(doc) - {"law", "initial", "stages", "solver", "output", "title"}
+    if "sweep" in unknown:
+        raise ConfigError(f"{source}: a sweep config (it has a [sweep] table); run it with 'granjax sweep'")
     if unknown:
         raise ConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
     law, params = parse_law(_require(doc, "law", source))

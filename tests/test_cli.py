@@ -8,7 +8,9 @@ import pytest
 import granjax as gj
 from granjax._cli import main
 
-EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.toml"))
+ALL_TOML = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.toml"))
+SWEEPS = [p for p in ALL_TOML if "\n[sweep]" in p.read_text()]
+EXAMPLES = [p for p in ALL_TOML if p not in SWEEPS]
 
 
 @pytest.mark.slow
@@ -23,6 +25,20 @@ def test_every_example_program_runs(path, tmp_path):
     cfg = gj.load_program(path)
     last = cfg.program.stages[-1].until
     assert data[last.quantity][-1] == pytest.approx(float(last.value), abs=1e-9 * max(1, abs(float(last.value))))
+
+
+def test_example_sweep_configs_parse():
+    from granjax._sweep_job import load_sweep
+
+    assert SWEEPS
+    for path in SWEEPS:
+        sweep, design, settings = load_sweep(path)
+        assert len(design) > 0 and sweep.labels
+
+
+def test_simulate_on_a_sweep_config_says_so(tmp_path, capsys):
+    assert main(["simulate", str(SWEEPS[0]), "-o", str(tmp_path / "x.csv")]) == 2
+    assert "granjax sweep" in capsys.readouterr().err
 
 
 def test_example_undrained_shape(tmp_path):
