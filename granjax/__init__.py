@@ -39,6 +39,7 @@ from ._io import read_csv as read_csv, write_csv as write_csv  # noqa: E402
 from ._plot import plot_trajectory as plot_trajectory  # noqa: E402
 from ._evesque import (  # noqa: E402
     EvesqueAnisotropic as EvesqueAnisotropic,
+    EvesqueInducedAnisotropy as EvesqueInducedAnisotropy,
     EvesqueIsotropic as EvesqueIsotropic,
     anisotropic_N as anisotropic_N,
     isotropic_N as isotropic_N,
@@ -52,10 +53,18 @@ from ._camclay import (  # noqa: E402
     oedometric_eta as camclay_oedometric_eta,
     oedometric_eta_limit as camclay_oedometric_eta_limit,
 )
-from ._calibrate import FitResult as FitResult, fit as fit, scores as scores, simulate_test as simulate_test  # noqa: E402
+from ._calibrate import (  # noqa: E402
+    FitResult as FitResult,
+    fit as fit,
+    prepare as prepare_tests,
+    residuals as residuals,
+    scores as scores,
+    simulate_test as simulate_test,
+)
 from ._data import (  # noqa: E402
     DataWarning as DataWarning,
     LabTest as LabTest,
+    load_kfs as load_kfs,
     read_csv_tests as read_csv_tests,
     read_kfs as read_kfs,
     read_kfs_dir as read_kfs_dir,

@@ -47,10 +47,11 @@ BOUNDS = {
     "M": (0.3, 6.0), "E_ref": (1e3, 1e6), "n": (0.0, 1.0), "Gamma": (1.2, 3.0), "lam": (1e-3, 0.3),
     "k_p": (0.0, 20.0), "k_u": (1.0, 20.0), "nu_u": (0.0, 0.45), "kappa": (1e-4, 0.1), "nu_e": (0.0, 0.45),
     "beta_lo": (0.2, 5.0), "beta_hi": (0.2, 5.0), "alpha": (0.5, 2.0), "nu_prime": (0.0, 0.5),
-    "nu_dprime": (0.0, 0.5),
+    "nu_dprime": (0.0, 0.5), "delta_inf": (-0.2, 0.45), "xi0": (1e-4, 1.0),
 }
 DEFAULT_FREE = {
     "evesque": ("M", "E_ref", "n", "Gamma", "lam", "k_p"),
+    "evesque_induced": ("delta_inf", "xi0"),
     "mcc": ("M", "lam", "kappa", "Gamma"),
     "occ": ("M", "lam", "kappa", "Gamma"),
     "camclay": ("M", "lam", "kappa", "Gamma"),
@@ -278,15 +279,23 @@ def residual_fn(law, base_params, space, groups, options):
     to_phys = space.to_phys if isinstance(space, Space) else (lambda th: {k: th[i] for i, k in enumerate(space)})
 
     def r(theta):
-        params = dict(base_params, **to_phys(theta))
-        parts = []
-        for g in groups:
-            vals, _ = group_model(law, params, g, options)
-            for q in g.data:
-                parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
-        return jnp.concatenate(parts)
+        return residuals(law, dict(base_params, **to_phys(theta)), groups, options)
 
     return r
+
+
+def residuals(law, params, groups, options=FIT_OPTIONS):
+    """The weighted residual vector of prepared test ``groups`` (:func:`prepare`): model
+    minus data at every sampled point, scaled per test and quantity. A pure JAX function
+    of ``law`` and ``params``: differentiate it with respect to the parameters, or to a
+    law's own arrays (a neural nu-law) with ``eqx.filter_grad`` (use
+    ``Options(adjoint="reverse")`` for many parameters)."""
+    parts = []
+    for g in groups:
+        vals, _ = group_model(law, params, g, options)
+        for q in g.data:
+            parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
+    return jnp.concatenate(parts)
 
 
 # --- optimisers ---------------------------------------------------------------------------

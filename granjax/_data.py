@@ -337,3 +337,18 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         _check_columns(test, f"{where} ({tid})")
         tests.append(test)
     return tests
+
+
+def load_kfs(*folders, quiet=True):
+    """The KFS tests of the sub-folders ``folders`` (``"TMD"``, ``"TMU"``, ``"OE"``) of
+    ``$GRANJAX_KFS_DIR`` (default ``../shared/data/kfs``), one list per folder;
+    ``quiet`` silences the readers' :class:`DataWarning` (logger noise)."""
+    import os
+    import warnings
+
+    root = Path(os.environ.get("GRANJAX_KFS_DIR", "../shared/data/kfs"))
+    with warnings.catch_warnings():
+        if quiet:
+            warnings.simplefilter("ignore", DataWarning)
+        out = [read_kfs_dir(root / f) for f in folders]
+    return out[0] if len(out) == 1 else out

@@ -79,7 +79,7 @@ class _EvesqueBase(AbstractLaw):
         d = dict(
             M=2.0, E_ref=60_000.0, n=0.5, p_ref=100.0, Gamma=1.90, lam=0.03, k_p=4.0,
             k_u=3.0, nu_u=0.2, beta_lo=1.0, beta_hi=1.0, alpha=1.0, nu_prime=0.25,
-            nu_dprime=0.25,
+            nu_dprime=0.25, delta_inf=0.03, xi0=0.005,
         )
         return {k: d[k] for k in self.parameter_names() if k in d}
 
@@ -175,6 +175,58 @@ class EvesqueAnisotropic(_EvesqueBase):
 
     def loading_matrix(self, params, sigma, v, x, nu):
         return anisotropic_N(nu, params["nu_prime"], params["nu_dprime"], params["alpha"])
+
+
+class EvesqueInducedAnisotropy(_EvesqueBase):
+    """Strain-induced anisotropy (the paper's discussion): Eq. (1) with ``alpha = 1`` and
+
+        nu' = nu'' = nu + delta(xi),   delta(xi) = delta_inf (1 - exp(-xi / xi0)),
+
+    where ``xi = integral |deps_q|`` (``deps_q = 2/3 (deps1 - deps3)``) is the deviatoric
+    strain accumulated since the initial state (internal variable ``x = [xi]``). The
+    sample starts isotropic (``delta(0) = 0``: Eq. 2).
+
+    Only the first column ``(1, -nu, -nu)`` of ``N`` and ``C0`` enter a drained test at
+    constant ``s3`` (``dsig = (ds1, 0, 0)``), so drained triaxial compression is the
+    isotropic law's, exactly; undrained, the slope of SPEC §2 with
+    ``alpha - nu' - nu'' = 1 - 2 nu - 2 delta`` is
+    ``dq/dp = -3 (3 (1 - 2 nu) - 4 delta) / (4 delta)``: vertical (constant ``p``) for
+    ``delta = 0``, and for ``delta > 0`` the mean pressure falls as ``q`` rises, as loose
+    sands do. Parameters: those of :class:`EvesqueIsotropic` plus ``delta_inf, xi0``.
+
+    **Known issues.** (1) Forward-mode derivatives through undrained paths are wrong
+    (NaN on the ``"through"`` branch, far too large on the characteristic one; drained
+    derivatives are right): calibrate it derivative-free for now
+    (``examples/induced_anisotropy.py``); a strict xfail test tracks it. (2) For
+    ``delta > 0`` the undrained mixed system no longer becomes singular at
+    ``nu = 1/2``, so the path crosses ``r* = 1 + M`` and dilates without bound; on
+    the KFS undrained tests the fitted ``delta_inf`` is slightly negative and the gain
+    over the isotropic law is about 1 % of the loss.
+    """
+
+    name: ClassVar[str] = "evesque_induced"
+    _own: ClassVar[tuple[str, ...]] = ("delta_inf", "xi0")
+
+    def init_internal(self, params, sigma, v):
+        return jnp.zeros((1,))
+
+    def internal_rate(self, params, sigma, v, x, dsig, deps, zone):
+        return jnp.reshape(jnp.abs(2.0 / 3.0 * (deps[0] - deps[2])), (1,))
+
+    def delta(self, params, x):
+        """``delta(xi) = delta_inf (1 - exp(-xi / xi0))``."""
+        return params["delta_inf"] * -jnp.expm1(-x[0] / params["xi0"])
+
+    def loading_matrix(self, params, sigma, v, x, nu):
+        d = self.delta(params, x)
+        return anisotropic_N(nu, nu + d, nu + d, 1.0)
+
+    def check_param_values(self, params):
+        super().check_param_values(params)
+        if not float(jnp.min(jnp.asarray(params["xi0"]))) > 0.0:
+            raise ValueError(f"law {self.name!r}: parameter xi0 = {params['xi0']} must be > 0")
+        if not float(jnp.max(jnp.abs(jnp.asarray(params["delta_inf"])))) < 0.5:
+            raise ValueError(f"law {self.name!r}: parameter delta_inf = {params['delta_inf']} must be in (-0.5, 0.5)")
 
 
 def undrained_slope_anisotropic(nu, nu_prime, nu_dprime, alpha):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ._errors import ConfigError
 from ._camclay import CamClay, ModifiedCamClay, OriginalCamClay
-from ._evesque import EvesqueAnisotropic, EvesqueIsotropic
+from ._evesque import EvesqueAnisotropic, EvesqueInducedAnisotropy, EvesqueIsotropic
 from ._law import AbstractLaw
 from ._nu import AbstractNuLaw, CallableNu, PowerNu, Rowe, RoweDissipation, SchofieldWroth
 from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, PowerStiffness
@@ -18,6 +18,7 @@ from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, 
 LAWS = {
     "evesque": EvesqueIsotropic,
     "evesque_anisotropic": EvesqueAnisotropic,
+    "evesque_induced": EvesqueInducedAnisotropy,
     "mcc": ModifiedCamClay,
     "occ": OriginalCamClay,
     "camclay": CamClay,
@@ -92,7 +93,7 @@ def make_stiffness(spec, names=()) -> AbstractStiffness:
 def make_law(name, nu="rowe", stiffness="density", unloading=True, nu_params=("M",),
              stiffness_params=(), **options) -> AbstractLaw:
     """Build a law from its registered name (or ``module:attribute``) and options."""
-    if name in ("evesque", "evesque_anisotropic"):
+    if name in ("evesque", "evesque_anisotropic", "evesque_induced"):
         if options:
             raise ConfigError(f"law: unknown option(s) {', '.join(sorted(options))} for law {name!r}")
         return LAWS[name](

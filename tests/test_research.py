@@ -1,0 +1,275 @@
+"""Research API: a law in the user's own file through simulate, calibrate and sweep; the
+calibration loss as a pure function; the neural nu-law example."""
+
+import importlib.util
+import sys
+import warnings
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import granjax as gj
+from granjax._cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+USER_LAW = '''
+import equinox as eqx
+import jax.numpy as jnp
+import granjax as gj
+
+
+class MyRowe(gj.AbstractNuLaw):
+    """Rowe's nu written by a user: nu = s1 / (2 (1 + M) s3)."""
+
+    def parameter_names(self):
+        return ("M",)
+
+    def nu(self, params, sigma):
+        return sigma[0] / (2.0 * (1.0 + params["M"]) * sigma[2])
+
+    def characteristic_ratio(self, params):
+        return 1.0 + params["M"]
+
+
+class MyLaw(gj.EvesqueIsotropic):
+    """A whole law class in the user's file (here: Evesque's with the user's nu)."""
+
+    nu_law: gj.AbstractNuLaw = MyRowe()
+
+
+law = MyLaw()
+'''
+
+
+@pytest.fixture()
+def user_file(tmp_path):
+    f = tmp_path / "mylaw.py"
+    f.write_text(USER_LAW)
+    return f
+
+
+def _load(path):
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+PROG_TOML = """
+[law]
+name = "{law}"
+[law.params]
+M = 2.2
+[initial]
+p = 100.0
+e = 0.75
+[[stages]]
+preset = "drained_triaxial"
+rate = 1.0e-3
+until = "eps1 >= 0.05"
+[[stages]]
+preset = "undrained"
+rate = 1.0e-3
+until = "eps1 >= 0.1"
+"""
+
+
+def test_user_file_law_through_simulate_equals_builtin(user_file, tmp_path):
+    outs = {}
+    for name, law in (("builtin", "evesque"), ("user", f"{user_file}:law"), ("user_class", f"{user_file}:MyLaw")):
+        cfg = tmp_path / f"{name}.toml"
+        cfg.write_text(PROG_TOML.format(law=law))
+        assert main(["simulate", str(cfg), "-o", str(tmp_path / f"{name}.csv")]) == 0
+        outs[name] = gj.read_csv(tmp_path / f"{name}.csv")
+    for name in ("user", "user_class"):
+        for col in ("sig1", "sig3", "eps1", "epsv", "v", "branch"):
+            np.testing.assert_allclose(outs[name][col], outs["builtin"][col], rtol=1e-12, atol=1e-12)
+
+
+def test_user_law_gradients_match_finite_differences(user_file):
+    law = _load(user_file).law
+    P = law.default_params()
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.05"))
+    s0 = gj.initial_state(p=100.0, e=0.75)
+    opts = gj.Options(rtol=1e-11, atol=1e-11, adjoint="forward")
+
+    def f(theta):
+        params = dict(P, M=theta[0], E_ref=theta[1])
+        tr = gj.simulate(law, params, prog, s0, opts)
+        return jnp.stack([tr.final("q"), tr.final("p"), tr.final("epsv")])
+
+    th = jnp.array([2.2, 6.0e4])
+    J = np.asarray(jax.jacfwd(f)(th))
+    h = np.array([1e-5, 1e-1])
+    fd = np.stack([(np.asarray(f(th.at[i].add(h[i]))) - np.asarray(f(th.at[i].add(-h[i])))) / (2 * h[i])
+                   for i in range(2)], axis=1)
+    np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-9 * np.abs(fd).max())
+    assert np.all(np.abs(J[:2]) > 1e-6)  # q and p do depend on M and E_ref
+
+
+def test_user_law_in_calibration_and_sweep(user_file):
+    from granjax._sweep_job import parse_sweep
+
+    law = _load(user_file).law
+    P = law.default_params()
+    rng = np.random.default_rng(0)
+    tests = []
+    for i, (p0, e0) in enumerate(((80.0, 0.8), (200.0, 0.7))):
+        c = gj.simulate(gj.EvesqueIsotropic(), dict(P, M=2.3), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1")),
+                        gj.initial_state(p=p0, e=e0)).columns()
+        tests.append(gj.LabTest(id=f"T{i}", kind="drained", p0=p0, e0=e0,
+                                data={k: c[k] * (1 + 1e-3 * rng.standard_normal(len(c[k])) * (k == "q"))
+                                      for k in ("eps1", "q", "epsv", "p", "e")}))
+    groups = gj.prepare_tests(tests, 15)
+    r_user = gj.residuals(law, dict(P, M=2.3), groups)
+    r_builtin = gj.residuals(gj.EvesqueIsotropic(), dict(P, M=2.3), groups)
+    np.testing.assert_allclose(r_user, r_builtin, rtol=1e-12, atol=1e-14)
+    res = gj.fit(law, tests, free=["M"], n_points=15, log=None)  # the calibration entry point
+    assert abs(res.params["M"] - 2.3) < 3 * res.se["M"] + 1e-3
+    doc = {"law": {"name": f"{user_file}:law"}, "initial": {"p": 100.0, "e": 0.75},
+           "stages": [{"preset": "drained_triaxial", "rate": 1e-3, "until": "eps1 >= 0.1"}],
+           "sweep": {"design": "lhs", "n": 3, "quantities": ["peak_eta"], "local": False, "tornado": False,
+                     "variables": {"M": {"dist": "uniform", "low": 1.8, "high": 2.6}}}}
+    sweep, design, _ = parse_sweep(doc)
+    q, _ = gj.evaluate_sweep(sweep, design.x, chunk=3)
+    for x, val in zip(design.x[:, 0], q[:, 0]):
+        tr = gj.simulate(gj.EvesqueIsotropic(), dict(P, M=x), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1")),
+                         gj.initial_state(p=100.0, e=0.75), sweep.options)
+        assert abs(float(jnp.max(jnp.where(tr.valid, tr.eta, -jnp.inf))) - val) < 1e-10
+
+
+def test_residuals_are_differentiable_in_a_laws_own_arrays():
+    """eqx.filter_grad through granjax.residuals with respect to arrays held by the law
+    (here: a scaled Rowe nu-law), against central differences."""
+
+    class ScaledRowe(gj.AbstractNuLaw):
+        c: jax.Array
+
+        def parameter_names(self):
+            return ("M",)
+
+        def nu(self, params, sigma):
+            r = sigma[0] / sigma[2]
+            return 0.5 * (r / (1 + params["M"])) ** self.c
+
+    P = gj.EvesqueIsotropic().default_params()
+    c = gj.simulate(gj.EvesqueIsotropic(), P, gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.05")),
+                    gj.initial_state(p=100.0, e=0.75)).columns()
+    tests = [gj.LabTest(id="A", kind="drained", p0=100.0, e0=0.75, data={k: c[k] for k in ("eps1", "q", "epsv", "p", "e")})]
+    groups = gj.prepare_tests(tests, 10)
+    opts = gj.Options(rtol=1e-11, atol=1e-11, adjoint="reverse")
+
+    def loss(law):
+        return jnp.sum(gj.residuals(law, P, groups, opts) ** 2)
+
+    law = gj.EvesqueIsotropic(nu_law=ScaledRowe(c=jnp.asarray(1.2)))
+    g = eqx.filter_grad(loss)(law).nu_law.c
+    h = 1e-5
+    fd = (loss(gj.EvesqueIsotropic(nu_law=ScaledRowe(c=jnp.asarray(1.2 + h))))
+          - loss(gj.EvesqueIsotropic(nu_law=ScaledRowe(c=jnp.asarray(1.2 - h))))) / (2 * h)
+    assert abs(float(g) - float(fd)) < 1e-5 * abs(float(fd))
+
+
+@pytest.mark.slow
+def test_neural_nu_example_beats_an_untrained_network(kfs):
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        import neural_nu as nn
+    finally:
+        sys.path.pop(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", gj.DataWarning)
+        tests = [t for t in gj.read_kfs_dir(kfs / "TMD") if t.id in ("TMD1", "TMD5", "TMD9", "TMD12", "TMD3", "TMD8")]
+    # fixed parameters: the Rowe fit of the 14 training tests (python examples/neural_nu.py)
+    params = dict(gj.EvesqueIsotropic().default_params(), M=2.295217, E_ref=21804.07, n=0.8826, Gamma=1.97274,
+                  lam=0.032999, k_p=3.294235)
+    res, net = nn.run(tests, ("TMD3", "TMD8"), steps=20, n_points=12, params=params, log=None)
+    print(res["train_loss"], res["held_back_loss"])
+    assert res["train_loss"]["trained"] < res["train_loss"]["untrained"] - 1e-4
+    assert res["held_back_loss"]["trained"] < res["held_back_loss"]["untrained"]
+    # the constraints hold for any weights: nu = 1/2 at r* and nu increasing in r
+    nl = nn.NeuralNu(net)
+    r_star = 1 + params["M"]
+    assert abs(float(nl.nu(params, jnp.array([r_star, 1.0, 1.0]))) - 0.5) < 1e-14
+    nus = np.array([float(nl.nu(params, jnp.array([r, 1.0, 1.0]))) for r in np.linspace(1.0, 4.0, 60)])
+    assert np.all(np.diff(nus) > 0)
+
+
+# --- strain-induced anisotropy ------------------------------------------------------------
+
+INDUCED = gj.EvesqueInducedAnisotropy()
+
+
+def test_induced_anisotropy_leaves_drained_tests_unchanged():
+    P = dict(INDUCED.default_params(), delta_inf=0.12, xi0=0.01)
+    iso = gj.EvesqueIsotropic()
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1"))
+    for e0 in (0.65, 0.85):
+        s0 = gj.initial_state(p=100.0, e=e0)
+        a = gj.check(gj.simulate(INDUCED, P, prog, s0))
+        b = gj.check(gj.simulate(iso, iso.default_params(), prog, s0))
+        # the same ODE; xi joins the step-size control's error norm, so steps differ at rtol
+        for name in ("sigma", "eps", "v"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-7, atol=1e-10)
+        # the tangent response is identical at any accumulated strain (round-off)
+        stage = prog.stages[0]
+        for k in (10, 50, 100):
+            r_a = gj.response(INDUCED, P, stage, a.sigma[k], a.v[k], a.x[k])
+            r_b = gj.response(iso, iso.default_params(), stage, a.sigma[k], a.v[k])
+            assert float(a.x[k, 0]) > 0 and float(INDUCED.delta(P, a.x[k])) > 0.01
+            np.testing.assert_allclose(np.concatenate(r_a[:2]), np.concatenate(r_b[:2]), rtol=1e-13, atol=1e-16)
+        xi = np.asarray(a.x[:, 0])[np.asarray(a.valid)]
+        epsq = np.asarray(a.epsq)[np.asarray(a.valid)]
+        np.testing.assert_allclose(xi, np.abs(epsq), rtol=1e-9, atol=1e-12)  # monotone shearing: xi = |eps_q|
+
+
+def test_induced_anisotropy_zero_is_isotropic_undrained_and_slope_matches_spec():
+    iso = gj.EvesqueIsotropic()
+    prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))
+    s0 = gj.initial_state(p=100.0, e=0.8)
+    a = gj.check(gj.simulate(INDUCED, dict(INDUCED.default_params(), delta_inf=0.0), prog, s0))
+    b = gj.check(gj.simulate(iso, iso.default_params(), prog, s0))
+    np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-7, atol=1e-10)  # same ODE; xi joins the step control
+    # the undrained slope at a sheared state, against SPEC §2 (not the printed Eq. 7)
+    P = dict(INDUCED.default_params(), delta_inf=0.08, xi0=0.01)
+    stage = gj.undrained(1e-3, "eps1 >= 0.05")
+    sigma, v = jnp.array([160.0, 90.0, 90.0]), jnp.asarray(1.8)
+    for xi in (0.002, 0.01, 0.05):
+        x = jnp.array([xi])
+        dsig, deps, zone, _ = gj.response(INDUCED, P, stage, sigma, v, x)
+        dq, dp = dsig[0] - dsig[2], jnp.mean(dsig)
+        nu = float(INDUCED.nu(P, sigma))
+        d = float(INDUCED.delta(P, x))
+        expect = gj.undrained_slope_anisotropic(nu, nu + d, nu + d, 1.0)
+        assert abs(float(dq / dp) - expect) < 1e-9 * abs(expect)
+        assert abs(expect - (-3 * (3 * (1 - 2 * nu) - 4 * d) / (4 * d))) < 1e-9 * abs(expect)
+        assert abs(float(jnp.sum(deps))) < 1e-14 and int(zone) == 0
+    # a loose sample now loses mean pressure before the characteristic line
+    tr = gj.check(gj.simulate(INDUCED, P, prog, s0))
+    c = tr.columns()
+    before = c["branch"] == 0
+    assert c["p"][before][-1] < 0.97 * c["p"][0]
+    ci = b.columns()
+    assert np.max(np.abs(ci["p"][ci["branch"] == 0] - 100.0)) < 1e-6  # isotropic: vertical path
+
+
+@pytest.mark.xfail(strict=True, reason="known issue: forward-mode derivatives of EvesqueInducedAnisotropy through "
+                   "undrained paths are wrong (NaN on the 'through' branch, 1e5x too large on the characteristic one)")
+def test_induced_anisotropy_undrained_gradients_match_finite_differences():
+    P = {k: jnp.asarray(v) for k, v in INDUCED.default_params().items()}
+    prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05", branch="through"))
+    s0 = gj.initial_state(p=100.0, e=0.8)
+    o = gj.Options(rtol=1e-10, atol=1e-10, adjoint="forward")
+
+    def f(th):
+        return gj.simulate(INDUCED, dict(P, delta_inf=th[0], xi0=th[1]), prog, s0, o).final("p")
+
+    th = jnp.array([0.01, 0.03])
+    J = np.asarray(jax.jacfwd(f)(th))
+    fd = np.array([(float(f(th.at[i].add(1e-6))) - float(f(th.at[i].add(-1e-6)))) / 2e-6 for i in range(2)])
+    np.testing.assert_allclose(J, fd, rtol=1e-4)
