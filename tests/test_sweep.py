@@ -126,14 +126,17 @@ def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
     calls = []
     real_save = sw.ChunkStore.save
 
+    class Interrupted(Exception):
+        pass
+
     def save_then_stop(self, c, lo, hi, q, s):
         real_save(self, c, lo, hi, q, s)
         calls.append(c)
         if len(calls) == 2:
-            raise KeyboardInterrupt
+            raise Interrupted  # as a Ctrl-C would, after two finished chunks
 
     monkeypatch.setattr(sw.ChunkStore, "save", save_then_stop)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Interrupted):
         sw.evaluate(sweep, design.x, chunk=2, store=store)
     monkeypatch.setattr(sw.ChunkStore, "save", real_save)
     assert sorted(p.name for p in (tmp_path / "chunks").glob("*.npz")) == ["00000.npz", "00001.npz"]
