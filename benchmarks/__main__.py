@@ -188,7 +188,7 @@ def main(argv=None):
 
 
 _MEMORY_SCRIPT = """
-import resource, sys, jax, jax.numpy as jnp, numpy as np
+import sys, jax, jax.numpy as jnp, numpy as np
 import granjax as gj
 mode = sys.argv[1]
 law = gj.EvesqueIsotropic(); P = law.default_params()
@@ -204,13 +204,15 @@ def loss(M):
 assert int(gj.simulate(law, P, prog, s0, opts).status[0]) == 0  # 10^4 knots within max_steps (both modes)
 f = jax.jit(jax.grad(loss) if mode == "grad" else loss)
 out = float(f(2.0))
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, out)
+hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]  # kB, this image only
+print(float(hwm) / 1024.0, out)
 """
 
 
 def memory_benchmark():
-    """Peak resident memory of a forward run and of a reverse-mode ``grad`` over a path of
-    10^4 steps (each in its own process; diffrax's RecursiveCheckpointAdjoint)."""
+    """Peak resident memory (VmHWM: ``ru_maxrss`` would carry the parent's peak across
+    exec) of a forward run and of a reverse-mode ``grad`` over a path of 10^4 steps,
+    each in its own process (diffrax's RecursiveCheckpointAdjoint)."""
     out = {}
     for mode in ("forward", "grad"):
         r = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT, mode], capture_output=True, text=True,
