@@ -49,10 +49,11 @@ def run(drained, undrained, n_points=30, out=None, log=print):
         log(f"drained fit ({len(drained)} tests): M = {d.params['M']:.4f}, loss {d.loss:.5g}")
     law = gj.EvesqueInducedAnisotropy()
     base_params = {k: jnp.asarray(v) for k, v in dict(law.default_params(), **d.params).items()}
-    # The loss surface is far from quadratic (a large delta at small xi0 lets the path cross
-    # r* = 1 + M and dilate without bound), and forward-mode derivatives through this law's
-    # undrained paths are not yet right (a known issue, tests/test_research.py): scan a
-    # grid, then refine derivative-free (Nelder-Mead) from its best point.
+    # The loss surface is far from quadratic (with a large delta at small xi0 the undrained
+    # singular point, a fold for delta > 0, comes early and the stresses along the line
+    # followed after it grow far past the data), and forward-mode derivatives through that
+    # switch are ill-conditioned (a known issue, tests/test_research.py): scan a grid,
+    # then refine derivative-free (Nelder-Mead) from its best point.
     from scipy.optimize import minimize
 
     groups = gj.prepare_tests(undrained, n_points)

@@ -194,14 +194,16 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
     ``delta = 0``, and for ``delta > 0`` the mean pressure falls as ``q`` rises, as loose
     sands do. Parameters: those of :class:`EvesqueIsotropic` plus ``delta_inf, xi0``.
 
-    **Known issues.** (1) Forward-mode derivatives through undrained paths are wrong
-    (NaN on the ``"through"`` branch, far too large on the characteristic one; drained
-    derivatives are right): calibrate it derivative-free for now
-    (``examples/induced_anisotropy.py``); a strict xfail test tracks it. (2) For
-    ``delta > 0`` the undrained mixed system no longer becomes singular at
-    ``nu = 1/2``, so the path crosses ``r* = 1 + M`` and dilates without bound; on
-    the KFS undrained tests the fitted ``delta_inf`` is slightly negative and the gain
-    over the isotropic law is about 1 % of the loss.
+    **Known issues.** For ``delta > 0`` the undrained mixed system still becomes
+    singular (at a stress ratio below ``r* = 1 + M``), but as a fold: the increments
+    blow up as the determinant vanishes, instead of the isotropic law's transcritical
+    crossing where they stay bounded. ``branch="characteristic"`` switches there (the
+    primal is right), ``"through"`` stalls at ``max_steps``, and forward-mode
+    derivatives through the switch are ill-conditioned (about 1e5 times the finite
+    differences; drained derivatives are right). Calibrate it derivative-free for now
+    (``examples/induced_anisotropy.py``); a strict xfail test tracks it. On the KFS
+    undrained tests the fitted ``delta_inf`` is slightly negative and the gain over the
+    isotropic law is about 1 % of the loss.
     """
 
     name: ClassVar[str] = "evesque_induced"

@@ -258,16 +258,19 @@ def test_induced_anisotropy_zero_is_isotropic_undrained_and_slope_matches_spec()
     assert np.max(np.abs(ci["p"][ci["branch"] == 0] - 100.0)) < 1e-6  # isotropic: vertical path
 
 
-@pytest.mark.xfail(strict=True, reason="known issue: forward-mode derivatives of EvesqueInducedAnisotropy through "
-                   "undrained paths are wrong (NaN on the 'through' branch, 1e5x too large on the characteristic one)")
+@pytest.mark.xfail(strict=True, reason="known issue: for delta > 0 the undrained singularity of EvesqueInducedAnisotropy is "
+                   "a fold (the increments blow up as det -> 0, not the transcritical crossing of the isotropic law): "
+                   "'through' stalls at max_steps there, and forward-mode derivatives through the characteristic "
+                   "switch are ill-conditioned (1e5x the finite differences)")
 def test_induced_anisotropy_undrained_gradients_match_finite_differences():
     P = {k: jnp.asarray(v) for k, v in INDUCED.default_params().items()}
-    prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05", branch="through"))
+    prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))
     s0 = gj.initial_state(p=100.0, e=0.8)
     o = gj.Options(rtol=1e-10, atol=1e-10, adjoint="forward")
 
     def f(th):
-        return gj.simulate(INDUCED, dict(P, delta_inf=th[0], xi0=th[1]), prog, s0, o).final("p")
+        tr = gj.simulate(INDUCED, dict(P, delta_inf=th[0], xi0=th[1]), prog, s0, o)
+        return jnp.where(tr.ok(), tr.final("p"), jnp.nan)
 
     th = jnp.array([0.01, 0.03])
     J = np.asarray(jax.jacfwd(f)(th))
