@@ -154,22 +154,19 @@ def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_sharded_over_four_devices_equals_one_device():
     script = textwrap.dedent("""
-        import numpy as np, jax, granjax as gj
-        from granjax import _designs as ds, _sweep as sw
+        import numpy as np, jax
+        from granjax import _sweep as sw
+        from _sweep_case import case
         assert jax.local_device_count() == 4, jax.local_device_count()
-        law = gj.EvesqueIsotropic()
-        prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1"))
-        v = [ds.Variable("M", "uniform", 1.6, 2.4), ds.Variable("initial.p", "uniform", 50, 200)]
-        s = sw.make_sweep(law, law.default_params(), prog, {"p": 100.0, "e": 0.7}, [x.name for x in v],
-                          ["peak_eta", "epsv_at(eps1=0.05)"], gj.Options(rtol=1e-6, atol=1e-8, max_steps=512))
-        x = ds.latin_hypercube(v, 14, seed=0).x
+        s, x = case()
         q1, s1 = sw.evaluate(s, x, chunk=3, devices=1)
         q4, s4 = sw.evaluate(s, x, chunk=3, devices=4)
         assert np.array_equal(q1, q4) and np.array_equal(s1, s4), np.max(np.abs(q1 - q4))
         assert np.all(s1 == 0) and np.all(np.isfinite(q1))
         print("identical", q1.shape)
     """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
     r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "identical (14, 2)" in r.stdout
@@ -292,7 +289,7 @@ def test_two_host_sweep_equals_one_process(tmp_path):
     with socket.socket() as s:
         s.bind(("localhost", 0))
         port = str(s.getsockname()[1])
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
     env.pop("XLA_FLAGS", None)
     script = str(ROOT / "tests" / "_multihost_sweep.py")
     procs = [subprocess.Popen([sys.executable, script, str(r), port, str(tmp_path)], env=env,
@@ -302,10 +299,8 @@ def test_two_host_sweep_equals_one_process(tmp_path):
         assert p.returncode == 0, errs[-3000:]
     q0, q1 = np.load(tmp_path / "q0.npy"), np.load(tmp_path / "q1.npy")
     assert np.array_equal(q0, q1)
-    law = gj.EvesqueIsotropic()
-    v = [ds.Variable("M", "uniform", 1.6, 2.4), ds.Variable("initial.p", "uniform", 50, 200)]
-    s = sw.make_sweep(law, law.default_params(), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1")),
-                      {"p": 100.0, "e": 0.7}, [x.name for x in v], ["peak_eta", "epsv_at(eps1=0.05)"],
-                      gj.Options(rtol=1e-6, atol=1e-8, max_steps=512))
-    q, _ = sw.evaluate(s, ds.latin_hypercube(v, 14, seed=0).x, chunk=3)
+    from _sweep_case import case
+
+    s, x = case()
+    q, _ = sw.evaluate(s, x, chunk=3)
     assert np.array_equal(q, q0)
