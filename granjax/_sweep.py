@@ -19,6 +19,7 @@ driving rate; a rows stage's rates are scaled together).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import sys
@@ -169,13 +170,9 @@ def _state(law, params, initial):
 # --- batched, chunked, sharded evaluation ---------------------------------------------------------
 
 
-def _batch_fn():
-    """``f(sweep, xs) -> (qs, status)`` over a batch: vmapped and jitted (one
-    compilation per device and chunk shape)."""
-    return eqx.filter_jit(lambda sweep, xs: jax.vmap(sweep.evaluate)(xs))
-
-
-_BATCH = _batch_fn()
+#: ``(sweep, xs) -> (qs, status)`` over a batch: vmapped and jitted (one compilation per
+#: device and chunk shape).
+_BATCH = eqx.filter_jit(lambda sweep, xs: jax.vmap(sweep.evaluate)(xs))
 
 
 def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=None, timeout=86400.0):
@@ -297,11 +294,11 @@ class ChunkStore:
         os.replace(tmp, self._path(c))
 
 
-def sweep_key(design: Design, sweep: Sweep, chunk, extra="") -> str:
+def sweep_key(design: Design, sweep: Sweep, chunk) -> str:
     """A digest of everything the results depend on (design values, law, program, options)."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(design.x).tobytes())
-    h.update(repr((design.names, sweep.labels, chunk, extra)).encode())
+    h.update(repr((design.names, sweep.labels, chunk)).encode())
     for leaf in jax.tree_util.tree_leaves((sweep.params, sweep.program, sweep.initial)):
         h.update(np.asarray(leaf).tobytes())
     h.update(repr(jax.tree_util.tree_structure((sweep.law, sweep.program, sweep.options))).encode())
@@ -314,7 +311,7 @@ def sweep_key(design: Design, sweep: Sweep, chunk, extra="") -> str:
 def local_sensitivities(sweep: Sweep, x0):
     """Jacobian ``d q_i / d x_j`` at ``x0`` (forward mode through the whole simulation)
     and the normalised elasticities ``(x_j / q_i) d q_i / d x_j``."""
-    fwd = eqx.tree_at(lambda s: s.options, sweep, _forward(sweep.options))
+    fwd = eqx.tree_at(lambda s: s.options, sweep, dataclasses.replace(sweep.options, adjoint="forward"))
     x0 = jnp.asarray(x0, dtype=float)
     q0, status = eqx.filter_jit(fwd.evaluate)(x0)
     J = eqx.filter_jit(jax.jacfwd(lambda x: fwd.evaluate(x)[0]))(x0)
@@ -322,11 +319,6 @@ def local_sensitivities(sweep: Sweep, x0):
     with np.errstate(divide="ignore", invalid="ignore"):
         elasticity = J * np.asarray(x0)[None, :] / q0[:, None]
     return {"x0": np.asarray(x0), "q0": q0, "status": int(status), "jacobian": J, "elasticity": elasticity}
-
-
-def _forward(options):
-    return Options(rtol=options.rtol, atol=options.atol, max_steps=options.max_steps, n_save=options.n_save,
-                   adjoint="forward", event_tol=options.event_tol)
 
 
 def tornado(sweep: Sweep, design: Design, chunk=1024, devices=None):
