@@ -47,11 +47,12 @@ BOUNDS = {
     "M": (0.3, 6.0), "E_ref": (1e3, 1e6), "n": (0.0, 1.0), "Gamma": (1.2, 3.0), "lam": (1e-3, 0.3),
     "k_p": (0.0, 20.0), "k_u": (1.0, 20.0), "nu_u": (0.0, 0.45), "kappa": (1e-4, 0.1), "nu_e": (0.0, 0.45),
     "beta_lo": (0.2, 5.0), "beta_hi": (0.2, 5.0), "alpha": (0.5, 2.0), "nu_prime": (0.0, 0.5),
-    "nu_dprime": (0.0, 0.5), "delta_inf": (-0.2, 0.45), "xi0": (1e-4, 1.0),
+    "nu_dprime": (0.0, 0.5), "delta_inf": (-0.5, 0.75), "xi0": (1e-5, 1.0),
+    "k_delta": (0.0, 50.0),
 }
 DEFAULT_FREE = {
     "evesque": ("M", "E_ref", "n", "Gamma", "lam", "k_p"),
-    "evesque_induced": ("delta_inf", "xi0"),
+    "evesque_induced": ("delta_inf", "xi0", "k_delta"),
     "mcc": ("M", "lam", "kappa", "Gamma"),
     "occ": ("M", "lam", "kappa", "Gamma"),
     "camclay": ("M", "lam", "kappa", "Gamma"),
@@ -71,7 +72,8 @@ class Space:
         out = {}
         for i, k in enumerate(self.names):
             b = self.bounds[k]
-            out[k] = jnp.exp(theta[i]) if b is None else b[0] + (b[1] - b[0]) * jax.nn.sigmoid(theta[i])
+            # clipped so that a parameter driven to its bound stays strictly inside it
+            out[k] = jnp.exp(theta[i]) if b is None else b[0] + (b[1] - b[0]) * jax.nn.sigmoid(jnp.clip(theta[i], -30.0, 30.0))
         return out
 
     def to_theta(self, phys):

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 
 from ._law import AbstractLaw, Zones
 from ._nu import AbstractNuLaw, Rowe
-from ._stiffness import AbstractStiffness, DensityStiffness
+from ._stiffness import AbstractStiffness, DensityStiffness, state_parameter
 
 
 def isotropic_N(nu):
@@ -79,7 +79,7 @@ class _EvesqueBase(AbstractLaw):
         d = dict(
             M=2.0, E_ref=60_000.0, n=0.5, p_ref=100.0, Gamma=1.90, lam=0.03, k_p=4.0,
             k_u=3.0, nu_u=0.2, beta_lo=1.0, beta_hi=1.0, alpha=1.0, nu_prime=0.25,
-            nu_dprime=0.25, delta_inf=0.03, xi0=0.005,
+            nu_dprime=0.25, delta_inf=0.5, xi0=0.005, k_delta=0.0,
         )
         return {k: d[k] for k in self.parameter_names() if k in d}
 
@@ -180,34 +180,41 @@ class EvesqueAnisotropic(_EvesqueBase):
 class EvesqueInducedAnisotropy(_EvesqueBase):
     """Strain-induced anisotropy (the paper's discussion): Eq. (1) with ``alpha = 1`` and
 
-        nu' = nu'' = nu + delta(xi),   delta(xi) = delta_inf (1 - exp(-xi / xi0)),
+        nu' = nu'' = nu + delta (1 - 2 nu),
+        delta = delta_inf (1 - exp(-xi / xi0)) exp(k_delta min(psi, 0)),
 
     where ``xi = integral |deps_q|`` (``deps_q = 2/3 (deps1 - deps3)``) is the deviatoric
-    strain accumulated since the initial state (internal variable ``x = [xi]``). The
-    sample starts isotropic (``delta(0) = 0``: Eq. 2).
+    strain accumulated since the initial state (internal variable ``x = [xi]``) and
+    ``psi = v - Gamma + lam ln(p/p_ref)`` the state parameter (the stiffness law's
+    critical state line). The sample starts isotropic (``delta(0) = 0``: Eq. 2); the
+    anisotropy grows with deformation only (the paper: stress alone induces none),
+    fully in loose states (``psi >= 0``) and less in dense ones (``k_delta > 0``; the
+    paper: it "develops too fast in loose or slightly dense materials").
+    ``delta`` moves ``nu'`` from ``nu`` towards ``1/2`` (``delta = 1/2``: ``nu' = 1/2``).
 
-    Only the first column ``(1, -nu, -nu)`` of ``N`` and ``C0`` enter a drained test at
-    constant ``s3`` (``dsig = (ds1, 0, 0)``), so drained triaxial compression is the
-    isotropic law's, exactly; undrained, the slope of SPEC §2 with
-    ``alpha - nu' - nu'' = 1 - 2 nu - 2 delta`` is
-    ``dq/dp = -3 (3 (1 - 2 nu) - 4 delta) / (4 delta)``: vertical (constant ``p``) for
-    ``delta = 0``, and for ``delta > 0`` the mean pressure falls as ``q`` rises, as loose
-    sands do. Parameters: those of :class:`EvesqueIsotropic` plus ``delta_inf, xi0``.
+    * **Drained at constant s3** only the first column ``(1, -nu, -nu)`` of ``N`` and
+      ``C0`` enter (``dsig = (ds1, 0, 0)``): the isotropic law's response, exactly.
+    * **Undrained** (SPEC §2 with ``alpha - nu' - nu'' = (1 - 2 nu)(1 - 2 delta)``) the
+      factor ``1 - 2 nu`` cancels: ``dq/dp = -3 (3 - 4 delta) / (4 delta)``. Vertical
+      for ``delta = 0``; for ``0 < delta < 3/4`` the mean pressure falls as ``q``
+      rises, as loose sands do.
+    * **The characteristic state is kept.** The mixed system's determinant is
+      ``2 (1 - 2 nu) (3/2 - 2 delta - (1 - 2 nu)(1/2 - delta))``: it vanishes at
+      ``nu = 1/2`` whatever ``delta``, a transcritical crossing as in the isotropic law
+      (the increments stay bounded, Eq. 5 holds, and the line ``q = M s3`` is followed
+      "whatever the induced anisotropy", as the paper says), and nowhere else below
+      ``r* = 1 + M`` while ``delta < 3/4``. Hence ``delta_inf < 3/4``: beyond it the
+      second factor turns the singular point into a fold before ``r*`` (the stress
+      increments blow up under strain control). A shift ``nu' = nu + delta`` (not
+      proportional to ``1 - 2 nu``) has that fold for any ``delta > 0``.
 
-    **Known issues.** For ``delta > 0`` the undrained mixed system still becomes
-    singular (at a stress ratio below ``r* = 1 + M``), but as a fold: the increments
-    blow up as the determinant vanishes, instead of the isotropic law's transcritical
-    crossing where they stay bounded. ``branch="characteristic"`` switches there (the
-    primal is right), ``"through"`` stalls at ``max_steps``, and forward-mode
-    derivatives through the switch are ill-conditioned (about 1e5 times the finite
-    differences; drained derivatives are right). Calibrate it derivative-free for now
-    (``examples/induced_anisotropy.py``); a strict xfail test tracks it. On the KFS
-    undrained tests the fitted ``delta_inf`` is slightly negative and the gain over the
-    isotropic law is about 1 % of the loss.
+    Parameters: those of :class:`EvesqueIsotropic` plus ``delta_inf`` in
+    ``(-1, 3/4)``, ``xi0 > 0`` and ``k_delta >= 0`` (with ``Gamma, lam, p_ref`` for
+    ``psi``). The same ``delta`` applies in the extension loading zone.
     """
 
     name: ClassVar[str] = "evesque_induced"
-    _own: ClassVar[tuple[str, ...]] = ("delta_inf", "xi0")
+    _own: ClassVar[tuple[str, ...]] = ("delta_inf", "xi0", "k_delta", "Gamma", "lam", "p_ref")
 
     def init_internal(self, params, sigma, v):
         return jnp.zeros((1,))
@@ -215,20 +222,27 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
     def internal_rate(self, params, sigma, v, x, dsig, deps, zone):
         return jnp.reshape(jnp.abs(2.0 / 3.0 * (deps[0] - deps[2])), (1,))
 
-    def delta(self, params, x):
-        """``delta(xi) = delta_inf (1 - exp(-xi / xi0))``."""
-        return params["delta_inf"] * -jnp.expm1(-x[0] / params["xi0"])
+    def delta(self, params, x, sigma, v):
+        """``delta = delta_inf (1 - exp(-xi / xi0)) exp(k_delta min(psi, 0))``."""
+        psi = state_parameter(params, sigma, v)
+        growth = -jnp.expm1(-x[0] / params["xi0"])
+        return params["delta_inf"] * growth * jnp.exp(params["k_delta"] * jnp.minimum(psi, 0.0))
 
     def loading_matrix(self, params, sigma, v, x, nu):
-        d = self.delta(params, x)
-        return anisotropic_N(nu, nu + d, nu + d, 1.0)
+        nu_p = nu + self.delta(params, x, sigma, v) * (1.0 - 2.0 * nu)
+        return anisotropic_N(nu, nu_p, nu_p, 1.0)
 
     def check_param_values(self, params):
         super().check_param_values(params)
         if not float(jnp.min(jnp.asarray(params["xi0"]))) > 0.0:
             raise ValueError(f"law {self.name!r}: parameter xi0 = {params['xi0']} must be > 0")
-        if not float(jnp.max(jnp.abs(jnp.asarray(params["delta_inf"])))) < 0.5:
-            raise ValueError(f"law {self.name!r}: parameter delta_inf = {params['delta_inf']} must be in (-0.5, 0.5)")
+        if not float(jnp.min(jnp.asarray(params["k_delta"]))) >= 0.0:
+            raise ValueError(f"law {self.name!r}: parameter k_delta = {params['k_delta']} must be >= 0")
+        d = jnp.asarray(params["delta_inf"])
+        if not (float(jnp.min(d)) > -1.0 and float(jnp.max(d)) < 0.75):
+            raise ValueError(
+                f"law {self.name!r}: parameter delta_inf = {params['delta_inf']} must be in (-1, 0.75) "
+                "(at 3/4 and above the undrained singular point becomes a fold before the characteristic state)")
 
 
 def undrained_slope_anisotropic(nu, nu_prime, nu_dprime, alpha):

@@ -203,15 +203,15 @@ def test_neural_nu_example_beats_an_untrained_network(kfs):
 # --- strain-induced anisotropy ------------------------------------------------------------
 
 INDUCED = gj.EvesqueInducedAnisotropy()
+LOOSE = dict(INDUCED.default_params(), delta_inf=0.7, xi0=0.001, k_delta=3.0)
 
 
 def test_induced_anisotropy_leaves_drained_tests_unchanged():
-    P = dict(INDUCED.default_params(), delta_inf=0.12, xi0=0.01)
     iso = gj.EvesqueIsotropic()
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1"))
     for e0 in (0.65, 0.85):
         s0 = gj.initial_state(p=100.0, e=e0)
-        a = gj.check(gj.simulate(INDUCED, P, prog, s0))
+        a = gj.check(gj.simulate(INDUCED, LOOSE, prog, s0))
         b = gj.check(gj.simulate(iso, iso.default_params(), prog, s0))
         # the same ODE; xi joins the step-size control's error norm, so steps differ at rtol
         for name in ("sigma", "eps", "v"):
@@ -219,9 +219,9 @@ def test_induced_anisotropy_leaves_drained_tests_unchanged():
         # the tangent response is identical at any accumulated strain (round-off)
         stage = prog.stages[0]
         for k in (10, 50, 100):
-            r_a = gj.response(INDUCED, P, stage, a.sigma[k], a.v[k], a.x[k])
+            r_a = gj.response(INDUCED, LOOSE, stage, a.sigma[k], a.v[k], a.x[k])
             r_b = gj.response(iso, iso.default_params(), stage, a.sigma[k], a.v[k])
-            assert float(a.x[k, 0]) > 0 and float(INDUCED.delta(P, a.x[k])) > 0.01
+            assert float(a.x[k, 0]) > 0 and float(INDUCED.delta(LOOSE, a.x[k], a.sigma[k], a.v[k])) > 0.01
             np.testing.assert_allclose(np.concatenate(r_a[:2]), np.concatenate(r_b[:2]), rtol=1e-13, atol=1e-16)
         xi = np.asarray(a.x[:, 0])[np.asarray(a.valid)]
         epsq = np.asarray(a.epsq)[np.asarray(a.valid)]
@@ -232,47 +232,111 @@ def test_induced_anisotropy_zero_is_isotropic_undrained_and_slope_matches_spec()
     iso = gj.EvesqueIsotropic()
     prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))
     s0 = gj.initial_state(p=100.0, e=0.8)
-    a = gj.check(gj.simulate(INDUCED, dict(INDUCED.default_params(), delta_inf=0.0), prog, s0))
+    a = gj.check(gj.simulate(INDUCED, dict(LOOSE, delta_inf=0.0), prog, s0))
     b = gj.check(gj.simulate(iso, iso.default_params(), prog, s0))
     np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-7, atol=1e-10)  # same ODE; xi joins the step control
-    # the undrained slope at a sheared state, against SPEC §2 (not the printed Eq. 7)
-    P = dict(INDUCED.default_params(), delta_inf=0.08, xi0=0.01)
+    # the undrained slope at sheared states, against SPEC §2 (not the printed Eq. 7)
     stage = gj.undrained(1e-3, "eps1 >= 0.05")
-    sigma, v = jnp.array([160.0, 90.0, 90.0]), jnp.asarray(1.8)
-    for xi in (0.002, 0.01, 0.05):
-        x = jnp.array([xi])
-        dsig, deps, zone, _ = gj.response(INDUCED, P, stage, sigma, v, x)
-        dq, dp = dsig[0] - dsig[2], jnp.mean(dsig)
-        nu = float(INDUCED.nu(P, sigma))
-        d = float(INDUCED.delta(P, x))
-        expect = gj.undrained_slope_anisotropic(nu, nu + d, nu + d, 1.0)
-        assert abs(float(dq / dp) - expect) < 1e-9 * abs(expect)
-        assert abs(expect - (-3 * (3 * (1 - 2 * nu) - 4 * d) / (4 * d))) < 1e-9 * abs(expect)
-        assert abs(float(jnp.sum(deps))) < 1e-14 and int(zone) == 0
-    # a loose sample now loses mean pressure before the characteristic line
-    tr = gj.check(gj.simulate(INDUCED, P, prog, s0))
-    c = tr.columns()
-    before = c["branch"] == 0
-    assert c["p"][before][-1] < 0.97 * c["p"][0]
+    for sigma, v in ((jnp.array([160.0, 90.0, 90.0]), 1.8), (jnp.array([120.0, 50.0, 50.0]), 1.95)):
+        for xi in (0.002, 0.01, 0.05):
+            x = jnp.array([xi])
+            dsig, deps, zone, _ = gj.response(INDUCED, LOOSE, stage, sigma, jnp.asarray(v), x)
+            dq, dp = dsig[0] - dsig[2], jnp.mean(dsig)
+            nu = float(INDUCED.nu(LOOSE, sigma))
+            d = float(INDUCED.delta(LOOSE, x, sigma, jnp.asarray(v)))
+            assert 0.01 < d < 0.7
+            nu_p = nu + d * (1 - 2 * nu)
+            expect = gj.undrained_slope_anisotropic(nu, nu_p, nu_p, 1.0)
+            assert abs(float(dq / dp) - expect) < 1e-9 * abs(expect)
+            assert abs(expect - (-3 * (3 - 4 * d) / (4 * d))) < 1e-9 * abs(expect)  # 1 - 2 nu cancels
+            assert abs(float(jnp.sum(deps))) < 1e-14 and int(zone) == 0
     ci = b.columns()
     assert np.max(np.abs(ci["p"][ci["branch"] == 0] - 100.0)) < 1e-6  # isotropic: vertical path
 
 
-@pytest.mark.xfail(strict=True, reason="known issue: for delta > 0 the undrained singularity of EvesqueInducedAnisotropy is "
-                   "a fold (the increments blow up as det -> 0, not the transcritical crossing of the isotropic law): "
-                   "'through' stalls at max_steps there, and forward-mode derivatives through the characteristic "
-                   "switch are ill-conditioned (1e5x the finite differences)")
+def test_induced_anisotropy_keeps_the_characteristic_state():
+    """Loose samples lose p, then switch exactly at nu = 1/2 (r* = 1 + M, transcritical) and
+    follow the characteristic line; the 'through' branch crosses the singular point."""
+    M = float(LOOSE["M"])
+    s0 = gj.initial_state(p=200.0, e=0.86)
+    tr = gj.check(gj.simulate(INDUCED, LOOSE, gj.program(gj.undrained(1e-3, "eps1 >= 0.08")), s0))
+    c = tr.columns()
+    before, on = c["branch"] == 0, c["branch"] == 1
+    assert before.sum() > 5 and on.sum() > 5
+    assert c["p"][before][-1] < 0.7 * c["p"][0]  # a loose sample loses mean pressure
+    assert np.all(np.diff(c["q"][before]) > 0)  # no fold: q keeps rising under strain control
+    r = c["sig1"] / c["sig3"]
+    assert abs(r[before][-1] - (1 + M)) < 1e-6 * (1 + M)  # the switch is at the characteristic state
+    np.testing.assert_allclose(r[on], 1 + M, rtol=1e-9)
+    assert c["p"][-1] > 1.5 * c["p"][before][-1]  # and climbs the line
+    # without the rule the path crosses the singular point (bounded increments)
+    th = gj.check(gj.simulate(INDUCED, LOOSE, gj.program(gj.undrained(1e-3, "eps1 >= 0.08", branch="through")), s0))
+    ct = th.columns()
+    assert np.any(ct["branch"] == 2) and np.all(np.isfinite(ct["sig1"]))
+    assert np.max(ct["sig1"] / ct["sig3"]) > 1.01 * (1 + M)
+
+
 def test_induced_anisotropy_undrained_gradients_match_finite_differences():
-    P = {k: jnp.asarray(v) for k, v in INDUCED.default_params().items()}
+    """Forward-mode derivatives through the characteristic switch (time and stresses)."""
+    P = {k: jnp.asarray(v) for k, v in LOOSE.items()}
     prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))
-    s0 = gj.initial_state(p=100.0, e=0.8)
+    s0 = gj.initial_state(p=200.0, e=0.86)
     o = gj.Options(rtol=1e-10, atol=1e-10, adjoint="forward")
+    names = ("delta_inf", "xi0", "k_delta", "M")
 
     def f(th):
-        tr = gj.simulate(INDUCED, dict(P, delta_inf=th[0], xi0=th[1]), prog, s0, o)
-        return jnp.where(tr.ok(), tr.final("p"), jnp.nan)
+        tr = gj.simulate(INDUCED, dict(P, **dict(zip(names, th))), prog, s0, o)
+        c = {k: tr.column(k) for k in ("p", "q", "branch", "t")}
+        k_switch = jnp.argmax((c["branch"] == 1) & tr.valid)  # the first point on the line: the switch
+        out = jnp.stack([tr.final("p"), tr.final("q"), c["p"][k_switch], c["t"][k_switch]])
+        return jnp.where(tr.ok(), out, jnp.nan)
 
-    th = jnp.array([0.01, 0.03])
-    J = np.asarray(jax.jacfwd(f)(th))
-    fd = np.array([(float(f(th.at[i].add(1e-6))) - float(f(th.at[i].add(-1e-6)))) / 2e-6 for i in range(2)])
-    np.testing.assert_allclose(J, fd, rtol=1e-4)
+    th = jnp.array([0.7, 0.001, 3.0, float(P["M"])])
+    J = np.asarray(jax.jit(jax.jacfwd(f))(th))
+    fj = jax.jit(f)
+    h = 1e-6 * np.maximum(np.abs(np.asarray(th)), 1.0) * np.array([1.0, 1e-2, 1.0, 1.0])
+    fd = np.stack([(np.asarray(fj(th.at[i].add(h[i]))) - np.asarray(fj(th.at[i].add(-h[i])))) / (2 * h[i])
+                   for i in range(4)], axis=1)
+    assert np.all(np.isfinite(J)) and np.all(np.abs(fd).max(axis=0) > 0)
+    np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_induced_anisotropy_rejects_the_fold():
+    s0 = gj.initial_state(p=100.0, e=0.8)
+    prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))
+    for bad, field in ((dict(delta_inf=0.75), "delta_inf = 0.75"), (dict(xi0=0.0), "xi0 = 0.0"),
+                       (dict(k_delta=-1.0), "k_delta = -1.0")):
+        with pytest.raises(ValueError, match=field):
+            gj.simulate(INDUCED, dict(LOOSE, **bad), prog, s0)
+
+
+@pytest.mark.slow
+def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
+    """The recipe of examples/induced_anisotropy.py on a reduced budget: with the drained
+    parameters held, two Levenberg-Marquardt steps on the anisotropy (forward-mode
+    Jacobians through the characteristic switch) take the undrained loss below half the
+    isotropic law's (delta_inf = 0, the same residual function)."""
+    from granjax._calibrate import BOUNDS, Space, levenberg_marquardt
+
+    ex = _load(ROOT / "examples" / "induced_anisotropy.py")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", gj.DataWarning)
+        groups = gj.prepare_tests(gj.read_kfs_dir(kfs / "TMU"), 15)
+    # the drained fit of calibration/kfs.toml (the example refits it; tests/test_calibration_fits.py covers it)
+    drained = dict(M=2.32143, E_ref=21320.4, n=0.852766, p_ref=100.0, Gamma=1.97019, lam=0.0322456, k_p=3.24909,
+                   k_u=3.0, nu_u=0.2)
+    law = gj.EvesqueInducedAnisotropy()
+    base = {k: jnp.asarray(v) for k, v in dict(law.default_params(), **drained).items()}
+    names = ("delta_inf", "xi0", "k_delta")
+    o = gj.Options(adjoint="forward")
+
+    space = Space(names, BOUNDS)  # gj.fit's bounded parameters: delta_inf stays below 3/4
+
+    def r(th):
+        return gj.residuals(law, dict(base, **space.to_phys(th)), groups, o)
+
+    r_and_J = jax.jit(lambda th: (r(th), jax.jacfwd(r)(th)))
+    r_iso, _ = r_and_J(space.to_theta(dict(delta_inf=0.0, xi0=0.01, k_delta=1.0)))
+    th, loss, hist, _ = levenberg_marquardt(r_and_J, space.to_theta(ex.START), max_iter=2)
+    assert len(hist) == 3 and hist[-1] < hist[0]
+    assert loss < 0.5 * float(r_iso @ r_iso) and float(space.to_phys(th)["delta_inf"]) < 0.75
