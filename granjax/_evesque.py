@@ -99,10 +99,14 @@ class _EvesqueBase(AbstractLaw):
     def loading_matrix(self, params, sigma, v, x, nu):
         raise NotImplementedError
 
+    def extension_matrix(self, params, sigma, v, x, nu):
+        """``N`` of the extension loading zone (by default the compression zone's form)."""
+        return self.loading_matrix(params, sigma, v, x, nu)
+
     def zones(self, params, sigma, v, x):
         mirrored = sigma[::-1]
         Nc = self.loading_matrix(params, sigma, v, x, self.nu(params, sigma))
-        Ne = self.loading_matrix(params, sigma, v, x, self.nu_extension(params, sigma))
+        Ne = self.extension_matrix(params, sigma, v, x, self.nu_extension(params, sigma))
         Ec = self.stiffness.stiffness(params, sigma, v)
         Ee = self.stiffness.stiffness(params, mirrored, v)
         eye = jnp.eye(3)
@@ -210,7 +214,12 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
 
     Parameters: those of :class:`EvesqueIsotropic` plus ``delta_inf`` in
     ``(-1, 3/4)``, ``xi0 > 0`` and ``k_delta >= 0`` (with ``Gamma, lam, p_ref`` for
-    ``psi``). The same ``delta`` applies in the extension loading zone.
+    ``psi``).
+
+    The extension loading zone stays isotropic: there ``1 - 2 nu < 0`` (``nu_ext =
+    (1+M)/2`` at the origin), and the same ``delta`` would put a fold on undrained
+    extension paths for ``1/2 < delta < 3/4``; a mirrored anisotropy needs extension
+    data to be calibrated (the KFS set's TMU7 is one test).
     """
 
     name: ClassVar[str] = "evesque_induced"
@@ -231,6 +240,9 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
     def loading_matrix(self, params, sigma, v, x, nu):
         nu_p = nu + self.delta(params, x, sigma, v) * (1.0 - 2.0 * nu)
         return anisotropic_N(nu, nu_p, nu_p, 1.0)
+
+    def extension_matrix(self, params, sigma, v, x, nu):
+        return isotropic_N(nu)
 
     def check_param_values(self, params):
         super().check_param_values(params)

@@ -244,7 +244,7 @@ def test_induced_anisotropy_zero_is_isotropic_undrained_and_slope_matches_spec()
             dq, dp = dsig[0] - dsig[2], jnp.mean(dsig)
             nu = float(INDUCED.nu(LOOSE, sigma))
             d = float(INDUCED.delta(LOOSE, x, sigma, jnp.asarray(v)))
-            assert 0.01 < d < 0.7
+            assert 0.01 < d <= 0.7
             nu_p = nu + d * (1 - 2 * nu)
             expect = gj.undrained_slope_anisotropic(nu, nu_p, nu_p, 1.0)
             assert abs(float(dq / dp) - expect) < 1e-9 * abs(expect)
@@ -252,6 +252,18 @@ def test_induced_anisotropy_zero_is_isotropic_undrained_and_slope_matches_spec()
             assert abs(float(jnp.sum(deps))) < 1e-14 and int(zone) == 0
     ci = b.columns()
     assert np.max(np.abs(ci["p"][ci["branch"] == 0] - 100.0)) < 1e-6  # isotropic: vertical path
+
+
+def test_induced_anisotropy_extension_zone_stays_isotropic():
+    """Undrained extension at a sheared state: the isotropic law's response (the same
+    delta there would fold for 1/2 < delta < 3/4, since 1 - 2 nu_ext < 0)."""
+    iso = gj.EvesqueIsotropic()
+    stage = gj.undrained(-1e-3, "eps1 <= -0.05")
+    sigma, v = jnp.array([60.0, 100.0, 100.0]), jnp.asarray(1.8)
+    dsig, deps, zone, _ = gj.response(INDUCED, LOOSE, stage, sigma, v, jnp.array([0.05]))
+    dsig_i, deps_i, zone_i, _ = gj.response(iso, LOOSE, stage, sigma, v)
+    assert int(zone) == int(zone_i) == 1  # the extension loading zone
+    np.testing.assert_allclose(np.concatenate([dsig, deps]), np.concatenate([dsig_i, deps_i]), rtol=1e-13, atol=1e-16)
 
 
 def test_induced_anisotropy_keeps_the_characteristic_state():
