@@ -288,6 +288,29 @@ def test_induced_anisotropy_keeps_the_characteristic_state():
     assert np.max(ct["sig1"] / ct["sig3"]) > 1.01 * (1 + M)
 
 
+def test_induced_anisotropy_singular_point_is_the_characteristic_state_below_three_quarters():
+    """The undrained mixed-system determinant (the driver's bifurcation watch) keeps its sign
+    from the origin up to r* = 1 + M and changes it there, for any delta < 3/4; for
+    3/4 < delta <= 1 it changes sign before r* (the fold the bound excludes)."""
+    from granjax._driver import increments
+
+    P = {k: jnp.asarray(v) for k, v in dict(LOOSE, k_delta=0.0).items()}
+    stage = gj.undrained(1e-3, "eps1 >= 0.05")
+    r_star = 1.0 + float(P["M"])
+
+    def det(d, r):  # xi large: delta = delta_inf
+        sigma = jnp.array([r * 100.0, 100.0, 100.0])
+        return increments(INDUCED, dict(P, delta_inf=d), stage.S, stage.E, stage.rate(0.0), sigma,
+                          jnp.asarray(1.9), jnp.array([1.0]))[4]
+
+    f = jax.jit(jax.vmap(jax.vmap(det, (None, 0)), (0, None)))
+    below = np.asarray(f(jnp.array([-0.9, -0.3, 0.0, 0.3, 0.5, 0.7, 0.749]), jnp.linspace(1.001, r_star - 1e-6, 2001)))
+    above = np.asarray(f(jnp.array([-0.9, -0.3, 0.0, 0.3, 0.5, 0.7, 0.749]), jnp.linspace(r_star + 1e-6, r_star + 0.02, 50)))
+    assert np.all(below < 0) and np.all(above > 0)
+    folds = np.asarray(f(jnp.array([0.76, 0.8]), jnp.linspace(1.001, r_star - 1e-6, 2001)))
+    assert np.all(folds[:, 0] < 0) and np.all(folds[:, -1] > 0)
+
+
 def test_induced_anisotropy_undrained_gradients_match_finite_differences():
     """Forward-mode derivatives through the characteristic switch (time and stresses)."""
     P = {k: jnp.asarray(v) for k, v in LOOSE.items()}
