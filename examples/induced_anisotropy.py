@@ -22,25 +22,14 @@ import json
 import time
 from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 
 import granjax as gj
-from granjax._calibrate import FitResult
 
 
 # A start near the optimum: from (0.5, 0.003, 2) the first steps saturate delta_inf at its
 # bound and Levenberg-Marquardt stalls at a loss of 0.110 (against 0.065 from here).
 START = {"delta_inf": 0.65, "xi0": 0.001, "k_delta": 8.0}
-
-
-def _fixed(law, params, tests, n_points):
-    """The isotropic law's prediction as a FitResult with no free parameter (for the report)."""
-    groups = gj.prepare_tests(tests, n_points)
-    r = gj.residuals(law, params, groups)
-    return FitResult(law=law, params={k: float(v) for k, v in params.items()}, free=(), theta=jnp.zeros(0),
-                     loss=float(r @ r), se={}, correlation=np.zeros((0, 0)), starts=[], history=[], groups=groups,
-                     seconds=0.0, n_residuals=int(r.size), method="none (prediction)")
 
 
 def run(drained, undrained, n_points=30, out=None, free=("delta_inf", "xi0", "k_delta"), max_iter=40, log=print):
@@ -56,7 +45,7 @@ def run(drained, undrained, n_points=30, out=None, free=("delta_inf", "xi0", "k_
     start = dict(d.params, **{k: START[k] for k in free})
     u = gj.fit(law, undrained, free=free, start=start, n_points=n_points, max_iter=max_iter,
                log=(lambda s: log("  " + s)) if log else None)
-    base = _fixed(iso, d.params, undrained, n_points)
+    base = gj.prediction(iso, d.params, undrained, n_points)
     s_iso = gj.scores(iso, d.params, undrained, n_points)
     s_ind = gj.scores(law, u.params, undrained, n_points)
     result = {

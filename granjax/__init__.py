@@ -56,6 +56,7 @@ from ._camclay import (  # noqa: E402
 from ._calibrate import (  # noqa: E402
     FitResult as FitResult,
     fit as fit,
+    prediction as prediction,
     prepare as prepare_tests,
     residuals as residuals,
     scores as scores,

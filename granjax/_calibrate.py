@@ -441,6 +441,20 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
 
 
 # --- scores and predictions -----------------------------------------------------------------
+def prediction(law, params, tests, n_points=40, weights=None, quantity_weights=None, options=None):
+    """``law`` with ``params`` on ``tests``, nothing fitted, as a :class:`FitResult` with no
+    free parameter (its loss on the same residuals as :func:`fit`): the comparison of a
+    report when a law is predicted, not refitted."""
+    t0 = time.perf_counter()
+    params = {k: float(v) for k, v in dict(law.default_params(), **params).items() if k in law.parameter_names()}
+    law.check_param_values(params)
+    groups = prepare(tests, n_points, weights, quantity_weights)
+    r = residuals(law, params, groups, options or FIT_OPTIONS)
+    return FitResult(law=law, params=params, free=(), theta=jnp.zeros(0), loss=float(r @ r), se={},
+                     correlation=np.zeros((0, 0)), starts=[], history=[], groups=groups,
+                     seconds=time.perf_counter() - t0, n_residuals=int(r.size), method="none (prediction)")
+
+
 def simulate_test(law, params, test: LabTest, options=None):
     """Simulate one test along its measured path; returns the trajectory."""
     prog, _ = _program_for(test)

@@ -13,6 +13,10 @@ Config schema (TOML; see ``docs/calibration.md``)::
     [[validate]]              # predicted with the fitted parameters and scored, never fitted
     [compare]
     law = "mcc"               # the same fit with another law, side by side ("none": skip)
+    free = []                 # optional: refit only these (none: predict with [law.params])
+
+``[law] params_from = "report/fit.json"`` takes start values from an earlier fit's report
+(explicit ``[law.params]`` win): a two-step calibration, e.g. ``calibration/kfs_induced.toml``.
 
 Paths are relative to the config file; ``${GRANJAX_KFS_DIR}`` expands to the environment
 variable (default ``../shared/data/kfs``, relative to the working directory).
@@ -27,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._calibrate import DEFAULT_FREE, fit
+from ._calibrate import DEFAULT_FREE, fit, prediction
 from ._data import KINDS, DataWarning, read_csv_tests, read_kfs, read_kfs_dir, read_meta
 from ._errors import ConfigError
 
@@ -114,7 +118,17 @@ def parse_config(doc, base=Path("."), source="<dict>"):
         raise ConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
     if "law" not in doc:
         raise ConfigError(f"{source}: missing [law]")
-    law, params = parse_law(doc["law"])
+    law_spec = dict(doc["law"]) if isinstance(doc["law"], dict) else doc["law"]
+    earlier = law_spec.pop("params_from", None) if isinstance(law_spec, dict) else None
+    law, params = parse_law(law_spec)
+    if earlier is not None:
+        given = law_spec.get("params", {})
+        params.update({k: v for k, v in read_fit_parameters(_expand(str(earlier), base), "law.params_from").items()
+                       if k in law.parameter_names() and k not in given})
+        try:
+            law.check_param_values(params)
+        except ValueError as exc:
+            raise ConfigError(f"law.params_from = {earlier!r}: {exc}") from exc
     fit_spec = dict(doc.get("fit", {}))
     allowed = {"free", "method", "starts", "seed", "n_points", "max_iter", "bounds"}
     bad = set(fit_spec) - allowed
@@ -136,12 +150,43 @@ def parse_config(doc, base=Path("."), source="<dict>"):
         raise ConfigError(f"{source}: no [[data]] to fit")
     data = load_tests(doc["data"], base, "data")
     validate = load_tests(doc.get("validate", []), base, "validate")
-    compare = doc.get("compare", {}).get("law", "mcc")
+    compare_spec = doc.get("compare", {})
+    bad = set(compare_spec) - {"law", "free"}
+    if bad:
+        raise ConfigError(f"compare: unknown key(s) {', '.join(sorted(bad))} (allowed: free, law)")
+    compare = compare_spec.get("law", "mcc")
+    compare_free = compare_spec.get("free")
+    if compare_free is not None:
+        if not isinstance(compare_free, list) or not all(isinstance(k, str) for k in compare_free):
+            raise ConfigError(f"compare.free = {compare_free!r}: expected a list of parameter names")
+        from ._registry import make_law
+
+        names = make_law(compare).parameter_names() if compare != "none" else ()
+        unknown = [k for k in compare_free if k not in names]
+        if unknown:
+            raise ConfigError(f"compare.free: {unknown} not parameters of law {compare!r} ({', '.join(names)})")
     return dict(law=law, params=params, free=tuple(free), bounds=bounds, method=fit_spec.get("method", "lm"),
                 starts=int(fit_spec.get("starts", 1)), seed=int(fit_spec.get("seed", 0)),
                 n_points=int(fit_spec.get("n_points", 40)), max_iter=int(fit_spec.get("max_iter", 60)),
                 test_weights=dict(weights.get("test", {})), quantity_weights=dict(weights.get("quantity", {})),
-                data=data, validate=validate, compare=compare, source=source, title=doc.get("title", ""))
+                data=data, validate=validate, compare=compare, compare_free=compare_free, source=source,
+                title=doc.get("title", ""))
+
+
+def read_fit_parameters(path, field="params_from"):
+    """All parameters (fitted and fixed) of a ``fit.json`` that ``granjax calibrate`` wrote."""
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{field} = '{path}': no such file (run the calibration that writes it first)")
+    try:
+        doc = json.loads(path.read_text())
+        out = {k: float(v) for k, v in doc.get("fixed", {}).items()}
+        out.update({k: float(v["value"]) for k, v in doc["parameters"].items()})
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise ConfigError(f"{field} = '{path}': not a granjax fit.json ({exc})") from exc
+    return out
 
 
 def _compare_fit(name, tests, cfg, log):
@@ -149,6 +194,18 @@ def _compare_fit(name, tests, cfg, log):
     from ._registry import make_law
 
     law = make_law(name)
+    if cfg.get("compare_free") is not None:
+        # the configured parameters, with only compare.free refitted (none: a prediction)
+        start = {k: v for k, v in cfg["params"].items() if k in law.parameter_names()}
+        if not cfg["compare_free"]:
+            if log:
+                log(f"side-by-side prediction with {name} (nothing refitted)")
+            return prediction(law, start, tests, cfg["n_points"], cfg["test_weights"], cfg["quantity_weights"])
+        if log:
+            log(f"side-by-side fit with {name} ({', '.join(cfg['compare_free'])} free):")
+        return fit(law, tests, free=tuple(cfg["compare_free"]), start=start, n_points=cfg["n_points"], method="lm",
+                   max_iter=min(cfg["max_iter"], 20), weights=cfg["test_weights"],
+                   quantity_weights=cfg["quantity_weights"], log=log)
     start = dict(law.default_params())
     if isinstance(law, CamClay):
         # Start on the dense side of every sample: Gamma above every e0 at its p0.

@@ -238,3 +238,36 @@ def test_calibrate_files_on_the_command_line(tmp_path):
     assert "error" not in doc["comparison"] and doc["comparison"]["loss"] > 0
     assert doc["parameters"]["M"]["value"] == pytest.approx(2.3, rel=0.02)
     assert main(["calibrate", str(f), "-o", str(out)]) == 2  # a CSV needs --kind
+
+
+def test_two_step_config_params_from_and_predicted_comparison(tmp_path):
+    """``[law] params_from`` takes the start values of an earlier report (explicit
+    ``[law.params]`` win); ``[compare] free = []`` predicts with them instead of refitting."""
+    from granjax._calibration_job import CALIBRATION_DIR, _compare_fit, parse_config
+    from granjax._errors import ConfigError
+
+    earlier = tmp_path / "step1" / "fit.json"
+    earlier.parent.mkdir()
+    earlier.write_text(json.dumps({"parameters": {"M": {"value": 2.3, "se": 0.01}, "E_ref": {"value": 25000.0, "se": 1}},
+                                   "fixed": {"p_ref": 100.0, "delta_inf": 0.1, "n": 0.8}}))
+    undrained = {"format": "csv", "path": str(CALIBRATION_DIR / "demo" / "demo_undrained.csv"), "kind": "undrained",
+                 "test_id": "test_id", "tests": ["U1"]}
+    doc = {"law": {"name": "evesque_induced", "params_from": "step1/fit.json", "params": {"delta_inf": 0.6}},
+           "fit": {"free": ["delta_inf", "xi0"]}, "data": [undrained], "compare": {"law": "evesque", "free": []}}
+    cfg = parse_config(doc, base=tmp_path)
+    assert cfg["params"]["M"] == 2.3 and cfg["params"]["E_ref"] == 25000.0 and cfg["params"]["n"] == 0.8
+    assert cfg["params"]["delta_inf"] == 0.6  # explicit beats the earlier report
+    res = _compare_fit("evesque", cfg["data"], cfg, log=None)
+    assert res.free == () and res.params["M"] == 2.3 and "delta_inf" not in res.params
+    iso = gj.EvesqueIsotropic()
+    r = gj.residuals(iso, res.params, gj.prepare_tests(cfg["data"], cfg["n_points"]))
+    assert res.loss == pytest.approx(float(r @ r), rel=1e-12) and res.n_residuals == r.size
+    # errors name the field
+    for bad, match in (({"law": dict(doc["law"], params_from="nope/fit.json")}, "law.params_from = .*no such file"),
+                       ({"compare": {"law": "evesque", "free": ["phi"]}}, "compare.free"),
+                       ({"compare": {"law": "evesque", "refit": True}}, "compare: unknown key")):
+        with pytest.raises(ConfigError, match=match):
+            parse_config(dict(doc, **bad), base=tmp_path)
+    (tmp_path / "step1" / "bad.json").write_text("{}")
+    with pytest.raises(ConfigError, match="not a granjax fit.json"):
+        parse_config(dict(doc, law=dict(doc["law"], params_from="step1/bad.json")), base=tmp_path)
