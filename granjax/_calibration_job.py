@@ -118,8 +118,10 @@ def parse_config(doc, base=Path("."), source="<dict>"):
         raise ConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
     if "law" not in doc:
         raise ConfigError(f"{source}: missing [law]")
-    law_spec = dict(doc["law"]) if isinstance(doc["law"], dict) else doc["law"]
-    earlier = law_spec.pop("params_from", None) if isinstance(law_spec, dict) else None
+    law_spec, earlier = doc["law"], None
+    if isinstance(law_spec, dict):  # parse_law reports anything else
+        law_spec = dict(law_spec)
+        earlier = law_spec.pop("params_from", None)
     law, params = parse_law(law_spec)
     if earlier is not None:
         given = law_spec.get("params", {})

@@ -54,8 +54,10 @@ def user_file(tmp_path):
 
 
 def _load(path):
+    """Import a file (a user's law file, an example) as a module."""
     spec = importlib.util.spec_from_file_location(path.stem, path)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[path.stem] = mod  # dataclasses (equinox Modules) look their module up there
     spec.loader.exec_module(mod)
     return mod
 
@@ -177,11 +179,7 @@ def test_residuals_are_differentiable_in_a_laws_own_arrays():
 
 @pytest.mark.slow
 def test_neural_nu_example_beats_an_untrained_network(kfs):
-    sys.path.insert(0, str(ROOT / "examples"))
-    try:
-        import neural_nu as nn
-    finally:
-        sys.path.pop(0)
+    nn = _load(ROOT / "examples" / "neural_nu.py")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", gj.DataWarning)
         tests = [t for t in gj.read_kfs_dir(kfs / "TMD") if t.id in ("TMD1", "TMD5", "TMD9", "TMD12", "TMD3", "TMD8")]
