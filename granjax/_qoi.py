@@ -38,7 +38,7 @@ Your own: a function ``f(traj, run)``, passed as ``{"label": f}`` in Python or a
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import equinox as eqx
@@ -158,10 +158,14 @@ QUANTITIES: dict[str, Callable] = {
 
 @dataclass(frozen=True)
 class Quantity:
-    """A labelled quantity: ``fn(traj, run, **kwargs)``."""
+    """A labelled quantity: ``fn(traj, run, **kwargs)``.
+
+    Static in a :class:`~granjax.Sweep`, so it hashes and compares by label, function and
+    arguments together: two quantities of one label but different functions never share
+    a compiled program."""
 
     label: str
-    fn: Callable = field(compare=False)
+    fn: Callable
     kwargs: tuple = ()
 
     def __call__(self, traj, run):

@@ -57,6 +57,28 @@ class Condition(eqx.Module):
     def __str__(self):
         return f"{self.quantity} {self.op} {float(self.value):g}"
 
+    def leaves(self) -> "Stop":
+        """The same condition with quantity and operator as array leaves."""
+        return Stop(index=jnp.asarray(QUANTITIES.index(self.quantity)),
+                    sign=jnp.asarray(1.0 if self.op == ">=" else -1.0), value=self.value)
+
+
+class Stop(eqx.Module):
+    """A stop condition made of leaves only (the driver's form of a :class:`Condition`):
+    ``residual = sign * (quantities[index] - value)`` over the quantities in the order of
+    ``QUANTITIES``. ``eps1 >= 0.2`` and ``q <= 300`` share one compiled program."""
+
+    index: jnp.ndarray
+    sign: jnp.ndarray
+    value: jnp.ndarray
+
+    def leaves(self) -> "Stop":
+        return self
+
+    def residual_of(self, quantities):
+        """Residual from the vector of every quantity (``QUANTITIES`` order)."""
+        return self.sign * (quantities[self.index] - self.value)
+
 
 def parse_condition(text) -> Condition:
     """Parse ``"eps1 >= 0.2"`` into a :class:`Condition` (clear error on bad text)."""
@@ -292,6 +314,19 @@ def rows(S, E, b, until, t_max=None, table_t=None, table_b=None, branch=None, bi
                  drained=drained, q_kind=q_kind, name="rows")
 
 
+def structural(stage: Stage) -> Stage:
+    """``stage`` with only what changes a compiled program's shape left static: names and
+    row labels dropped, the stop condition as leaves (:class:`Stop`). Two presets with the
+    same row structure (``drained_triaxial`` and ``drained_extension``, ``eps1 >=`` and
+    ``q >=``) compile once."""
+    if stage.name == "" and isinstance(stage.until, Stop):
+        return stage
+    return Stage(
+        S=stage.S, E=stage.E, b=stage.b, until=stage.until.leaves(), t_max=stage.t_max,
+        table_t=stage.table_t, table_b=stage.table_b, bifurcation=stage.bifurcation,
+        bif_row=stage.bif_row, drained=stage.drained, q_kind=stage.q_kind, name="", row_labels=())
+
+
 class Program(eqx.Module):
     """A sequence of stages, run one after the other from the state reached."""
 
@@ -306,6 +341,10 @@ class Program(eqx.Module):
 
     def __len__(self):
         return len(self.stages)
+
+    def structural(self) -> "Program":
+        """The program with every stage in :func:`structural` form (the jit key)."""
+        return Program(stages=tuple(structural(s) for s in self.stages))
 
 
 def program(*stages) -> Program:

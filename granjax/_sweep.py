@@ -35,6 +35,7 @@ import numpy as np
 from . import _errors as err
 from ._designs import Design
 from ._driver import Options, _simulate, initial_state, validate
+from ._state import as_leaves
 from ._qoi import Run, parse_quantity
 
 _INITIAL = ("p", "e", "v", "OCR", "p_c")
@@ -142,7 +143,8 @@ def make_sweep(law, params, program, initial, names, quantities, options=None) -
         raise ValueError(f"sweep.quantities: duplicate label(s) {', '.join(dup)}")
     return Sweep(law=law, params={k: as_leaf(v) for k, v in params.items()}, program=program,
                  initial={k: as_leaf(v) for k, v in initial.items()}, names=tuple(names),
-                 quantities=quantities, options=Options(rtol=1e-6, atol=1e-8) if options is None else options)
+                 quantities=quantities,
+                 options=as_leaves(Options(rtol=1e-6, atol=1e-8) if options is None else options))
 
 
 def _target(name):

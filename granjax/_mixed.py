@@ -1,0 +1,172 @@
+"""The mixed system of one zone, reduced to 3x3 once per stage phase (SPEC §4-5).
+
+A stage imposes three control rows on the increment ``z = (dsig, deps)`` and a zone
+three constitutive rows:
+
+    C z = [S  E] z = b(t)          (control, constant within a phase)
+    D z = [A  B] z = 0             (zone: A dsig + B deps = 0)
+
+Within a phase ``C`` is constant, so it is reduced once: ``z = P b + N w`` with
+``C P = I`` and ``N`` an orthonormal basis of the null space of ``C``. A zone then
+needs only the 3x3 system ``(D N) w = -D P b``, solved in closed form (Cramer, by cross
+products): no LAPACK call inside the integrator, and everything fuses.
+
+The unknowns are equilibrated first: the stress part is divided by a stiffness
+``scale`` (kPa, ``|B|/|A|`` of the law's first zone at the phase's initial state), so
+that stress and strain columns are of one size. ``det(D N)`` changes sign exactly where
+the 6x6 mixed system is singular (``det[C; D] = det(D N) det[C; N^T]``, and the second
+factor is a nonzero constant of the phase), so the undrained bifurcation is watched on
+the 3x3 determinant; it is reported with the sign of the 6x6 determinant, scaled to
+``[-1, 1]`` (columns, then rows of ``D N`` normalised).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def det3(M):
+    """Determinant of a 3x3 matrix (a polynomial: its derivative is finite at singular
+    matrices, which the implicit differentiation of the bifurcation event needs)."""
+    return jnp.dot(M[0], jnp.cross(M[1], M[2]))
+
+
+def solve3(M, r):
+    """``M^-1 r`` for 3x3 ``M`` by Cramer's rule (cross products), and ``det M``."""
+    c0, c1, c2 = jnp.cross(M[1], M[2]), jnp.cross(M[2], M[0]), jnp.cross(M[0], M[1])
+    det = jnp.dot(M[0], c0)
+    adj_r = c0 * r[0] + c1 * r[1] + c2 * r[2]
+    return adj_r / det, det
+
+
+def _inv3(M):
+    c0, c1, c2 = jnp.cross(M[1], M[2]), jnp.cross(M[2], M[0]), jnp.cross(M[0], M[1])
+    return jnp.stack([c0, c1, c2], axis=1) / jnp.dot(M[0], c0)
+
+
+def _safe(x):
+    return jnp.where(x > 0, x, 1.0)
+
+
+class Reduction(eqx.Module):
+    """The control rows of one phase, reduced: ``z = P b + N w`` (equilibrated units:
+    ``z = (dsig / scale, deps)``)."""
+
+    scale: jnp.ndarray  # kPa
+    P: jnp.ndarray      # (6, 3): C P = I (rows of C normalised, folded into P)
+    N: jnp.ndarray      # (6, 3): orthonormal basis of ker C
+    sign: jnp.ndarray   # sign of det[C; N^T]: det[C; D] has the sign of det(D N) * sign
+
+
+def zone_scale(A, B):
+    """The stiffness (kPa) that makes stress and strain columns of one size: ``|B| / |A|``."""
+    nA, nB = jnp.linalg.norm(A), jnp.linalg.norm(B)
+    return jnp.where((nA > 0) & (nB > 0), nB / _safe(nA), 1.0)
+
+
+def _null_basis(Pi):
+    """Three orthonormal columns spanning the range of the rank-3 projector ``Pi``
+    (Gram-Schmidt with column pivoting; any basis gives the same increments)."""
+    cols = []
+    for _ in range(3):
+        norms = jnp.sum(Pi * Pi, axis=0)
+        j = jnp.argmax(norms)
+        u = Pi[:, j] / jnp.sqrt(norms[j])
+        cols.append(u)
+        Pi = Pi - jnp.outer(u, u @ Pi)
+    return jnp.stack(cols, axis=1)
+
+
+def reduce_rows(S, E, scale) -> Reduction:
+    """Reduce the control rows ``S dsig + E deps = b`` (once per phase)."""
+    C = jnp.concatenate([S * scale, E], axis=1)
+    rn = _safe(jnp.linalg.norm(C, axis=1))
+    Cn = C / rn[:, None]
+    Ginv = _inv3(Cn @ Cn.T)
+    Pn = Cn.T @ Ginv                                  # Cn Pn = I
+    N = _null_basis(jnp.eye(6) - Pn @ Cn)
+    sign = jnp.sign(jax.lax.stop_gradient(jnp.linalg.det(jnp.concatenate([Cn, N.T], axis=0))))
+    return Reduction(scale=jnp.asarray(scale, dtype=float), P=Pn / rn[None, :], N=N, sign=sign)
+
+
+def solve_zone(red: Reduction, A, B, b):
+    """Increments ``(dsig, deps)`` of one zone ``A dsig + B deps = 0`` under the reduced
+    control rows, and the scaled determinant of its mixed system."""
+    D = jnp.concatenate([A * red.scale, B], axis=1)  # (3, 6)
+    zp = red.P @ b
+    M = D @ red.N
+    r = -(D @ zp)
+    cn = _safe(jnp.linalg.norm(M, axis=0))
+    Mc = M / cn[None, :]
+    rn = _safe(jnp.linalg.norm(Mc, axis=1))
+    u, det = solve3(Mc / rn[:, None], r / rn)
+    z = zp + red.N @ (u / cn)
+    return z[:3] * red.scale, z[3:], det * red.sign
+
+
+def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=False):
+    """Solve every zone under the reduced rows, pick the admissible one.
+
+    ``before_switch`` (a boolean scalar): the phase watches the law's switch, so only
+    :meth:`~granjax.AbstractLaw.zones_before_switch` are allowed.
+
+    Returns ``(dsig, deps, zone, n_admissible, det)``: ``det`` is the scaled determinant
+    of the chosen zone's mixed system (its sign change marks the bifurcation).
+    """
+    zones = law.zones(params, sigma, v, x)
+    if law.max_switches:
+        restricted = law.zones_before_switch(zones)
+        zones = jax.tree_util.tree_map(lambda a, b_: jnp.where(before_switch, a, b_), restricted, zones)
+    # Entries of one zone id share (A, B) (the Zones contract): solve each system once.
+    ids = None if zones.ids is None else np.asarray(zones.ids)
+    if ids is None:
+        first = inverse = np.arange(zones.A.shape[0])
+    else:
+        uniq, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    dsig, deps, det = jax.vmap(lambda A, B: solve_zone(red, A, B, b))(zones.A[first], zones.B[first])
+    dsig, deps, det = dsig[inverse], deps[inverse], det[inverse]
+    d = jnp.concatenate([dsig, deps], axis=1)
+    crit = jnp.sum(zones.g_sig * dsig[:, None, :], axis=-1) + jnp.sum(zones.g_eps * deps[:, None, :], axis=-1)
+    size = (jnp.linalg.norm(zones.g_sig, axis=-1) + jnp.linalg.norm(zones.g_eps, axis=-1)) * (
+        jnp.linalg.norm(d, axis=-1)[:, None]
+    )
+    admissible = jnp.all(crit >= -1e-10 * size, axis=-1)
+    if zones.active is not None:
+        admissible = admissible & zones.active
+    if ids is None:
+        n_adm = jnp.sum(admissible)
+    else:
+        n_adm = sum(jnp.any(admissible[ids == i]) for i in uniq).astype(int)
+    zone = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(jnp.min(crit, axis=-1)))
+    reported = zone if zones.ids is None else jnp.asarray(zones.ids)[zone]
+    return dsig[zone], deps[zone], reported, n_adm, det[zone]
+
+
+def phase_reduction(law, params, S, E, sigma, v, x) -> Reduction:
+    """The reduction of rows ``S, E`` with the scale of the law's first zone at a state."""
+    zones = law.zones(params, sigma, v, x)
+    return reduce_rows(S, E, zone_scale(zones.A[0], zones.B[0]))
+
+
+def increments(law, params, S, E, b, sigma, v, x, before_switch=False):
+    """Increments of rows ``S dsig + E deps = b`` at one state: every zone solved, the
+    admissible one picked. Returns ``(dsig, deps, zone, n_admissible, det)``; ``det``
+    has the sign of the 6x6 mixed system's determinant and lies in ``[-1, 1]``."""
+    red = phase_reduction(law, params, S, E, sigma, v, x)
+    return zone_response(law, params, red, b, sigma, v, x, before_switch)
+
+
+def response(law, params, stage, sigma, v, x=None, tau=0.0):
+    """Instantaneous increments ``(dsig, deps, zone, n_admissible)`` of a stage at a state.
+
+    The exact tangent response of the mixed system (per unit ``t``), e.g. the
+    dilatancy ``-depsv/deps1`` at the origin of a drained test.
+    """
+    sigma = jnp.asarray(sigma, dtype=float)
+    v = jnp.asarray(v, dtype=float)
+    x = law.init_internal(params, sigma, v) if x is None else x
+    dsig, deps, zone, n_adm, _ = increments(law, params, stage.S, stage.E, stage.rate(tau), sigma, v, x)
+    return dsig, deps, zone, n_adm

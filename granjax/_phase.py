@@ -1,0 +1,197 @@
+"""One stage phase: a diffeqsolve of fixed control rows, its events and saved points.
+
+A phase integrates ``y = (sigma, eps, v, x)`` with diffrax (Tsit5, PID step control)
+under one reduced set of control rows (:mod:`granjax._mixed`), until the stage's stop
+condition, leaving the law's domain, losing every zone, the undrained bifurcation (if
+watched) or a law switch (if watched). Points are saved uniformly in time from the
+dense output (no per-step buffer besides diffrax's interpolation coefficients).
+"""
+
+from __future__ import annotations
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+from . import _errors as err
+from ._conventions import deviator, deviatoric_strain, mean_stress, volumetric_strain
+from ._mixed import Reduction, phase_reduction, zone_response
+from ._stage import QUANTITIES, Stage
+
+
+def quantities(y, t, u_ref, q_kind):
+    """Every stop-condition quantity at a state, by name."""
+    sigma, eps, v, _ = y
+    p = mean_stress(sigma)
+    q = deviator(sigma, q_kind)
+    return {
+        "t": t, "eps1": eps[0], "eps2": eps[1], "eps3": eps[2],
+        "sig1": sigma[0], "sig2": sigma[1], "sig3": sigma[2], "p": p, "q": q, "eta": q / p,
+        "r": sigma[0] / sigma[2], "epsv": volumetric_strain(eps),
+        "epsq": deviatoric_strain(eps, q_kind), "v": v, "e": v - 1.0,
+        "u_excess": u_ref - sigma[2],
+    }
+
+
+def stop_residual(stage: Stage, y, t, u_ref):
+    """The stop condition's residual (negative before, zero at, positive after)."""
+    qs = quantities(y, t, u_ref, stage.q_kind)
+    return stage.until.residual_of(jnp.stack([jnp.asarray(qs[k], dtype=float) for k in QUANTITIES]))
+
+
+class Phase(eqx.Module):
+    red: Reduction
+    stage: Stage
+    t_stage0: jnp.ndarray
+    u_ref: jnp.ndarray
+    watch_switch: jnp.ndarray
+
+
+def make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_switch) -> Phase:
+    red = phase_reduction(law, params, S, E, y[0], y[2], y[3])
+    return Phase(red=red, stage=stage, t_stage0=t_stage0, u_ref=u_ref, watch_switch=watch_switch)
+
+
+def phase_response(law, params, phase: Phase, t, y):
+    """``(dsig, deps, zone, n_admissible, det)`` of the phase at ``(t, y)``."""
+    sigma, _, v, x = y
+    b = phase.stage.rate(t - phase.t_stage0)
+    return zone_response(law, params, phase.red, b, sigma, v, x, phase.watch_switch)
+
+
+def _rhs(law, params):
+    def f(t, y, phase):
+        sigma, eps, v, x = y
+        dsig, deps, zone, _, _ = phase_response(law, params, phase, t, y)
+        dv = -v * jnp.sum(deps)
+        dx = law.internal_rate(params, sigma, v, x, dsig, deps, zone)
+        return dsig, deps, dv, dx
+
+    return f
+
+
+def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
+    """One diffeqsolve from ``t0`` to at most ``t1``; returns the saved grid, the saved
+    states, the final state and time, and the phase's status code."""
+    stage = phase.stage
+
+    def stop_fn(t, y, args, **kw):
+        return stop_residual(stage, y, t, args.u_ref)
+
+    def domain_fn(t, y, args, **kw):
+        sigma, _, v, x = y
+        return law.domain(params, sigma, v, x)
+
+    def bif_fn(t, y, args, **kw):
+        return phase_response(law, params, args, t, y)[4]
+
+    def no_zone_fn(t, y, args, **kw):
+        return phase_response(law, params, args, t, y)[3] == 0
+
+    def switch_fn(t, y, args, **kw):
+        sigma, _, v, x = y
+        return jnp.where(args.watch_switch, law.switch(params, sigma, v, x), -1.0)
+
+    switching = law.max_switches > 0
+    cond = (stop_fn, domain_fn, no_zone_fn) + ((bif_fn,) if bifurcation else ()) + (
+        (switch_fn,) if switching else ())
+    root = optx.Newton(rtol=options.event_tol, atol=options.event_tol)
+    adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(_rhs(law, params)),
+        dfx.Tsit5(),
+        t0,
+        t1,
+        None,
+        y0,
+        args=phase,
+        saveat=dfx.SaveAt(t1=True, dense=True),
+        stepsize_controller=dfx.PIDController(
+            rtol=options.rtol, atol=options.atol,
+            jump_ts=None if stage.table_t is None else phase.t_stage0 + stage.table_t,
+        ),
+        event=dfx.Event(cond, root_finder=root),
+        max_steps=options.max_steps,
+        throw=False,
+        adjoint=adjoint,
+    )
+    t_last = sol.ts[-1]
+    t_last = jnp.maximum(jnp.where(jnp.isfinite(t_last), t_last, t0), t0)
+    grid = t0 + (t_last - t0) * jnp.linspace(0.0, 1.0, options.n_save)
+    ys = jax.vmap(sol.evaluate)(grid)
+    # The first point is the initial state itself (exact chaining between stages), the
+    # last the solver's final state.
+    y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+    ys = jax.tree_util.tree_map(lambda a, b0, b1: a.at[0].set(b0).at[-1].set(b1), ys, y0, y_end)
+    mask = sol.event_mask
+    stop_hit, dom_hit, zone_lost = mask[0], mask[1], mask[2]
+    bif_hit = mask[3] if bifurcation else jnp.asarray(False)
+    switch_hit = mask[-1] if switching else jnp.asarray(False)
+    res = sol.result
+    ran_ok = (res == dfx.RESULTS.successful) | (res == dfx.RESULTS.event_occurred)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y_end)]))
+    status = jnp.where(
+        stop_hit, err.OK,
+        jnp.where(dom_hit, err.LEFT_DOMAIN, jnp.where(zone_lost, err.NO_ZONE,
+                  jnp.where(bif_hit, err.BIFURCATED, jnp.where(switch_hit, err.SWITCHED,
+                            jnp.where(ran_ok, err.T_MAX,
+                                      jnp.where(res == dfx.RESULTS.max_steps_reached, err.MAX_STEPS,
+                                                err.SOLVER_FAILURE)))))))
+    status = jnp.where(finite, status, err.SOLVER_FAILURE)
+    return grid, ys, y_end, t_last, status
+
+
+def characteristic_rows(S, E, bif_row, r_star):
+    """The rows of the characteristic branch: row ``bif_row`` becomes ``ds1 - r* ds3 = 0``."""
+    row = jnp.array([1.0, 0.0, 0.0]) - r_star * jnp.array([0.0, 0.0, 1.0])
+    S = S.at[bif_row].set(row)
+    E = E.at[bif_row].set(jnp.zeros(3))
+    return S, E
+
+
+def points(law, params, phase: Phase, grid, ys, stage_index, branch, valid):
+    """Output columns at the saved points; ``branch="through"`` labels points past the
+    sign change of the mixed-system determinant with 2."""
+    q_kind = phase.stage.q_kind
+
+    def one(t, y):
+        _, _, zone, n_adm, det = phase_response(law, params, phase, t, y)
+        qs = quantities(y, t, phase.u_ref, q_kind)
+        return zone, n_adm, qs["q"], qs["eta"], qs["epsq"], qs["u_excess"], det
+
+    zone, n_adm, q, eta, epsq, u, det = jax.vmap(one)(grid, ys)
+    n = grid.shape[0]
+    u = u if not phase.stage.drained else jnp.zeros_like(u)
+    if branch == "through":
+        branch_col = jnp.where(jnp.sign(det) * jnp.sign(det[0]) < 0, 2, 0)
+    else:
+        branch_col = jnp.full((n,), branch)
+    return dict(
+        stage=jnp.full((n,), stage_index), t=grid, sigma=ys[0], eps=ys[1], v=ys[2], x=ys[3],
+        zone=zone, n_admissible=n_adm, branch=branch_col, u_excess=u, q=q,
+        eta=eta, epsq=epsq, valid=jnp.full((n,), valid),
+    )
+
+
+def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, branch, stage_index,
+             options):
+    """Run one set of rows from ``(y, t)``: a phase, then up to ``law.max_switches``
+    further phases, each started where the previous one met a law switch.
+
+    Returns the output pieces, the status, the final state and time."""
+    pieces = []
+    status = jnp.asarray(err.SKIPPED)
+    for _ in range(1 + law.max_switches):
+        watch_sw = (law.switch(params, y[0], y[2], y[3]) < -law.switch_tol) if law.max_switches else jnp.asarray(False)
+        phase = make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_sw)
+        t1 = jnp.where(go, t_stage0 + stage.t_max, t)
+        grid, ys, y_last, t_last, st_j = solve_phase(law, params, phase, y, t, t1, watch_bif, options)
+        pieces.append(points(law, params, phase, grid, ys, stage_index, branch, go))
+        status = jnp.where(go, st_j, status)
+        y = jax.tree_util.tree_map(lambda a, b_: jnp.where(go, a, b_), y_last, y)
+        t = jnp.where(go, t_last, t)
+        go = go & (st_j == err.SWITCHED)
+    status = jnp.where(status == err.SWITCHED, err.MAX_SWITCHES, status)
+    return pieces, status, y, t

@@ -1,0 +1,106 @@
+"""Trajectories: the saved points of a program, their columns, and :func:`check`."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from . import _errors as err
+from ._conventions import mean_stress, volumetric_strain
+
+COLUMNS = (
+    "stage", "t", "eps1", "eps2", "eps3", "sig1", "sig2", "sig3", "p", "q", "eta",
+    "epsv", "epsq", "v", "e", "zone", "branch", "u_excess", "n_admissible",
+)
+
+
+class Trajectory(eqx.Module):
+    """Saved points of a whole program (fixed shape; ``valid`` marks real points).
+
+    Per point: ``stage, t, sigma (.,3), eps (.,3), v, zone, n_admissible, branch,
+    u_excess, q, eta, epsq, valid``. Per stage: ``status`` (see ``granjax._errors``),
+    ``t_end``, ``branch_taken``.
+    """
+
+    stage: jnp.ndarray
+    t: jnp.ndarray
+    sigma: jnp.ndarray
+    eps: jnp.ndarray
+    v: jnp.ndarray
+    zone: jnp.ndarray
+    n_admissible: jnp.ndarray
+    branch: jnp.ndarray
+    u_excess: jnp.ndarray
+    q: jnp.ndarray
+    eta: jnp.ndarray
+    epsq: jnp.ndarray
+    valid: jnp.ndarray
+    status: jnp.ndarray
+    t_end: jnp.ndarray
+    x: object = None
+
+    @property
+    def p(self):
+        return mean_stress(self.sigma)
+
+    @property
+    def epsv(self):
+        return volumetric_strain(self.eps)
+
+    @property
+    def e(self):
+        return self.v - 1.0
+
+    def column(self, name):
+        """One output column by name (all points, valid or not)."""
+        direct = {"stage", "t", "v", "zone", "branch", "u_excess", "q", "eta", "epsq", "n_admissible",
+                  "p", "epsv", "e"}
+        if name in direct:
+            return getattr(self, name)
+        if name in ("sig1", "sig2", "sig3"):
+            return self.sigma[..., int(name[-1]) - 1]
+        if name in ("eps1", "eps2", "eps3"):
+            return self.eps[..., int(name[-1]) - 1]
+        raise KeyError(f"unknown column {name!r}; columns are {', '.join(COLUMNS)}")
+
+    def columns(self, valid_only=True) -> dict:
+        """All output columns as numpy arrays (only valid points by default)."""
+        mask = np.asarray(self.valid) if valid_only else slice(None)
+        return {c: np.asarray(self.column(c))[mask] for c in COLUMNS}
+
+    def final(self, name):
+        """Value of a column at the last valid point."""
+        idx = jnp.max(jnp.where(self.valid, jnp.arange(self.valid.shape[-1]), -1))
+        return self.column(name)[idx]
+
+    def ok(self):
+        return jnp.all(self.status == err.OK)
+
+
+
+def check(trajectory: Trajectory, program=None) -> Trajectory:
+    """Raise :class:`SimulationError` if any stage failed (keeps the partial trajectory)."""
+    status = np.asarray(trajectory.status)
+    if status.ndim != 1:
+        bad = np.argwhere(status != err.OK)
+        if bad.size:
+            raise err.SimulationError(
+                f"{bad.shape[0]} stage run(s) failed in the batch (first: batch index {bad[0][:-1].tolist()}, "
+                f"stage {bad[0][-1]}: {err.MESSAGES[int(status[tuple(bad[0])])]})",
+                trajectory, status=status,
+            )
+        return trajectory
+    for k, s in enumerate(status):
+        if s != err.OK:
+            cols = trajectory.columns()
+            name = program.stages[k].name if program is not None else f"#{k}"
+            until = f" (until {program.stages[k].until})" if program is not None else ""
+            last = {c: float(cols[c][-1]) for c in ("t", "eps1", "sig1", "sig3", "p", "q", "v")} if len(cols["t"]) else {}
+            where = ", ".join(f"{c}={val:.6g}" for c, val in last.items())
+            msg = f"stage {k} ({name}){until} failed: {err.MESSAGES[int(s)]}"
+            if s == err.LEFT_DOMAIN:
+                msg += " (sigma_i > 0 required)"
+            msg += f"; state reached: {where}"
+            raise err.SimulationError(msg, trajectory, stage=k, status=int(s))
+    return trajectory

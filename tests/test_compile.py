@@ -1,0 +1,60 @@
+"""What compiles once: the jit key is the program's structure only (issue 13)."""
+
+import jax.numpy as jnp
+import numpy as np
+
+import granjax as gj
+from granjax._driver import num_traces
+from granjax._qoi import Quantity
+
+LAW = gj.EvesqueIsotropic()
+P = LAW.default_params()
+S0 = gj.initial_state(p=100.0, e=0.7)
+
+
+def _run(stage, options=None):
+    return gj.check(gj.simulate(LAW, P, gj.program(stage), S0, options or gj.Options(rtol=1e-6, atol=1e-8)))
+
+
+def test_presets_of_one_row_shape_stop_quantities_and_tolerances_share_one_compilation():
+    _run(gj.drained_triaxial(1e-3, "eps1 >= 0.02"))
+    n0 = num_traces()
+    runs = [
+        _run(gj.drained_extension(1e-3, "eps1 <= -0.01")),             # another preset, same rows shape
+        _run(gj.drained_triaxial(2e-3, "q >= 80")),                   # another stop quantity and operator
+        _run(gj.oedometric(1.0, "sig1 >= 300")),                       # pure stress / strain rows
+        _run(gj.drained_triaxial(1e-3, "eps1 >= 0.02"), gj.Options(rtol=1e-7, atol=1e-9, event_tol=1e-11)),
+    ]
+    assert num_traces() == n0, "a name, a stop quantity or a tolerance recompiled the driver"
+    c = [r.columns() for r in runs]
+    assert abs(c[0]["eps1"][-1] + 0.01) < 1e-9
+    assert abs(c[1]["q"][-1] - 80.0) < 1e-6
+    assert abs(c[2]["sig1"][-1] - 300.0) < 1e-6
+    # a new structure does compile
+    _run(gj.undrained(1e-3, "eps1 >= 0.01"))
+    assert num_traces() == n0 + 1
+
+
+def test_quantities_of_one_label_with_other_functions_do_not_share_a_compiled_sweep():
+    """Quantity.fn was left out of the static comparison: two sweeps whose quantities
+    shared a label shared a compiled function, and one returned the other's numbers."""
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.02"))
+    qa = Quantity("x", lambda tr, run: tr.final("q"))
+    qb = Quantity("x", lambda tr, run: tr.final("p"))
+    assert qa != qb
+    xs = np.array([[1.8], [2.2]])
+    out = []
+    for q in (qa, qb):
+        sw = gj.make_sweep(LAW, P, prog, {"p": 100.0, "e": 0.7}, ["M"], [q])
+        vals, status = gj.evaluate_sweep(sw, xs, chunk=2)
+        assert np.all(np.asarray(status) == 0)
+        out.append(np.asarray(vals)[:, 0])
+    q_final = [float(_run_M(M).final("q")) for M in (1.8, 2.2)]
+    p_final = [float(_run_M(M).final("p")) for M in (1.8, 2.2)]
+    np.testing.assert_allclose(out[0], q_final, rtol=1e-6)
+    np.testing.assert_allclose(out[1], p_final, rtol=1e-6)
+
+
+def _run_M(M):
+    return gj.simulate(LAW, dict(P, M=jnp.asarray(M)), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.02")), S0,
+                       gj.Options(rtol=1e-6, atol=1e-8))
