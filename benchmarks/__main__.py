@@ -48,6 +48,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks")
     ap.add_argument("--quick", action="store_true", help="smaller batches (within 5 minutes on 2 cores)")
     ap.add_argument("--kfs", action="store_true", help="also time the 16-test KFS calibration against scipy")
+    ap.add_argument("--suite", action="store_true",
+                    help="also run the test suite (README command 2) and count its XLA compilations")
     ap.add_argument("-o", "--output", default=str(Path(__file__).parent / "results.json"))
     args = ap.parse_args(argv)
 
@@ -145,13 +147,8 @@ def main(argv=None):
     t_j = _best(lambda: jax.block_until_ready(jfw(th)), 10)
     res.update(forward_s=t_f, grad_s=t_g, jacfwd_s=t_j, grad_over_forward=t_g / t_f, jacfwd_over_forward=t_j / t_f)
 
-    # --- the simulate command, cold (no compilation cache) --------------------------------
-    example = Path(__file__).resolve().parents[1] / "examples" / "drained_triaxial.toml"
-    env = dict(os.environ, MPLBACKEND="Agg")
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "granjax", "simulate", str(example), "-o", "/tmp/granjax_bench.csv"],
-                   check=True, env=env, capture_output=True)
-    res["simulate_cli_wall_s"] = time.perf_counter() - t0
+    # --- the commands: cold (empty compilation cache), then warm (cache filled) -----------
+    res.update(cli_benchmark())
 
     # --- peak memory of a reverse-mode gradient over a 10^4-step path ----------------------
     res["memory"] = memory_benchmark()
@@ -177,14 +174,65 @@ def main(argv=None):
         ("grad of a loss / forward", f"{t_g * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_g / t_f:.2f}"),
         ("jacfwd (6 params) / forward", f"{t_j * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_j / t_f:.2f}"),
         ("first simulate (compile)", f"{compile_s:.1f} s", "", ""),
-        ("granjax simulate CLI, cold", f"{res['simulate_cli_wall_s']:.1f} s", "", ""),
+        ("granjax simulate CLI, cold (empty cache)", f"{res['simulate_cli_cold_s']:.1f} s", "", ""),
+        ("granjax simulate CLI, warm (cache filled)", f"{res['simulate_cli_warm_s']:.1f} s", "", ""),
+        ("granjax (demo calibration), cold", f"{res['demo_calibration_cold_s']:.1f} s", "", ""),
+        ("granjax (demo calibration), warm", f"{res['demo_calibration_warm_s']:.1f} s", "", ""),
     ]
+    if args.suite:
+        res["test_suite"] = suite_benchmark()
+        Path(args.output).write_text(json.dumps(res, indent=2))
+        print(f"test suite: {res['test_suite']}")
     for r in rows:
         print(f"{r[0]:<45} {r[1]:>12} {r[2]:>16} {r[3]:>8}")
     if "kfs_calibration" in res:
         print(json.dumps(res["kfs_calibration"], indent=2))
     print(f"-> {args.output}")
     return res
+
+
+def _timed(cmd, env, cwd):
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, env=env, capture_output=True, cwd=cwd)
+    return time.perf_counter() - t0
+
+
+def cli_benchmark():
+    """Wall time of whole commands, each in a fresh process: ``granjax simulate
+    examples/drained_triaxial.toml`` and ``granjax`` (the demo calibration), first with
+    an empty compilation cache (cold), then again with the cache the first run filled
+    (warm)."""
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, MPLBACKEND="Agg", GRANJAX_CACHE_DIR=str(Path(tmp) / "cache"))
+        sim = [sys.executable, "-m", "granjax", "simulate", str(root / "examples" / "drained_triaxial.toml"),
+               "-o", str(Path(tmp) / "out.csv")]
+        out["simulate_cli_cold_s"] = _timed(sim, env, tmp)
+        out["simulate_cli_warm_s"] = _timed(sim, env, tmp)
+        demo = [sys.executable, "-m", "granjax", "-o", str(Path(tmp) / "demo")]
+        out["demo_calibration_cold_s"] = _timed(demo, env, tmp)
+        out["demo_calibration_warm_s"] = _timed(demo, env, tmp)
+    out["simulate_cli_wall_s"] = out["simulate_cli_cold_s"]  # the earlier key
+    return out
+
+
+def suite_benchmark():
+    """The README's test command, timed, with the XLA compilations of every worker
+    counted (tests/conftest.py writes them where GRANJAX_COUNT_COMPILES points)."""
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, MPLBACKEND="Agg", GRANJAX_COUNT_COMPILES=tmp, GRANJAX_CACHE_DIR=str(Path(tmp) / "cache"))
+        t0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-m", "pytest", "-q"], env=env, cwd=root, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        counts = [int(p.read_text()) for p in Path(tmp).glob("compiles-*.txt")]
+    return {"wall_s": wall, "xla_compilations": sum(counts), "workers": len(counts), "returncode": r.returncode,
+            "summary": r.stdout.strip().splitlines()[-1] if r.stdout.strip() else ""}
 
 
 _MEMORY_SCRIPT = """

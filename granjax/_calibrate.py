@@ -30,6 +30,7 @@ Standard errors come from ``s^2 (J^T J)^-1`` in physical parameters with
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -41,6 +42,7 @@ import numpy as np
 from . import _stage as st
 from ._data import LabTest
 from ._driver import MaterialState, Options, simulate
+from ._state import as_leaves
 
 # --- parameter spaces ------------------------------------------------------------------
 BOUNDS = {
@@ -61,29 +63,46 @@ COMPARED = {"drained": ("q", "epsv"), "undrained": ("q", "p"), "oedometric": ("e
 STRESS_LIKE = {"q", "p", "sig1", "sig3"}
 
 
-class Space:
-    """Map between physical parameters ``phi`` and unconstrained ``theta``."""
+class Space(eqx.Module):
+    """Map between physical parameters ``phi`` and unconstrained ``theta``: ``phi = lo +
+    (hi - lo) sigmoid(theta)`` on a bounded parameter, ``exp(theta)`` on an unbounded one.
+    Names and which parameters are bounded are static; the bounds are leaves."""
+
+    names: tuple = eqx.field(static=True)
+    bounded: tuple = eqx.field(static=True)
+    lo: jnp.ndarray
+    hi: jnp.ndarray
 
     def __init__(self, names, bounds):
         self.names = tuple(names)
-        self.bounds = {k: bounds.get(k, BOUNDS.get(k)) for k in self.names}
+        b = [bounds.get(k, BOUNDS.get(k)) for k in self.names]
+        self.bounded = tuple(x is not None for x in b)
+        self.lo = jnp.asarray([x[0] if x is not None else 0.0 for x in b], dtype=float)
+        self.hi = jnp.asarray([x[1] if x is not None else 1.0 for x in b], dtype=float)
+
+    @property
+    def bounds(self):
+        return {k: (float(self.lo[i]), float(self.hi[i])) if self.bounded[i] else None
+                for i, k in enumerate(self.names)}
+
+    def to_phys_vector(self, theta):
+        # clipped so that a parameter driven to its bound stays strictly inside it
+        sig = self.lo + (self.hi - self.lo) * jax.nn.sigmoid(jnp.clip(theta, -30.0, 30.0))
+        return jnp.where(jnp.asarray(self.bounded), sig, jnp.exp(jnp.where(jnp.asarray(self.bounded), 0.0, theta)))
 
     def to_phys(self, theta):
-        out = {}
-        for i, k in enumerate(self.names):
-            b = self.bounds[k]
-            # clipped so that a parameter driven to its bound stays strictly inside it
-            out[k] = jnp.exp(theta[i]) if b is None else b[0] + (b[1] - b[0]) * jax.nn.sigmoid(jnp.clip(theta[i], -30.0, 30.0))
-        return out
+        phi = self.to_phys_vector(theta)
+        return {k: phi[i] for i, k in enumerate(self.names)}
 
     def to_theta(self, phys):
         th = []
-        for k in self.names:
-            b, x = self.bounds[k], float(phys[k])
-            if b is None:
+        for i, k in enumerate(self.names):
+            x = float(phys[k])
+            if not self.bounded[i]:
                 th.append(np.log(x))
             else:
-                u = np.clip((x - b[0]) / (b[1] - b[0]), 1e-9, 1 - 1e-9)
+                lo, hi = float(self.lo[i]), float(self.hi[i])
+                u = np.clip((x - lo) / (hi - lo), 1e-9, 1 - 1e-9)
                 th.append(np.log(u / (1 - u)))
         return jnp.asarray(th)
 
@@ -201,7 +220,7 @@ def prepare(tests, n_points=40, weights=None, quantity_weights=None, law=None, p
             )
         state0 = MaterialState(sigma=jnp.asarray(np.stack(sigmas)), eps=jnp.zeros((len(items), 3)),
                                v=jnp.asarray(vs), x=None)
-        out.append(_Prepared(kind=kind, n_seg=n_seg, program=items[0][1], state0=state0,
+        out.append(_Prepared(kind=kind, n_seg=n_seg, program=items[0][1].structural(), state0=state0,
                              stops=jnp.asarray(stops), x=jnp.asarray(np.stack(xs)), seg=jnp.asarray(np.stack(segs)),
                              data={q: jnp.asarray(np.stack(v)) for q, v in data.items()}, weight=w,
                              tests=tuple(t for t, _ in items)))
@@ -259,15 +278,19 @@ def group_model(law, params, g: _Prepared, options):
     return model_values(tr, g), tr.status
 
 
-_jitted = {}
+def jit_key(groups):
+    """Groups without what must not key a compilation: the tests themselves (objects,
+    compared by identity) leave, their arrays stay leaves."""
+    return [dataclasses.replace(g, tests=()) for g in groups]
+
+
+_group_trajectories = eqx.filter_jit(group_trajectories)
 
 
 def group_trajectories_jit(law, params, g: _Prepared, options):
     """:func:`group_trajectories` under one ``filter_jit`` (reused by scores, plots, reports)."""
-    if "traj" not in _jitted:
-        _jitted["traj"] = eqx.filter_jit(group_trajectories)
-    params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
-    return _jitted["traj"](law, params, g, options)
+    params, options = as_leaves(({k: jnp.asarray(v, dtype=float) for k, v in params.items()}, options))
+    return _group_trajectories(law, params, jit_key([g])[0], options)
 
 
 def group_model_jit(law, params, g: _Prepared, options):
@@ -298,6 +321,24 @@ def residuals(law, params, groups, options=FIT_OPTIONS):
         for q in g.data:
             parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
     return jnp.concatenate(parts)
+
+
+@eqx.filter_jit
+def _residuals_and_jacobian(law, base, space, groups, options, theta):
+    """``(r, dr/dtheta)`` in one forward-mode pass (the value rides along as ``aux``):
+    one compilation per problem structure, reused by every start, iteration and fit."""
+
+    def r(th):
+        res = residuals(law, dict(base, **space.to_phys(th)), groups, options)
+        return res, res
+
+    J, res = jax.jacfwd(r, has_aux=True)(theta)
+    return res, J
+
+
+@eqx.filter_jit
+def _loss_and_grad(law, base, space, groups, options, theta):
+    return jax.value_and_grad(lambda th: jnp.sum(residuals(law, dict(base, **space.to_phys(th)), groups, options) ** 2))(theta)
 
 
 # --- optimisers ---------------------------------------------------------------------------
@@ -395,8 +436,13 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     law.check_param_values(base)
     options = options or FIT_OPTIONS
     groups = prepare(tests, n_points, weights, quantity_weights)
-    r = residual_fn(law, base, space, groups, options)
-    r_and_J = jax.jit(lambda th: (r(th), jax.jacfwd(r)(th)))
+    key_groups = jit_key(groups)
+    base_leaves = as_leaves({k: jnp.asarray(v, dtype=float) for k, v in base.items()})
+    options = as_leaves(options)
+
+    def r_and_J(th):
+        return _residuals_and_jacobian(law, base_leaves, space, key_groups, options, th)
+
     theta0 = space.to_theta(base)
     rng = np.random.default_rng(seed)
     results = []
@@ -407,9 +453,11 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
         if method == "lm":
             th, loss, hist, n_eval = levenberg_marquardt(r_and_J, th, max_iter=max_iter, log=log)
         elif method == "adam":
-            rev = Options(rtol=options.rtol, atol=options.atol, n_save=options.n_save, adjoint="reverse")
-            r_rev = residual_fn(law, base, space, groups, rev)
-            lg = jax.jit(jax.value_and_grad(lambda t: jnp.sum(r_rev(t) ** 2)))
+            rev = dataclasses.replace(options, adjoint="reverse")
+
+            def lg(t):
+                return _loss_and_grad(law, base_leaves, space, key_groups, rev, t)
+
             th, loss, hist, n_eval = adam(lg, th, steps=max_iter * 5, log=log)
             th, loss, hist2, n2 = levenberg_marquardt(r_and_J, th, max_iter=10, log=log)
             hist, n_eval = hist + hist2, n_eval + n2
@@ -419,10 +467,12 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
                             params={k: float(v) for k, v in space.to_phys(th).items()}))
     best = min(results, key=lambda d: d["loss"] if np.isfinite(d["loss"]) else np.inf)
     params = dict(base, **best["params"])
-    # standard errors in physical parameters
-    r_phys = residual_fn(law, base, free, groups, options)
-    r_opt, J = jax.jit(lambda t: (r_phys(t), jax.jacfwd(r_phys)(t)))(jnp.asarray([params[k] for k in free]))
-    J = np.asarray(J)  # d r / d phi
+    # standard errors in physical parameters, by the chain rule from the same Jacobian:
+    # dr/dphi = dr/dtheta / (dphi/dtheta) (the map is diagonal)
+    r_opt, J_theta = r_and_J(best["theta"])
+    dphi = np.asarray(jax.vmap(jax.grad(lambda t, i: space.to_phys_vector(t)[i]), (None, 0))(
+        best["theta"], jnp.arange(len(free))).diagonal())
+    J = np.asarray(J_theta) / np.where(dphi != 0, dphi, np.nan)[None, :]
     m, k = J.shape
     ssr = float(np.sum(np.asarray(r_opt) ** 2))
     s2 = ssr / max(m - k, 1)

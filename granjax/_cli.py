@@ -158,6 +158,12 @@ def build_parser():
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     func = getattr(args, "func", _cmd_default)
+    import matplotlib
+
+    matplotlib.use("Agg")  # the command line draws files only
+    from ._cache import enable_compilation_cache
+
+    enable_compilation_cache()  # compiled programs persist between runs (GRANJAX_CACHE_DIR)
     try:
         return func(args)
     except ConfigError as exc:

@@ -17,8 +17,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ndtri
-from scipy.stats import qmc
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "lognormal")
 
@@ -58,6 +56,8 @@ class Variable:
         if self.dist == "loguniform":
             x = np.exp(np.log(self.a) + u * (np.log(self.b) - np.log(self.a)))
             return np.where(u == 0.0, self.a, np.where(u == 1.0, self.b, x))  # exact bounds
+        from scipy.special import ndtri  # imported on use (scipy.stats costs a second at import)
+
         z = ndtri(np.clip(u, 1e-12, 1 - 1e-12))
         return self.a + self.b * z if self.dist == "normal" else np.exp(self.a + self.b * z)
 
@@ -134,6 +134,8 @@ def random(variables, n, seed=0) -> Design:
 def _sobol_unit(d, n, seed):
     if n < 2 or n & (n - 1):
         raise ValueError(f"sweep.n = {n}: a Sobol design needs a power of two")
+    from scipy.stats import qmc
+
     return qmc.Sobol(d, scramble=True, seed=seed).random(n)
 
 

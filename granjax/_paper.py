@@ -44,7 +44,9 @@ def _dilatancy(law, params, stage, sigma, v):
 def claims_and_figures(out: Path, log=print):
     import time
 
-    from ._plot import plt
+    from ._plot import pyplot
+
+    plt = pyplot()
 
     t_start = time.perf_counter()
 
@@ -258,7 +260,9 @@ def claims_and_figures(out: Path, log=print):
 
 def paper(outdir="granjax-paper", log=print):
     """Run every claim, write ``claims.json``, ``comparison.json`` and the figures."""
-    from ._plot import plt
+    from ._plot import pyplot
+
+    plt = pyplot()
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)

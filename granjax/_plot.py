@@ -1,14 +1,18 @@
-"""Plots of trajectories: q-eps1, epsv-eps1, q-p, e-ln p (matplotlib, Agg backend)."""
+"""Plots of trajectories: q-eps1, epsv-eps1, q-p, e-ln p (matplotlib, imported lazily)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+
+def pyplot():
+    """``matplotlib.pyplot``, imported on first use: importing granjax neither pays for
+    matplotlib nor changes the host program's backend (the command line picks Agg)."""
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def plot_trajectories(items, path, title=None, lines=()):
@@ -16,6 +20,7 @@ def plot_trajectories(items, path, title=None, lines=()):
 
     ``lines``: optional ``(slope, label)`` pairs drawn as ``q = slope p`` in the q-p panel.
     """
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 8))
     (a, b), (c, d) = axes
     pmax = 1.0

@@ -9,7 +9,7 @@ import numpy as np
 
 from ._calibrate import COMPARED, scores
 from ._io import write_json
-from ._plot import plt
+from ._plot import pyplot
 
 
 def _versions():
@@ -64,6 +64,7 @@ def _curves(law, params, tests):
 def plot_fit(res, tests, path, title=None, compare=None):
     """Data (dots) vs model (lines): q-eps1, epsv-eps1, q-p, e-ln p (drained/undrained);
     e-sig1 for oedometers. ``compare``: another FitResult drawn dashed."""
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
     (a, b), (c, d) = axes
     curves = _curves(res.law, res.params, tests)
@@ -108,6 +109,7 @@ def plot_fit(res, tests, path, title=None, compare=None):
 def plot_stress_dilatancy(res, tests, path):
     """Rowe's plot: s1/s3 against 1 + K = 1 - depsv/deps1 (measured, by differences),
     with the fitted law's line s1/s3 = (1+M)(1+K)."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 5))
     kmax = 1.0
     for k, t in enumerate(t for t in tests if t.kind == "drained"):
@@ -136,6 +138,7 @@ def plot_stress_dilatancy(res, tests, path):
 def plot_residuals(res, tests, path):
     from ._calibrate import FIT_OPTIONS, group_model_jit
 
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for g in res.groups:
         vals, _ = group_model_jit(res.law, res.params, g, FIT_OPTIONS)

@@ -223,10 +223,9 @@ def _write_json(path, result, settings):
 
 
 def _plots(folder, result):
-    import matplotlib
+    from ._plot import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     names, labels = result.design.names, result.labels
     k, d = len(labels), len(names)

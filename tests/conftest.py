@@ -22,3 +22,22 @@ def kfs():
             pytest.fail(f"GRANJAX_KFS_DIR={d} has no KFS data (tests_meta.csv); CI must provide it")
         pytest.skip(f"KFS data not found at {d}; set GRANJAX_KFS_DIR")
     return d
+
+
+# --- XLA compilations of this process, counted (benchmarks/: suite_benchmark) ------------
+_COMPILES = [0]
+
+
+def _count_compile(event, duration, **kwargs):
+    if event == "/jax/core/compile/backend_compile_duration":
+        _COMPILES[0] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_compile)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    folder = os.environ.get("GRANJAX_COUNT_COMPILES")
+    if folder:
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        Path(folder, f"compiles-{worker}.txt").write_text(str(_COMPILES[0]))

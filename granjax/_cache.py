@@ -1,0 +1,66 @@
+"""A persistent XLA compilation cache for the command line and the tests.
+
+Compiling a driver program takes seconds; running it takes milliseconds. The command
+line therefore keeps JAX's compiled executables on disk, in a folder keyed by the
+jax and jaxlib versions (a new JAX never reads an old entry):
+
+    $GRANJAX_CACHE_DIR, else $XDG_CACHE_HOME/granjax, else ~/.cache/granjax
+        /jax-<jax version>-jaxlib-<jaxlib version>/
+
+``GRANJAX_CACHE_DIR=off`` disables it. The library never turns it on by itself (a host
+program owns its JAX configuration); call :func:`enable_compilation_cache` to.
+
+**Parallel writers.** JAX writes an entry with a plain ``write_bytes`` and reads it
+with no lock unless the cache has a size limit; then both go through a file lock
+(``filelock``), so two processes (CLI runs, test workers) never read half-written
+entries. The limit (2 GiB by default, ``GRANJAX_CACHE_MAX_BYTES``) evicts the least
+recently used entries.
+
+**What is cached.** Every compilation (no minimum compile time). Programs with host
+callbacks are never cached by JAX; granjax's driver inserts none (diffrax runs with
+``throw=False``; failures are status codes).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+_ENABLED: list[str] = []
+
+
+def cache_dir() -> Path | None:
+    """The cache folder this JAX would use, or ``None`` when disabled."""
+    import jax
+    import jaxlib
+
+    root = os.environ.get("GRANJAX_CACHE_DIR")
+    if root is not None and root.strip().lower() in ("off", "0", "none", "false", ""):
+        return None
+    if root is None:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        root = str(Path(base) / "granjax")
+    return Path(root) / f"jax-{jax.__version__}-jaxlib-{jaxlib.__version__}"
+
+
+def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
+    """Turn on JAX's persistent compilation cache in ``path`` (default :func:`cache_dir`).
+
+    Returns the folder, or ``None`` when disabled or when the folder cannot be created
+    (then everything still works, compiled afresh)."""
+    import jax
+
+    folder = Path(path) if path is not None else cache_dir()
+    if folder is None:
+        return None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    max_bytes = int(os.environ.get("GRANJAX_CACHE_MAX_BYTES", 2 * 1024**3))
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax.config.update("jax_compilation_cache_max_size", max_bytes)
+    _ENABLED[:] = [str(folder)]
+    return folder
