@@ -211,7 +211,10 @@ def cli_benchmark():
         sim = [sys.executable, "-m", "granjax", "simulate", str(root / "examples" / "drained_triaxial.toml"),
                "-o", str(Path(tmp) / "out.csv")]
         out["simulate_cli_cold_s"] = _timed(sim, env, tmp)
-        out["simulate_cli_warm_s"] = _timed(sim, env, tmp)
+        out["simulate_cli_warm_s"] = _timed(sim, env, tmp)  # exported program read back
+        cached = dict(env, GRANJAX_CACHE_DIR=str(Path(tmp) / "cache2"), GRANJAX_COMPILATION_CACHE="1")
+        _timed(sim, cached, tmp)
+        out["simulate_cli_warm_with_compilation_cache_s"] = _timed(sim, cached, tmp)
         demo = [sys.executable, "-m", "granjax", "-o", str(Path(tmp) / "demo")]
         out["demo_calibration_cold_s"] = _timed(demo, env, tmp)
         out["demo_calibration_warm_s"] = _timed(demo, env, tmp)

@@ -10,6 +10,15 @@ jax and jaxlib versions (a new JAX never reads an old entry):
 ``GRANJAX_CACHE_DIR=off`` disables it. The library never turns it on by itself (a host
 program owns its JAX configuration); call :func:`enable_compilation_cache` to.
 
+**Opt-in for now (``GRANJAX_COMPILATION_CACHE=1``).** With jax/jaxlib 0.10.2 on CPU,
+XLA aborts the process (``Fatal Python error: Aborted``, no exception to catch) inside
+``executable.serialize()`` when JAX writes some entries: reproduced in this session
+under ``python -X faulthandler`` while ``granjax paper`` wrote the program of its
+``Options(max_steps=20_000)`` run (``jax/_src/compilation_cache.py``,
+``put_executable_and_time``). Until that is fixed upstream the command line only turns
+the compilation cache on when asked; the exported programs of :mod:`granjax._aot`
+(StableHLO, serialized by ``jax.export``, not by XLA) are kept by default.
+
 **Parallel writers.** JAX writes an entry with a plain ``write_bytes`` and reads it
 with no lock unless the cache has a size limit; then both go through a file lock
 (``filelock``), so two processes (CLI runs, test workers) never read half-written
@@ -29,12 +38,13 @@ from pathlib import Path
 _ENABLED: list[str] = []
 
 
-def cache_dir() -> Path | None:
-    """The cache folder this JAX would use, or ``None`` when disabled."""
+def cache_dir(root: str | os.PathLike | None = None) -> Path | None:
+    """The cache folder this JAX would use under ``root`` (default: the environment's,
+    see above), or ``None`` when disabled."""
     import jax
     import jaxlib
 
-    root = os.environ.get("GRANJAX_CACHE_DIR")
+    root = os.environ.get("GRANJAX_CACHE_DIR") if root is None else str(root)
     if root is not None and root.strip().lower() in ("off", "0", "none", "false", ""):
         return None
     if root is None:
@@ -43,15 +53,16 @@ def cache_dir() -> Path | None:
     return Path(root) / f"jax-{jax.__version__}-jaxlib-{jaxlib.__version__}"
 
 
-def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | None:
-    """Turn on JAX's persistent compilation cache in ``path`` (default :func:`cache_dir`).
+def enable_compilation_cache(root: str | os.PathLike | None = None) -> Path | None:
+    """Turn on JAX's persistent compilation cache in :func:`cache_dir` of ``root``, when
+    ``GRANJAX_COMPILATION_CACHE=1`` (see above).
 
     Returns the folder, or ``None`` when disabled or when the folder cannot be created
     (then everything still works, compiled afresh)."""
     import jax
 
-    folder = Path(path) if path is not None else cache_dir()
-    if folder is None:
+    folder = cache_dir(root)
+    if folder is None or os.environ.get("GRANJAX_COMPILATION_CACHE", "0").strip().lower() not in ("1", "on", "true"):
         return None
     try:
         folder.mkdir(parents=True, exist_ok=True)

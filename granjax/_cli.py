@@ -18,15 +18,16 @@ from ._errors import ConfigError, SimulationError
 
 
 def _cmd_simulate(args) -> int:
+    from ._aot import simulate_exported
     from ._config import load_program
-    from ._driver import check, simulate
+    from ._driver import check
     from ._io import write_csv
     from ._plot import plot_trajectory
 
     cfg = load_program(args.program)
     out = Path(args.output) if args.output else Path(args.program).with_suffix(".csv")
     t0 = time.perf_counter()
-    traj = simulate(cfg.law, cfg.params, cfg.program, cfg.state0, cfg.options)
+    traj = simulate_exported(cfg.law, cfg.params, cfg.program, cfg.state0, cfg.options)
     try:
         check(traj, cfg.program)
     except SimulationError as exc:

@@ -8,6 +8,11 @@ jax.config.update("jax_enable_x64", True)
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# The command line run by the tests (in process or in a subprocess) keeps its exported
+# programs here, not in the user's cache. (JAX's persistent compilation cache stays off:
+# XLA can abort while writing an entry, see granjax/_cache.py.)
+os.environ.setdefault("GRANJAX_CACHE_DIR", str(ROOT / ".pytest_cache" / "granjax-cache"))
+
 
 def kfs_dir() -> Path:
     return Path(os.environ.get("GRANJAX_KFS_DIR", ROOT.parent / "shared" / "data" / "kfs"))

@@ -1,0 +1,126 @@
+"""Ahead-of-time driver programs for the command line (``jax.export``).
+
+The persistent compilation cache (:mod:`granjax._cache`) skips XLA's compilation, not
+JAX's tracing: a warm ``granjax simulate`` would still spend seconds tracing diffrax.
+:func:`simulate_exported` therefore also keeps the *exported* program (StableHLO, via
+``jax.export``) of each program structure on disk, next to the compilation cache; a
+later run with the same structure deserializes it and calls it, tracing nothing (its
+compilation then comes from the compilation cache).
+
+The key is everything static: the law (its class and configuration), the structural
+program (:meth:`granjax.Program.structural`), the static options, the shapes and dtypes
+of every leaf, the jax/jaxlib versions and a hash of granjax's own source, so an edited
+granjax never runs a stale program. Only laws made of granjax's own classes are
+exported (a user law's code is not in the key); any other runs through
+:func:`granjax.simulate` as usual. Same results either way: the exported program is the
+same function.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import re
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._driver import _simulate, validate
+from ._state import Options, as_leaves
+from ._trajectory import Trajectory
+
+
+@functools.lru_cache(maxsize=1)
+def _source_hash() -> str:
+    h = hashlib.sha256()
+    for p in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _own_classes_only(obj) -> bool:
+    """True when ``obj`` and every module inside it are granjax's own classes."""
+    if isinstance(obj, eqx.Module):
+        if not type(obj).__module__.startswith("granjax."):
+            return False
+        return all(_own_classes_only(getattr(obj, f.name)) for f in dataclasses.fields(obj))
+    if isinstance(obj, (tuple, list)):
+        return all(_own_classes_only(o) for o in obj)
+    if isinstance(obj, dict):
+        return all(_own_classes_only(o) for o in obj.values())
+    return not callable(obj) or isinstance(obj, (jax.Array,))
+
+
+#: The LAPACK custom calls the driver's programs contain (lineax's QR in the event root
+#: finder, the determinant of the phase reduction).
+_LAPACK = ("lapack_dgeqrf_ffi", "lapack_dorgqr_ffi", "lapack_dormqr_ffi", "lapack_dgetrf_ffi",
+           "lapack_dtrsm_ffi", "lapack_dpotrf_ffi", "lapack_dgesdd_ffi")
+
+
+def _checks(targets):
+    return [jax.export.DisabledSafetyCheck.custom_call(t) for t in sorted(targets)]
+
+
+def _key(static, treedef, leaves) -> str:
+    import jaxlib
+
+    parts = [repr(jax.tree_util.tree_flatten(static)), repr(treedef),
+             repr([(tuple(x.shape), str(x.dtype)) for x in leaves]),
+             jax.__version__, jaxlib.__version__, _source_hash()]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+
+
+def simulate_exported(law, params, program, state0, options: Options | None = None, folder=None) -> Trajectory:
+    """:func:`granjax.simulate`, from an exported program kept in ``folder`` when one
+    with the same structure exists (written there otherwise). ``folder=None``: the
+    compilation cache's folder; no folder (cache disabled): plain ``simulate``."""
+    from ._cache import cache_dir
+    from ._driver import simulate
+
+    options = Options() if options is None else options
+    folder = cache_dir() if folder is None else Path(folder)
+    if folder is None or not _own_classes_only(law):
+        return simulate(law, params, program, state0, options)
+    validate(law, params, program, state0)
+    params, state0, options = as_leaves((params, state0, options))
+    params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
+    program = program.structural()
+    dyn, static = eqx.partition((law, params, program, state0, options), eqx.is_array)
+    leaves, treedef = jax.tree_util.tree_flatten(dyn)
+    path = Path(folder) / f"export-{_key(static, treedef, leaves)}.bin"
+    exported = None
+    if path.exists():
+        try:
+            exported = jax.export.deserialize(bytearray(path.read_bytes()))
+        except Exception:  # a damaged or foreign entry: export afresh
+            exported = None
+    if exported is None:
+        def flat(*xs):
+            args = eqx.combine(jax.tree_util.tree_unflatten(treedef, list(xs)), static)
+            return tuple(jax.tree_util.tree_leaves(_simulate(*args)))
+
+        specs = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
+        fn = jax.jit(flat)
+        # LAPACK custom calls carry no cross-version guarantee; the key pins jax and
+        # jaxlib, so the entry is only ever read by the versions that wrote it.
+        try:
+            exported = jax.export.export(fn, disabled_checks=_checks(_LAPACK))(*specs)
+        except ValueError:  # another custom call: find them all (one more lowering)
+            targets = set(re.findall(r"custom_call @(\w+)", fn.lower(*specs).as_text()))
+            exported = jax.export.export(fn, disabled_checks=_checks(targets))(*specs)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp{id(exported)}")
+            tmp.write_bytes(exported.serialize())
+            tmp.replace(path)  # atomic: a parallel reader sees the whole entry or none
+        except OSError:
+            pass
+    out = exported.call(*leaves)
+    sigma0 = state0.sigma
+    x0 = law.init_internal(params, sigma0, state0.v) if state0.x is None else state0.x
+    like = Trajectory(**{f.name: 0 for f in dataclasses.fields(Trajectory) if f.name != "x"}, x=x0)
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), list(out))

@@ -1,0 +1,50 @@
+"""The command line's exported programs (granjax/_aot.py) and the compilation cache."""
+
+import numpy as np
+
+import granjax as gj
+from granjax._aot import simulate_exported
+from granjax._cache import cache_dir
+from granjax._driver import num_traces
+
+LAW = gj.EvesqueIsotropic()
+P = LAW.default_params()
+S0 = gj.initial_state(p=100.0, e=0.7)
+OPT = gj.Options(rtol=1e-6, atol=1e-8)
+
+
+def test_exported_program_equals_simulate_and_a_second_structure_twin_traces_nothing(tmp_path):
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.03"))
+    ref = gj.simulate(LAW, P, prog, S0, OPT).columns()
+    first = simulate_exported(LAW, P, prog, S0, OPT, folder=tmp_path).columns()
+    assert len(list(tmp_path.glob("export-*.bin"))) == 1
+    for k in ref:
+        np.testing.assert_allclose(first[k], ref[k], rtol=1e-12, atol=1e-12, err_msg=k)
+    n0 = num_traces()
+    # same structure, other preset, numbers and stop quantity: read back, not traced
+    other = gj.program(gj.drained_extension(2e-3, "q <= -40"))
+    got = simulate_exported(LAW, dict(P, M=2.2), other, gj.initial_state(p=80.0, e=0.75), OPT, folder=tmp_path)
+    assert num_traces() == n0
+    assert len(list(tmp_path.glob("export-*.bin"))) == 1
+    want = gj.simulate(LAW, dict(P, M=2.2), other, gj.initial_state(p=80.0, e=0.75), OPT)
+    np.testing.assert_allclose(np.asarray(got.sigma), np.asarray(want.sigma), rtol=1e-12)
+    assert abs(float(gj.check(got).final("q")) + 40.0) < 1e-6
+
+
+def test_a_damaged_entry_is_exported_afresh(tmp_path):
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.01"))
+    simulate_exported(LAW, P, prog, S0, OPT, folder=tmp_path)
+    (entry,) = tmp_path.glob("export-*.bin")
+    entry.write_bytes(b"not a program")
+    tr = simulate_exported(LAW, P, prog, S0, OPT, folder=tmp_path)
+    assert abs(float(gj.check(tr).final("eps1")) - 0.01) < 1e-9
+    assert entry.read_bytes() != b"not a program"
+
+
+def test_cache_folder_is_keyed_by_versions_and_can_be_turned_off(monkeypatch, tmp_path):
+    import jax
+
+    monkeypatch.setenv("GRANJAX_CACHE_DIR", str(tmp_path))
+    assert cache_dir().parent == tmp_path and jax.__version__ in cache_dir().name
+    monkeypatch.setenv("GRANJAX_CACHE_DIR", "off")
+    assert cache_dir() is None
