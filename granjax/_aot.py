@@ -108,10 +108,13 @@ def simulate_exported(law, params, program, state0, options: Options | None = No
         # LAPACK custom calls carry no cross-version guarantee; the key pins jax and
         # jaxlib, so the entry is only ever read by the versions that wrote it.
         try:
-            exported = jax.export.export(fn, disabled_checks=_checks(_LAPACK))(*specs)
-        except ValueError:  # another custom call: find them all (one more lowering)
-            targets = set(re.findall(r"custom_call @(\w+)", fn.lower(*specs).as_text()))
-            exported = jax.export.export(fn, disabled_checks=_checks(targets))(*specs)
+            try:
+                exported = jax.export.export(fn, disabled_checks=_checks(_LAPACK))(*specs)
+            except ValueError:  # another custom call: find them all (one more lowering)
+                targets = set(re.findall(r"custom_call @(\w+)", fn.lower(*specs).as_text()))
+                exported = jax.export.export(fn, disabled_checks=_checks(targets))(*specs)
+        except Exception:  # a program jax.export cannot hold: run it the ordinary way
+            return simulate(law, params, program, state0, options)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(f".tmp{id(exported)}")
