@@ -30,9 +30,11 @@ def test_presets_of_one_row_shape_stop_quantities_and_tolerances_share_one_compi
     assert abs(c[0]["eps1"][-1] + 0.01) < 1e-9
     assert abs(c[1]["q"][-1] - 80.0) < 1e-6
     assert abs(c[2]["sig1"][-1] - 300.0) < 1e-6
-    # a new structure does compile
-    _run(gj.undrained(1e-3, "eps1 >= 0.01"))
-    assert num_traces() == n0 + 1
+    # a new structure (here: a saving layout no other test uses) does compile, once
+    n1 = num_traces()
+    _run(gj.drained_triaxial(1e-3, "eps1 >= 0.02"), gj.Options(rtol=1e-6, atol=1e-8, n_save=37))
+    _run(gj.drained_extension(1e-3, "eps1 <= -0.01"), gj.Options(rtol=1e-6, atol=1e-8, n_save=37))
+    assert num_traces() == n1 + 1
 
 
 def test_quantities_of_one_label_with_other_functions_do_not_share_a_compiled_sweep():
