@@ -470,8 +470,7 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     # standard errors in physical parameters, by the chain rule from the same Jacobian:
     # dr/dphi = dr/dtheta / (dphi/dtheta) (the map is diagonal)
     r_opt, J_theta = r_and_J(best["theta"])
-    dphi = np.asarray(jax.vmap(jax.grad(lambda t, i: space.to_phys_vector(t)[i]), (None, 0))(
-        best["theta"], jnp.arange(len(free))).diagonal())
+    dphi = np.asarray(jax.jvp(space.to_phys_vector, (best["theta"],), (jnp.ones_like(best["theta"]),))[1])
     J = np.asarray(J_theta) / np.where(dphi != 0, dphi, np.nan)[None, :]
     m, k = J.shape
     ssr = float(np.sum(np.asarray(r_opt) ** 2))

@@ -28,23 +28,23 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def det3(M):
-    """Determinant of a 3x3 matrix (a polynomial: its derivative is finite at singular
-    matrices, which the implicit differentiation of the bifurcation event needs)."""
-    return jnp.dot(M[0], jnp.cross(M[1], M[2]))
+def _adjugate(M):
+    """Columns of the adjugate of a 3x3 matrix (``M adj = det I``), by cross products."""
+    return jnp.stack([jnp.cross(M[1], M[2]), jnp.cross(M[2], M[0]), jnp.cross(M[0], M[1])], axis=1)
 
 
 def solve3(M, r):
-    """``M^-1 r`` for 3x3 ``M`` by Cramer's rule (cross products), and ``det M``."""
-    c0, c1, c2 = jnp.cross(M[1], M[2]), jnp.cross(M[2], M[0]), jnp.cross(M[0], M[1])
-    det = jnp.dot(M[0], c0)
-    adj_r = c0 * r[0] + c1 * r[1] + c2 * r[2]
-    return adj_r / det, det
+    """``M^-1 r`` for 3x3 ``M`` by Cramer's rule, and ``det M`` (a polynomial: its
+    derivative stays finite at singular matrices, which the implicit differentiation of
+    the bifurcation event needs)."""
+    adj = _adjugate(M)
+    det = jnp.dot(M[0], adj[:, 0])
+    return (adj @ r) / det, det
 
 
 def _inv3(M):
-    c0, c1, c2 = jnp.cross(M[1], M[2]), jnp.cross(M[2], M[0]), jnp.cross(M[0], M[1])
-    return jnp.stack([c0, c1, c2], axis=1) / jnp.dot(M[0], c0)
+    adj = _adjugate(M)
+    return adj / jnp.dot(M[0], adj[:, 0])
 
 
 def _safe(x):
