@@ -175,7 +175,8 @@ def main(argv=None):
         ("jacfwd (6 params) / forward", f"{t_j * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_j / t_f:.2f}"),
         ("first simulate (compile)", f"{compile_s:.1f} s", "", ""),
         ("granjax simulate CLI, cold (empty cache)", f"{res['simulate_cli_cold_s']:.1f} s", "", ""),
-        ("granjax simulate CLI, warm (cache filled)", f"{res['simulate_cli_warm_s']:.1f} s", "", ""),
+        ("granjax simulate CLI, warm (exported program)", f"{res['simulate_cli_warm_s']:.1f} s", "", ""),
+        ("  + GRANJAX_COMPILATION_CACHE=1", f"{res['simulate_cli_warm_with_compilation_cache_s']:.1f} s", "", ""),
         ("granjax (demo calibration), cold", f"{res['demo_calibration_cold_s']:.1f} s", "", ""),
         ("granjax (demo calibration), warm", f"{res['demo_calibration_warm_s']:.1f} s", "", ""),
     ]
