@@ -46,3 +46,32 @@ def pytest_sessionfinish(session, exitstatus):
     if folder:
         worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
         Path(folder, f"compiles-{worker}.txt").write_text(str(_COMPILES[0]))
+
+
+# --- memory maps: XLA:CPU maps ~900 regions per compiled driver program and unmaps them
+# only when the executable is freed. A worker that compiles ~70 programs reaches Linux's
+# default vm.max_map_count (65530) and XLA aborts the process (seen in compile and in
+# cache writes). Free the compiled programs when a worker gets near the limit.
+def _n_maps():
+    try:
+        with open("/proc/self/maps") as fh:
+            return sum(1 for _ in fh)
+    except OSError:
+        return 0
+
+
+def _max_maps():
+    try:
+        return int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return 65530
+
+
+@pytest.fixture(autouse=True)
+def _bounded_memory_maps():
+    yield
+    if _n_maps() > 0.5 * _max_maps():
+        import gc
+
+        jax.clear_caches()
+        gc.collect()
