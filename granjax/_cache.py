@@ -15,7 +15,10 @@ XLA aborts the process (``Fatal Python error: Aborted``, no exception to catch) 
 ``executable.serialize()`` when JAX writes some entries: reproduced in this session
 under ``python -X faulthandler`` while ``granjax paper`` wrote the program of its
 ``Options(max_steps=20_000)`` run (``jax/_src/compilation_cache.py``,
-``put_executable_and_time``). Until that is fixed upstream the command line only turns
+``put_executable_and_time``). The likely cause, measured later: XLA:CPU maps ~900
+memory regions per compiled driver program, and that process had compiled enough
+programs to reach ``vm.max_map_count`` (65530); the write was the allocation that
+failed. Until that is settled the command line only turns
 the compilation cache on when asked; the exported programs of :mod:`granjax._aot`
 (StableHLO, serialized by ``jax.export``, not by XLA) are kept by default.
 
