@@ -14,7 +14,10 @@ their dense output are linear combinations of right-hand sides, the imposed rows
 at every saved point to round-off.
 
 **Undrained bifurcation.** In stages with ``bifurcation`` set, a third event watches
-the sign of the determinant of the mixed system. When it vanishes (``nu = 1/2`` for
+the sign of the determinant of the zone in use's mixed system, relative to that zone's
+sign at the isotropic state (``granjax._mixed.phase_reduction``), so that a change of
+zone (unloading into extension loading on an undrained reversal) is not taken for a
+singular point. When it vanishes (``nu = 1/2`` for
 the isotropic law: every stress increment along ``(1,1,1)`` leaves the strain
 unchanged), ``"characteristic"`` continues the stage in a second phase that replaces
 the degenerate row by ``ds1 - r* ds3 = 0`` with ``r* = s1/s3`` reached (the paper's
@@ -78,7 +81,7 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
         status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED)
         if watch:
             # The paper's rule: leave the vertical, follow s1/s3 = r* reached.
-            bif = alive & (status == err.BIFURCATED)
+            bif = alive & (status == err._BIFURCATED)
             r_star = y_last[0][0] / y_last[0][2]
             S2, E2 = characteristic_rows(stage.S, stage.E, stage.bif_row, r_star)
             pcs, status2, y_last2, t_last2 = run_rows(

@@ -19,7 +19,10 @@ the deviatoric strain increment ``deps1 - (deps2 + deps3)/2``:
    direction). Rowe's energy ratio in extension, ``2 s3 deps3 / (-s1 deps1) = 1 + M``,
    gives ``nu_ext = (1+M) s1 / (2 s3)``; for any nu-law ``nu_ext(sigma) =
    1 / (4 nu(sigma_mirrored))`` with ``sigma_mirrored = (s3, s2, s1)``, which keeps
-   ``nu = 1/2`` at the characteristic state in extension, ``s3/s1 = 1 + M``;
+   ``nu = 1/2`` at the characteristic state in extension, ``s3/s1 = 1 + M``. It is
+   admissible for positive work and a deviatoric strain increment into extension
+   (strictly: ``-dev.deps >= EXTENSION_TILT w.deps``), so that at ``q = 0`` an
+   isotropic unloading, which this zone would answer by compaction, is unloading;
 2. **unloading**: stiffer (``E_u = k_u E_ref (s_minor/p_ref)^n``) with a constant
    ``nu_u``, admissible when ``sigma . deps <= 0`` or when the deviatoric strain
    increment opposes ``q`` (reversal from compression or from extension).
@@ -55,6 +58,12 @@ def anisotropic_N(nu, nu_prime, nu_dprime, alpha):
             [-nu, -nu_dprime * one, alpha * one],
         ]
     )
+
+
+#: The extension zone's deviatoric condition ``-dev.deps >= EXTENSION_TILT w.deps``: a cone
+#: tilted by a negligible angle, so that a compaction without deviatoric strain is not
+#: extension loading (issue 14; any small positive value gives the same responses).
+EXTENSION_TILT = 1e-6
 
 
 def _work_direction(sigma):
@@ -115,7 +124,10 @@ class _EvesqueBase(AbstractLaw):
         zero = jnp.zeros(3)
         A = [Nc, Ne]
         B = [-Ec * eye, -Ee * eye]
-        g_eps = [jnp.stack([w, dev]), jnp.stack([w, -dev])]
+        # Extension loading needs a deviatoric strain increment into extension, strictly:
+        # at q = 0 an increment without one (isotropic unloading, which the extension
+        # zone would answer by compaction, 1 - 2 nu_ext = -M) belongs to the other zones.
+        g_eps = [jnp.stack([w, dev]), jnp.stack([w, -dev - EXTENSION_TILT * w])]
         names = ("compression", "extension")
         q = sigma[0] - 0.5 * (sigma[1] + sigma[2])
         tol = 1e-12 * jnp.sum(jnp.abs(sigma))
@@ -184,7 +196,7 @@ class EvesqueAnisotropic(_EvesqueBase):
 class EvesqueInducedAnisotropy(_EvesqueBase):
     """Strain-induced anisotropy (the paper's discussion): Eq. (1) with ``alpha = 1`` and
 
-        nu' = nu'' = nu + delta (1 - 2 nu),
+        nu' = nu + 2 delta (1 - 2 nu),   nu'' = nu,
         delta = delta_inf (1 - exp(-xi / xi0)) exp(k_delta min(psi, 0)),
 
     where ``xi = integral |deps_q|`` (``deps_q = 2/3 (deps1 - deps3)``) is the deviatoric
@@ -194,23 +206,27 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
     anisotropy grows with deformation only (the paper: stress alone induces none),
     fully in loose states (``psi >= 0``) and less in dense ones (``k_delta > 0``; the
     paper: it "develops too fast in loose or slightly dense materials").
-    ``delta`` moves ``nu'`` from ``nu`` towards ``1/2`` (``delta = 1/2``: ``nu' = 1/2``).
+    ``delta`` moves ``nu'`` from ``nu`` towards ``1/2`` (``delta = 1/4``: ``nu' = 1/2``).
 
     * **Drained at constant s3** only the first column ``(1, -nu, -nu)`` of ``N`` and
       ``C0`` enter (``dsig = (ds1, 0, 0)``): the isotropic law's response, exactly.
+    * **Oedometric K0 is Jaky's** (the paper's remark 3): with ``deps2 = deps3 = 0`` the
+      lateral rows give ``ds3/ds1 = nu / (alpha - nu'') = nu / (1 - nu)``, the isotropic
+      law's, whatever ``delta``. (The earlier form ``nu' = nu'' = nu + delta (1 - 2 nu)``
+      had ``alpha - nu'' != 1 - nu`` and moved K0 from 0.500 to 0.571 at
+      ``delta = 0.5``; issue 14.)
     * **Undrained** (SPEC §2 with ``alpha - nu' - nu'' = (1 - 2 nu)(1 - 2 delta)``) the
       factor ``1 - 2 nu`` cancels: ``dq/dp = -3 (3 - 4 delta) / (4 delta)``. Vertical
       for ``delta = 0``; for ``0 < delta < 3/4`` the mean pressure falls as ``q``
       rises, as loose sands do.
-    * **The characteristic state is kept.** The mixed system's determinant is
-      ``2 (1 - 2 nu) (3/2 - 2 delta - (1 - 2 nu)(1/2 - delta))``: it vanishes at
-      ``nu = 1/2`` whatever ``delta``, a transcritical crossing as in the isotropic law
-      (the increments stay bounded, Eq. 5 holds, and the line ``q = M s3`` is followed
-      "whatever the induced anisotropy", as the paper says), and nowhere else below
-      ``r* = 1 + M`` while ``delta < 3/4``. Hence ``delta_inf < 3/4``: beyond it the
-      second factor turns the singular point into a fold before ``r*`` (the stress
-      increments blow up under strain control). A shift ``nu' = nu + delta`` (not
-      proportional to ``1 - 2 nu``) has that fold for any ``delta > 0``.
+    * **The characteristic state is kept.** The undrained mixed system's determinant is
+      ``-2 (1 + nu)(1 - 2 nu)(1 + nu - 4 delta nu)``: it vanishes at ``nu = 1/2``
+      whatever ``delta``, a transcritical crossing as in the isotropic law (the
+      increments stay bounded, Eq. 5 holds, and the line ``q = M s3`` is followed
+      "whatever the induced anisotropy", as the paper says), and otherwise only at
+      ``nu = 1 / (4 delta - 1)``, which lies below ``1/2`` only for ``delta > 3/4``.
+      Hence ``delta_inf < 3/4``: beyond it the second factor turns the singular point
+      into a fold before ``r*`` (the stress increments blow up under strain control).
 
     Parameters: those of :class:`EvesqueIsotropic` plus ``delta_inf`` in
     ``(-1, 3/4)``, ``xi0 > 0`` and ``k_delta >= 0`` (with ``Gamma, lam, p_ref`` for
@@ -218,8 +234,8 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
 
     The extension loading zone stays isotropic: there ``1 - 2 nu < 0`` (``nu_ext =
     (1+M)/2`` at the origin), and the same ``delta`` would put a fold on undrained
-    extension paths for ``1/2 < delta < 3/4``; a mirrored anisotropy needs extension
-    data to be calibrated (the KFS set's TMU7 is one test).
+    extension paths; a mirrored anisotropy needs extension data to be calibrated (the
+    KFS set's TMU7 is one test).
     """
 
     name: ClassVar[str] = "evesque_induced"
@@ -238,8 +254,8 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
         return params["delta_inf"] * growth * jnp.exp(params["k_delta"] * jnp.minimum(psi, 0.0))
 
     def loading_matrix(self, params, sigma, v, x, nu):
-        nu_p = nu + self.delta(params, x, sigma, v) * (1.0 - 2.0 * nu)
-        return anisotropic_N(nu, nu_p, nu_p, 1.0)
+        nu_p = nu + 2.0 * self.delta(params, x, sigma, v) * (1.0 - 2.0 * nu)
+        return anisotropic_N(nu, nu_p, nu, 1.0)
 
     def extension_matrix(self, params, sigma, v, x, nu):
         return isotropic_N(nu)

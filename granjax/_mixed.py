@@ -59,6 +59,11 @@ class Reduction(eqx.Module):
     P: jnp.ndarray      # (6, 3): C P = I (rows of C normalised, folded into P)
     N: jnp.ndarray      # (6, 3): orthonormal basis of ker C
     sign: jnp.ndarray   # sign of det[C; N^T]: det[C; D] has the sign of det(D N) * sign
+    #: per zone (in the law's order of entries): the sign of its determinant at the
+    #: isotropic state of the phase's mean stress, or None. With it, ``det`` is reported
+    #: relative to each zone's own regular sign, so that a change of zone is not taken
+    #: for a singular point (``phase_reduction(..., reference=True)``).
+    ref: jnp.ndarray | None = None
 
 
 def zone_scale(A, B):
@@ -114,7 +119,9 @@ def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=Fal
     :meth:`~granjax.AbstractLaw.zones_before_switch` are allowed.
 
     Returns ``(dsig, deps, zone, n_admissible, det)``: ``det`` is the scaled determinant
-    of the chosen zone's mixed system (its sign change marks the bifurcation).
+    of the chosen zone's mixed system, times the zone's reference sign if ``red`` has
+    one (its sign change then marks a singular point of the zone in use, never a change
+    of zone).
     """
     zones = law.zones(params, sigma, v, x)
     if law.max_switches:
@@ -128,11 +135,13 @@ def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=Fal
         uniq, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
     dsig, deps, det = jax.vmap(lambda A, B: solve_zone(red, A, B, b))(zones.A[first], zones.B[first])
     dsig, deps, det = dsig[inverse], deps[inverse], det[inverse]
-    d = jnp.concatenate([dsig, deps], axis=1)
+    if red.ref is not None:
+        det = det * red.ref
     crit = jnp.sum(zones.g_sig * dsig[:, None, :], axis=-1) + jnp.sum(zones.g_eps * deps[:, None, :], axis=-1)
-    size = (jnp.linalg.norm(zones.g_sig, axis=-1) + jnp.linalg.norm(zones.g_eps, axis=-1)) * (
-        jnp.linalg.norm(d, axis=-1)[:, None]
-    )
+    # the round-off scale of each condition, in its own units (a stress increment in kPa
+    # must not swamp a strain condition)
+    size = (jnp.linalg.norm(zones.g_sig, axis=-1) * jnp.linalg.norm(dsig, axis=-1)[:, None]
+            + jnp.linalg.norm(zones.g_eps, axis=-1) * jnp.linalg.norm(deps, axis=-1)[:, None])
     admissible = jnp.all(crit >= -1e-10 * size, axis=-1)
     if zones.active is not None:
         admissible = admissible & zones.active
@@ -145,10 +154,21 @@ def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=Fal
     return dsig[zone], deps[zone], reported, n_adm, det[zone]
 
 
-def phase_reduction(law, params, S, E, sigma, v, x) -> Reduction:
-    """The reduction of rows ``S, E`` with the scale of the law's first zone at a state."""
+def phase_reduction(law, params, S, E, sigma, v, x, reference=False) -> Reduction:
+    """The reduction of rows ``S, E`` with the scale of the law's first zone at a state.
+
+    ``reference=True`` adds each zone's reference sign: the sign of its determinant
+    under these rows at the isotropic state ``(p, p, p)`` of the same ``v, x`` (a
+    loading zone's regular side: ``nu < 1/2`` in compression, ``nu_ext > 1/2`` in
+    extension, for the Evesque laws)."""
     zones = law.zones(params, sigma, v, x)
-    return reduce_rows(S, E, zone_scale(zones.A[0], zones.B[0]))
+    red = reduce_rows(S, E, zone_scale(zones.A[0], zones.B[0]))
+    if not reference:
+        return red
+    iso = law.zones(params, jnp.full_like(sigma, jnp.mean(sigma)), v, x)
+    det = jax.vmap(lambda A, B: solve_zone(red, A, B, jnp.zeros(3))[2])(iso.A, iso.B)
+    ref = jax.lax.stop_gradient(jnp.where(det < 0, -1.0, 1.0))
+    return eqx.tree_at(lambda r: r.ref, red, ref, is_leaf=lambda a: a is None)
 
 
 def increments(law, params, S, E, b, sigma, v, x, before_switch=False):

@@ -127,7 +127,9 @@ def claims_and_figures(out: Path, log=print):
          "K0 = (1+sqrt(9+8M))/(4(1+M))", float(oedometric_K0_rowe(rowe_M_from_phi(worst_phi))), K0s[worst_phi], 1e-4,
          ["tests/test_claims.py::test_oedometric_K0"])
     for phi, paper in ((35.0, 0.442), (40.0, 0.3885)):
-        _row(rows, f"K0_paper_{phi:.0f}", f"closed-form K0 at phi = {phi:g}° (the paper's number)",
+        _row(rows, f"K0_paper_{phi:.0f}",
+             f"closed-form K0 at phi = {phi:g}° (from the corrected derivation, SPEC §2: the paper itself "
+             "states only K0 ~ 1 - sin phi)",
              f"K0 = {paper} (close to Jaky 1 - sin phi = {1 - np.sin(np.deg2rad(phi)):.4f})", paper,
              float(oedometric_K0_rowe(rowe_M_from_phi(phi))), 6e-4, ["tests/test_claims.py::test_K0_near_jaky"])
     fig, axk = plt.subplots(figsize=(6, 4.5))

@@ -50,7 +50,7 @@ class Phase(eqx.Module):
 
 
 def make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_switch) -> Phase:
-    red = phase_reduction(law, params, S, E, y[0], y[2], y[3])
+    red = phase_reduction(law, params, S, E, y[0], y[2], y[3], reference=True)
     return Phase(red=red, stage=stage, t_stage0=t_stage0, u_ref=u_ref, watch_switch=watch_switch)
 
 
@@ -135,7 +135,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     status = jnp.where(
         stop_hit, err.OK,
         jnp.where(dom_hit, err.LEFT_DOMAIN, jnp.where(zone_lost, err.NO_ZONE,
-                  jnp.where(bif_hit, err.BIFURCATED, jnp.where(switch_hit, err.SWITCHED,
+                  jnp.where(bif_hit, err._BIFURCATED, jnp.where(switch_hit, err._SWITCHED,
                             jnp.where(ran_ok, err.T_MAX,
                                       jnp.where(res == dfx.RESULTS.max_steps_reached, err.MAX_STEPS,
                                                 err.SOLVER_FAILURE)))))))
@@ -192,6 +192,6 @@ def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bra
         status = jnp.where(go, st_j, status)
         y = jax.tree_util.tree_map(lambda a, b_: jnp.where(go, a, b_), y_last, y)
         t = jnp.where(go, t_last, t)
-        go = go & (st_j == err.SWITCHED)
-    status = jnp.where(status == err.SWITCHED, err.MAX_SWITCHES, status)
+        go = go & (st_j == err._SWITCHED)
+    status = jnp.where(status == err._SWITCHED, err.MAX_SWITCHES, status)
     return pieces, status, y, t

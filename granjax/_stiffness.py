@@ -56,10 +56,17 @@ class DensityStiffness(AbstractStiffness):
     """Peak, softening and critical state from density (SPEC §3).
 
     ``E = E_ref (s3/p_ref)^n (r_p - r) / (r_p - 1)`` with ``r = s1/s3``,
-    ``r_p = 1 + M exp(-k_p psi)`` and ``psi = v - Gamma + lam ln(p/p_ref)``.
+    ``r_p = 1 + M exp(-k_p min(psi, 0))`` and ``psi = v - Gamma + lam ln(p/p_ref)``.
     Dense samples (``psi < 0``) have ``r_p > 1 + M``: they peak above the
-    characteristic state, dilate, and soften towards ``psi = 0, r = 1 + M``; loose ones
-    harden to it. ``E = 0`` at ``r = r_p``.
+    characteristic state, dilate, and soften towards ``psi = 0, r = 1 + M``. Loose ones
+    (``psi >= 0``) have ``r_p = 1 + M``: they harden to the characteristic state, where
+    ``E`` and the dilatancy vanish together (the critical state at large strain).
+    ``E = 0`` at ``r = r_p``.
+
+    A peak below the characteristic state (``r_p < 1 + M``, as ``exp(-k_p psi)`` gave
+    loose states before issue 14) cannot be: under undrained control every increment
+    scales with ``E`` while ``v`` is fixed, so such a sample stalls at ``E = 0`` below
+    the line ``q = M'' p`` that the paper's loose samples reach.
     """
 
     def parameter_names(self):
@@ -70,7 +77,7 @@ class DensityStiffness(AbstractStiffness):
 
     def peak_ratio(self, params, sigma, v):
         psi = state_parameter(params, sigma, v)
-        return 1.0 + params["M"] * jnp.exp(-params["k_p"] * psi)
+        return 1.0 + params["M"] * jnp.exp(-params["k_p"] * jnp.minimum(psi, 0.0))
 
     def stiffness(self, params, sigma, v):
         rp = self.peak_ratio(params, sigma, v)
