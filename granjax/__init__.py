@@ -34,7 +34,7 @@ from ._driver import (  # noqa: E402
     simulate as simulate,
 )
 from ._config import Config as Config, load_program as load_program, parse_program as parse_program  # noqa: E402
-from ._errors import ConfigError as ConfigError, SimulationError as SimulationError  # noqa: E402
+from ._errors import ConfigError as ConfigError, SimulationError as SimulationError, Status as Status  # noqa: E402
 from ._io import read_csv as read_csv, write_csv as write_csv  # noqa: E402
 from ._plot import plot_trajectory as plot_trajectory  # noqa: E402
 from ._evesque import (  # noqa: E402
@@ -128,4 +128,13 @@ from ._stiffness import (  # noqa: E402
     state_parameter as state_parameter,
 )
 
-__version__ = "0.1.0"
+def _version():
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("granjax")
+    except PackageNotFoundError:  # a source tree on sys.path, not installed
+        return "0+unknown"
+
+
+__version__ = _version()

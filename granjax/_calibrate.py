@@ -41,6 +41,7 @@ import numpy as np
 
 from . import _stage as st
 from ._data import LabTest
+from ._errors import Status
 from ._driver import MaterialState, Options, simulate
 from ._state import as_leaves
 
@@ -342,16 +343,42 @@ def _loss_and_grad(law, base, space, groups, options, theta):
 
 
 # --- optimisers ---------------------------------------------------------------------------
-def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-10, xtol=1e-10, lam0=1e-3, log=None):
-    """Levenberg-Marquardt with Marquardt scaling; ``r_and_J(theta) -> (r, J)``."""
+#: Why an optimiser stopped (``FitResult.stop_reason``, ``fit.json``).
+STOP_REASONS = {
+    "ftol": "the relative loss change fell below ftol",
+    "xtol": "the step fell below xtol (relative to |theta|)",
+    "gtol": "the gradient norm |J^T r| fell below gtol |r|^2",
+    "no_improvement": "no damped step lowered the loss (a local minimum to round-off)",
+    "max_iter": "the iteration cap was reached before convergence (the fit is not converged)",
+    "non_finite": "the loss or its gradient became non-finite",
+    "prediction": "nothing fitted (a prediction with given parameters)",
+}
+
+
+def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=1e-7, lam0=1e-3, log=None,
+                        on_iter=None):
+    """Levenberg-Marquardt with Marquardt scaling; ``r_and_J(theta) -> (r, J)``.
+
+    Stops on the first of: relative loss change ``< ftol``, step ``< xtol (1 + |theta|)``,
+    gradient ``|J^T r|_inf < gtol |r|^2`` (a stationary point, in the unbounded
+    coordinates), no damped step lowering the loss, ``max_iter``. Returns
+    ``(theta, loss, history, n_eval, stop_reason)``. ``on_iter(theta, loss, history)``
+    is called after every accepted step (the calibration job's checkpoint).
+    """
     r, J = r_and_J(theta)
     loss = float(r @ r)
+    if not np.isfinite(loss):
+        return theta, loss, [loss], 1, "non_finite"
     lam = lam0
     history = [loss]
     n_eval = 1
+    reason = "max_iter"
     for it in range(max_iter):
         A = J.T @ J
         g = J.T @ r
+        if float(jnp.max(jnp.abs(g))) < gtol * max(loss, 1e-300):
+            reason = "gtol"
+            break
         D = jnp.diag(jnp.maximum(jnp.diag(A), 1e-12))
         improved = False
         for _ in range(12):
@@ -365,6 +392,7 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-10, xtol=1e-10, lam
                 break
             lam *= 4.0
         if not improved:
+            reason = "no_improvement"
             break
         rel = (loss - loss_new) / max(loss, 1e-300)
         small_step = float(jnp.linalg.norm(step)) < xtol * (1.0 + float(jnp.linalg.norm(theta)))
@@ -373,12 +401,20 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-10, xtol=1e-10, lam
         history.append(loss)
         if log:
             log(f"    LM {it + 1:3d}  loss {loss:.6e}  lambda {lam:.1e}  |step| {float(jnp.linalg.norm(step)):.2e}")
-        if rel < ftol or small_step:
+        if on_iter is not None:
+            on_iter(theta, loss, history)
+        if rel < ftol:
+            reason = "ftol"
             break
-    return theta, loss, history, n_eval
+        if small_step:
+            reason = "xtol"
+            break
+    if log:
+        log(f"    LM stopped: {reason} ({STOP_REASONS[reason]})")
+    return theta, loss, history, n_eval, reason
 
 
-def adam(loss_and_grad, theta, steps=200, lr=0.05, log=None):
+def adam(loss_and_grad, theta, steps=200, lr=0.05, log=None, on_iter=None):
     import optax
 
     opt = optax.adam(lr)
@@ -391,13 +427,15 @@ def adam(loss_and_grad, theta, steps=200, lr=0.05, log=None):
         history.append(loss)
         if np.isfinite(loss) and loss < best[0]:
             best = (loss, theta)
+            if on_iter is not None:
+                on_iter(theta, loss, history)
         if not np.all(np.isfinite(np.asarray(g))):
-            break
+            return best[1], best[0], history, i + 1, "non_finite"
         upd, state = opt.update(g, state)
         theta = optax.apply_updates(theta, upd)
         if log and (i % 20 == 0 or i == steps - 1):
             log(f"    Adam {i:4d}  loss {loss:.6e}")
-    return best[1], best[0], history, steps
+    return best[1], best[0], history, steps, "max_iter"
 
 
 @dataclass
@@ -415,11 +453,48 @@ class FitResult:
     seconds: float
     n_residuals: int
     method: str
+    #: why the best start's optimiser stopped (a key of :data:`STOP_REASONS`)
+    stop_reason: str = "none"
+    #: convergence diagnostics: gradient norm, condition number of J^T J, parameters on
+    #: a bound (their standard errors are meaningless there)
+    diagnostics: dict = dataclasses.field(default_factory=dict)
+
+
+#: A parameter closer to a bound than this (relative to the bound interval) is "on" it.
+ON_BOUND = 1e-3
+
+
+def diagnose(space, theta, r, J_theta, J_phys):
+    """Convergence diagnostics at the optimum (SPEC §6; issue 15)."""
+    g = np.asarray(J_theta).T @ np.asarray(r)
+    A = J_phys.T @ J_phys
+    with np.errstate(all="ignore"):
+        sv = np.linalg.svd(np.nan_to_num(A), compute_uv=False) if A.size else np.zeros(0)
+    cond = float(sv[0] / sv[-1]) if sv.size and sv[-1] > 0 else float("inf") if sv.size else float("nan")
+    phys = space.to_phys(theta)
+    on_bound = []
+    for k in space.names:
+        b = space.bounds[k]
+        if b is None:
+            continue
+        lo, hi = b
+        x = float(phys[k])
+        if min(x - lo, hi - x) < ON_BOUND * (hi - lo):
+            on_bound.append(k)
+    return {"grad_norm": float(np.max(np.abs(g))) if g.size else 0.0,
+            "grad_norm_relative": float(np.max(np.abs(g)) / max(float(np.asarray(r) @ np.asarray(r)), 1e-300))
+            if g.size else 0.0,
+            "cond_JtJ": cond, "on_bound": on_bound}
 
 
 def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm", starts=1, seed=0,
-        max_iter=60, weights=None, quantity_weights=None, options=None, log=print):
-    """Fit ``free`` parameters of ``law`` to ``tests``; returns a :class:`FitResult`."""
+        max_iter=60, weights=None, quantity_weights=None, options=None, log=print, on_iter=None):
+    """Fit ``free`` parameters of ``law`` to ``tests``; returns a :class:`FitResult`.
+
+    ``on_iter(start, params, loss, history)`` is called after every accepted step with the
+    physical parameters reached (a checkpoint: ``granjax calibrate`` writes it to
+    ``progress.json`` so that an interrupted fit loses nothing and ``--resume`` goes on).
+    """
     t0 = time.perf_counter()
     base = dict(law.default_params())
     base.update(start or {})
@@ -446,24 +521,29 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     theta0 = space.to_theta(base)
     rng = np.random.default_rng(seed)
     results = []
+    if method not in ("lm", "adam"):
+        raise ValueError(f"fit: method = {method!r}; use 'lm' or 'adam'")
     for s in range(starts):
         th = theta0 if s == 0 else theta0 + jnp.asarray(rng.normal(0.0, 0.5, theta0.shape))
         if log:
             log(f"  start {s + 1}/{starts}: " + ", ".join(f"{k}={float(v):.4g}" for k, v in space.to_phys(th).items()))
+        hook = None
+        if on_iter is not None:
+            def hook(t, loss, hist, s=s):
+                on_iter(s, dict(base, **{k: float(v) for k, v in space.to_phys(t).items()}), loss, list(hist))
         if method == "lm":
-            th, loss, hist, n_eval = levenberg_marquardt(r_and_J, th, max_iter=max_iter, log=log)
-        elif method == "adam":
+            th, loss, hist, n_eval, reason = levenberg_marquardt(r_and_J, th, max_iter=max_iter, log=log,
+                                                                 on_iter=hook)
+        else:
             rev = dataclasses.replace(options, adjoint="reverse")
 
             def lg(t):
                 return _loss_and_grad(law, base_leaves, space, key_groups, rev, t)
 
-            th, loss, hist, n_eval = adam(lg, th, steps=max_iter * 5, log=log)
-            th, loss, hist2, n2 = levenberg_marquardt(r_and_J, th, max_iter=10, log=log)
+            th, loss, hist, n_eval, _ = adam(lg, th, steps=max_iter * 5, log=log, on_iter=hook)
+            th, loss, hist2, n2, reason = levenberg_marquardt(r_and_J, th, max_iter=10, log=log, on_iter=hook)
             hist, n_eval = hist + hist2, n_eval + n2
-        else:
-            raise ValueError(f"fit: method = {method!r}; use 'lm' or 'adam'")
-        results.append(dict(theta=th, loss=loss, history=hist, n_eval=n_eval,
+        results.append(dict(theta=th, loss=loss, history=hist, n_eval=n_eval, stop_reason=reason,
                             params={k: float(v) for k, v in space.to_phys(th).items()}))
     best = min(results, key=lambda d: d["loss"] if np.isfinite(d["loss"]) else np.inf)
     params = dict(base, **best["params"])
@@ -482,11 +562,12 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     except np.linalg.LinAlgError:
         se = np.full(k, np.nan)
         corr = np.full((k, k), np.nan)
+    diagnostics = diagnose(space, best["theta"], r_opt, J_theta, J)
     return FitResult(law=law, params=params, free=free, theta=best["theta"], loss=ssr,
                      se={name: float(se[i]) for i, name in enumerate(free)}, correlation=corr,
                      starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],
                      history=best["history"], groups=groups, seconds=time.perf_counter() - t0,
-                     n_residuals=m, method=method)
+                     n_residuals=m, method=method, stop_reason=best["stop_reason"], diagnostics=diagnostics)
 
 
 # --- scores and predictions -----------------------------------------------------------------
@@ -501,7 +582,8 @@ def prediction(law, params, tests, n_points=40, weights=None, quantity_weights=N
     r = residuals(law, params, groups, options or FIT_OPTIONS)
     return FitResult(law=law, params=params, free=(), theta=jnp.zeros(0), loss=float(r @ r), se={},
                      correlation=np.zeros((0, 0)), starts=[], history=[], groups=groups,
-                     seconds=time.perf_counter() - t0, n_residuals=int(r.size), method="none (prediction)")
+                     seconds=time.perf_counter() - t0, n_residuals=int(r.size), method="none (prediction)",
+                     stop_reason="prediction")
 
 
 def simulate_test(law, params, test: LabTest, options=None):
@@ -527,6 +609,6 @@ def scores(law, params, tests, n_points=40, options=None):
                 ss_tot = float(np.sum((y - y.mean()) ** 2))
                 d[q] = {"R2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"),
                         "RMSE": float(np.sqrt(ss_res / len(y)))}
-            d["status"] = [int(s) for s in np.asarray(status[i])]
+            d["status"] = [Status(int(s)).name for s in np.asarray(status[i])]  # per stage
             out[t.id] = d
     return out

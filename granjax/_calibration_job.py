@@ -32,11 +32,14 @@ from pathlib import Path
 import numpy as np
 
 from ._calibrate import DEFAULT_FREE, fit, prediction
-from ._data import KINDS, DataWarning, read_csv_tests, read_kfs, read_kfs_dir, read_meta
+from ._data import E_RANGE, KINDS, DataWarning, check_e_range, read_csv_tests, read_kfs, read_kfs_dir, read_meta
 from ._errors import ConfigError
 
 KFS_DEFAULT = "../shared/data/kfs"
+#: The source checkout's calibration recipes (absent in a wheel install: only ever read).
 CALIBRATION_DIR = Path(__file__).resolve().parents[1] / "calibration"
+#: Where a wheel carries the demo data (``calibration/demo`` at build time, see pyproject.toml).
+SHIPPED_DEMO = Path(__file__).resolve().parent / "_demo"
 
 # The documented parameters of the demo data (calibration/demo/README.md).
 DEMO_TRUE = {"M": 2.3, "E_ref": 25_000.0, "n": 0.8, "Gamma": 1.97, "lam": 0.032, "k_p": 3.3}
@@ -72,17 +75,19 @@ def load_tests(specs, base: Path, where="data"):
         path = _expand(str(spec["path"]), base)
         only = spec.get("tests")
         kinds = spec.get("kinds", list(KINDS))
+        e_range = check_e_range(spec.get("e_range", E_RANGE), f"{w}.e_range")
         if fmt == "kfs":
-            unknown = set(spec) - {"format", "path", "tests", "kinds"}
+            unknown = set(spec) - {"format", "path", "tests", "kinds", "e_range"}
             if unknown:
                 raise ConfigError(f"{w}: unknown key(s) {', '.join(sorted(unknown))} for format 'kfs'")
             if path.is_dir():
-                got = read_kfs_dir(path, kinds=kinds)
+                got = read_kfs_dir(path, kinds=kinds, e_range=e_range)
             else:
                 meta_path = path.parent.parent / "tests_meta.csv"
-                got = [read_kfs(path, meta=read_meta(meta_path) if meta_path.exists() else None)]
+                got = [read_kfs(path, meta=read_meta(meta_path) if meta_path.exists() else None, e_range=e_range)]
         elif fmt == "csv":
-            allowed = {"format", "path", "tests", "kind", "columns", "units", "sign", "strain", "test_id", "p0", "e0"}
+            allowed = {"format", "path", "tests", "kind", "columns", "units", "sign", "strain", "test_id", "p0", "e0",
+                       "e_range"}
             unknown = set(spec) - allowed
             if unknown:
                 raise ConfigError(f"{w}: unknown key(s) {', '.join(sorted(unknown))} for format 'csv'")
@@ -90,7 +95,7 @@ def load_tests(specs, base: Path, where="data"):
                 raise ConfigError(f"{w}: format 'csv' needs kind = one of {', '.join(KINDS)}")
             got = read_csv_tests(path, spec["kind"], columns=spec.get("columns"), units=spec.get("units"),
                                  sign=float(spec.get("sign", 1.0)), strain=spec.get("strain", "logarithmic"),
-                                 test_id=spec.get("test_id"), p0=spec.get("p0"), e0=spec.get("e0"))
+                                 test_id=spec.get("test_id"), p0=spec.get("p0"), e0=spec.get("e0"), e_range=e_range)
         else:
             raise ConfigError(f"{w}.format = {fmt!r}: use 'kfs' or 'csv'")
         if only is not None:
@@ -219,17 +224,71 @@ def _compare_fit(name, tests, cfg, log):
                weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], log=log)
 
 
-def run(cfg, out, log=print):
+PROGRESS = "progress.json"
+
+
+def _progress_key(cfg, fitted):
+    """What a checkpoint must match to be resumed: the law, the free set, the fitted tests."""
+    return {"law": cfg["law"].name, "free": list(cfg["free"]), "tests": [t.id for t in fitted]}
+
+
+def read_progress(out, cfg, fitted):
+    """The checkpoint of an interrupted calibration in ``out`` (``--resume``), checked
+    against the config; None if there is none."""
+    import json
+
+    path = Path(out) / PROGRESS
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+        key, params, history = doc["key"], dict(doc["params"]), list(doc["history"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"--resume: {path} is not a granjax checkpoint ({exc})") from exc
+    want = _progress_key(cfg, fitted)
+    if key != want:
+        diff = ", ".join(f"{k}: {key.get(k)!r} there, {v!r} here" for k, v in want.items() if key.get(k) != v)
+        raise ConfigError(f"--resume: {path} belongs to another calibration ({diff}); use another -o or drop --resume")
+    return {"params": params, "history": history, "loss": float(doc["loss"]), "finished": bool(doc.get("finished"))}
+
+
+def run(cfg, out, log=print, resume=False):
+    """Fit, compare, write the report to ``out``. Every accepted step of the main fit is
+    checkpointed to ``out/progress.json`` (best parameters, loss history); a run that
+    is interrupted (Ctrl-C, a kill) keeps it, and ``resume=True`` starts from it."""
+    from ._io import write_json
     from ._report import write_report
 
     fitted = [t for t in cfg["data"]]
+    out = Path(out)
+    start, earlier = dict(cfg["params"]), []
+    if resume:
+        got = read_progress(out, cfg, fitted)
+        if got is None:
+            if log:
+                log(f"--resume: no {PROGRESS} in {out}/; starting afresh")
+        else:
+            start.update({k: v for k, v in got["params"].items() if k in cfg["law"].parameter_names()})
+            earlier = got["history"]
+            if log:
+                log(f"--resume: continuing from {out / PROGRESS} (loss {got['loss']:.6e} after "
+                    f"{max(len(earlier) - 1, 0)} step(s))")
+    key = _progress_key(cfg, fitted)
+
+    def checkpoint(s, params, loss, history, finished=False):
+        write_json({"key": key, "start": s, "params": params, "loss": loss, "history": earlier + history,
+                    "finished": finished}, out / PROGRESS)
+
     if log:
         log(f"calibrating {cfg['law'].name} on {len(fitted)} test(s): {', '.join(t.id for t in fitted)}")
         log(f"free: {', '.join(cfg['free'])}; method {cfg['method']}, {cfg['starts']} start(s), seed {cfg['seed']}")
-    res = fit(cfg["law"], fitted, free=cfg["free"], start=cfg["params"], bounds=cfg["bounds"],
-              n_points=cfg["n_points"], method=cfg["method"], starts=cfg["starts"], seed=cfg["seed"],
-              max_iter=cfg["max_iter"], weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"],
-              log=log)
+    res = fit(cfg["law"], fitted, free=cfg["free"], start=start, bounds=cfg["bounds"],
+              n_points=cfg["n_points"], method=cfg["method"], starts=1 if earlier else cfg["starts"],
+              seed=cfg["seed"], max_iter=cfg["max_iter"], weights=cfg["test_weights"],
+              quantity_weights=cfg["quantity_weights"], log=log, on_iter=checkpoint)
+    if earlier:
+        res.history = earlier + res.history[1:]
+    checkpoint(0, {k: float(v) for k, v in res.params.items()}, res.loss, res.history[len(earlier):], finished=True)
     compare = None
     if cfg["compare"] and cfg["compare"] != "none":
         try:
@@ -244,15 +303,19 @@ def run(cfg, out, log=print):
     if log:
         w = max(len(k) for k in res.free)
         log(f"\nfitted in {res.seconds:.1f} s (loss {res.loss:.4e}, {res.n_residuals} residuals):")
+        conv = doc["convergence"]
+        log(f"stopped: {conv['stop_reason']} ({conv['message']}) after {conv['iterations']} step(s); "
+            f"|J^T r| = {conv['grad_norm']:.2e}, cond(J^T J) = {conv['cond_JtJ']:.2e}")
         for k in res.free:
-            log(f"  {k:<{w}} = {res.params[k]:12.6g} ± {res.se[k]:.2g}")
+            flag = "  (on a bound: standard error meaningless)" if k in conv["on_bound"] else ""
+            log(f"  {k:<{w}} = {res.params[k]:12.6g} ± {res.se[k]:.2g}{flag}")
         for tid, d in doc["fit"].items():
             log(f"  {tid:>8}: " + ", ".join(f"R²({q}) = {v['R2']:.3f}" for q, v in d.items() if q != "status"))
         for tid, d in doc.get("validation", {}).items():
             log(f"  {tid:>8} (validation): " + ", ".join(f"R²({q}) = {v['R2']:.3f}, RMSE {v['RMSE']:.3g}"
                                                         for q, v in d.items() if q != "status"))
         if compare is not None:
-            log(f"  {compare.law.name}: loss {compare.loss:.4e} (vs {res.loss:.4e})")
+            log(f"  {compare.law.name}: loss {compare.loss:.4e} (vs {res.loss:.4e}), stopped: {compare.stop_reason}")
         log(f"report -> {out}/ (fit.json, fit.png, stress_dilatancy.png, residuals.png"
             + (", validation.png" if cfg["validate"] else "") + ")")
     return res, doc
@@ -298,9 +361,24 @@ def generate_demo(folder, seed=0):
     return folder
 
 
-def demo_config(folder=None):
-    """The embedded default: fit the demo's drained tests, predict its undrained ones."""
-    folder = Path(folder) if folder is not None else CALIBRATION_DIR / "demo"
+def demo_dir():
+    """The demo data folder: the one a wheel ships (``granjax/_demo``), else the source
+    checkout's ``calibration/demo``; None if neither holds the data."""
+    for folder in (SHIPPED_DEMO, CALIBRATION_DIR / "demo"):
+        if (folder / "demo_drained.csv").is_file() and (folder / "demo_undrained.csv").is_file():
+            return folder
+    return None
+
+
+def demo_config(folder=None, out=None):
+    """The embedded default: fit the demo's drained tests, predict its undrained ones.
+
+    ``folder``: the demo data (default :func:`demo_dir`). Where there is none, the data
+    are generated into ``out/demo-data`` (the job's output folder; nothing is ever
+    written next to the code)."""
+    folder = Path(folder) if folder is not None else demo_dir()
+    if folder is None:
+        folder = Path(out if out is not None else "granjax-calibration") / "demo-data"
     if not (folder / "demo_drained.csv").exists():
         generate_demo(folder)
     drained = {"format": "csv", "path": str(folder / "demo_drained.csv"), "kind": "drained", "test_id": "test_id"}

@@ -50,6 +50,8 @@ class LabTest:
     e0: float | None
     source: str = ""
     meta: dict = field(default_factory=dict)
+    #: the file line of each data row (for messages), when the reader knows it
+    lines: np.ndarray | None = None
 
     @property
     def n(self):
@@ -71,7 +73,31 @@ def log_strain(eps_eng):
     return -np.log1p(-eps_eng)
 
 
-def _check_columns(test: LabTest, where):
+#: The void ratios a sand test may have (``e_range`` widens it for unusual soils).
+E_RANGE = (0.2, 2.5)
+#: The least range of the control variable a test needs to be compared on.
+MIN_CONTROL_RANGE = {"eps1": 1e-5, "sig1": 1.0}
+
+
+def _line(test: LabTest, where, row):
+    """``file:line`` of data row ``row`` (0-based), or the data row number."""
+    if test.lines is not None and row < len(test.lines):
+        return f"{test.source or where}:{int(test.lines[row])}"
+    return f"{where} (data row {row + 1})"
+
+
+def check_e_range(e_range, where="e_range"):
+    """``(lo, hi)`` with ``0 < lo < hi``."""
+    try:
+        lo, hi = (float(x) for x in e_range)
+    except (TypeError, ValueError):
+        _fail(where, f"{e_range!r}: expected [lo, hi]")
+    if not (0.0 < lo < hi):
+        _fail(where, f"{[lo, hi]}: expected 0 < lo < hi")
+    return lo, hi
+
+
+def _check_columns(test: LabTest, where, e_range=E_RANGE):
     for name in NEEDED[test.kind]:
         if name not in test.data:
             _fail(where, f"missing column {name!r} for a {test.kind} test (has {', '.join(test.data)})")
@@ -82,6 +108,14 @@ def _check_columns(test: LabTest, where):
     if test.n < 3:
         _fail(where, f"only {test.n} data rows; need at least 3")
     ctrl = test.data[test.control]
+    span = float(np.max(ctrl) - np.min(ctrl))
+    if span < MIN_CONTROL_RANGE[test.control]:
+        _fail(where, f"test {test.id!r}: the control variable {test.control!r} has no range "
+              f"(from {float(np.min(ctrl)):g} to {float(np.max(ctrl)):g}; a {test.kind} test needs at least "
+              f"{MIN_CONTROL_RANGE[test.control]:g}): nothing to compare the model on")
+    if np.unique(ctrl).size < 3:
+        _fail(where, f"test {test.id!r}: only {np.unique(ctrl).size} distinct values of {test.control!r}; "
+              "need at least 3")
     if test.kind != "oedometric":
         # Logger noise makes small backward steps; a real reversal (> 1 % of the range) is an error.
         running = np.maximum.accumulate(ctrl)
@@ -97,12 +131,19 @@ def _check_columns(test: LabTest, where):
             warnings.warn(f"{where}: {int((~keep).sum())} row(s) where {test.control} steps back by less than "
                           f"1 % of its range (logger noise) were dropped", DataWarning, stacklevel=3)
             test.data = {k: v[keep] for k, v in test.data.items()}
-    if test.e0 is not None:
-        if not (0.2 < test.e0 < 2.5):
-            warnings.warn(f"{where}: initial void ratio e0 = {test.e0:g} is outside the physical range (0.2, 2.5)",
-                          DataWarning, stacklevel=3)
-    if "e" in test.data and np.any((test.data["e"] <= 0.2) | (test.data["e"] > 2.5)):
-        warnings.warn(f"{where}: void ratios outside (0.2, 2.5) in column 'e'", DataWarning, stacklevel=3)
+            if test.lines is not None:
+                test.lines = test.lines[keep]
+    lo, hi = e_range
+    widen = "; set e_range = [lo, hi] in the [[data]] table for an unusual soil"
+    if "e" in test.data:
+        out = np.flatnonzero((test.data["e"] <= lo) | (test.data["e"] >= hi))
+        if out.size:
+            i = int(out[0])
+            _fail(_line(test, where, i), f"void ratio e = {test.data['e'][i]:g} is outside the plausible range "
+                  f"({lo:g}, {hi:g}) for test {test.id!r}" + widen)
+    if test.e0 is not None and not (lo < test.e0 < hi):
+        _fail(where, f"initial void ratio e0 = {test.e0:g} of test {test.id!r} is outside the plausible range "
+              f"({lo:g}, {hi:g})" + widen)
     if not test.p0 > 0:
         _fail(where, f"initial mean stress p0 = {test.p0:g} kPa must be > 0")
 
@@ -136,12 +177,17 @@ def _kfs_kind(header: str, n_cols: int, where):
 def read_meta(path) -> dict:
     """``tests_meta.csv`` of the KFS folder: ``{test_id: {p0_kPa, e0, ...}}``."""
     path = Path(path)
-    with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.DictReader(fh))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        _fail(str(path), f"not a readable UTF-8 CSV file ({exc})")
+    if rows and "test_id" not in rows[0]:
+        _fail(str(path), f"no 'test_id' column (header: {', '.join(rows[0])})")
     return {r["test_id"]: r for r in rows}
 
 
-def read_kfs(path, meta: dict | None = None, e0=None, strain="engineering") -> LabTest:
+def read_kfs(path, meta: dict | None = None, e0=None, strain="engineering", e_range=E_RANGE) -> LabTest:
     """Read one KFS ``.dat`` file (two header lines, names then units; tab/space separated).
 
     ``e0`` comes from the file (drained, oedometric), else from ``meta`` (``tests_meta.csv``,
@@ -156,10 +202,11 @@ def read_kfs(path, meta: dict | None = None, e0=None, strain="engineering") -> L
         _fail(where, f"only {len(lines)} lines; a KFS file has two header lines then numbers")
     units = re.findall(r"\[([^\]]*)\]", lines[1])
     first = 2 if units else 1
-    rows = []
+    rows, line_no = [], []
     for k, line in enumerate(lines[first:], start=first + 1):
         if not line.strip():
             continue
+        line_no.append(k)
         cells = line.split()
         try:
             rows.append([float(c) for c in cells])
@@ -206,12 +253,13 @@ def read_kfs(path, meta: dict | None = None, e0=None, strain="engineering") -> L
         p0 = max(float(data["sig1"][0]), 1.0)
     else:
         p0 = float(data["p"][0])
-    test = LabTest(id=test_id, kind=kind, data=data, p0=p0, e0=e_start, source=where, meta=dict(m))
+    test = LabTest(id=test_id, kind=kind, data=data, p0=p0, e0=e_start, source=where, meta=dict(m),
+                   lines=np.asarray(line_no))
     if kind == "undrained" and e_start is None:
         _fail(where, "undrained KFS files hold no void ratio: give a tests_meta.csv (meta=) or e0")
     if kind == "undrained" and np.all(data["eps1"] <= 0):
         _fail(where, "an extension test (eps1 < 0): only compression tests are compared (flip the sign to use it)")
-    _check_columns(test, where)
+    _check_columns(test, where, check_e_range(e_range))
     return test
 
 
@@ -223,7 +271,7 @@ def _is_number(s):
         return False
 
 
-def read_kfs_dir(folder, kinds=KINDS, pattern="*.dat", skip_extension=True) -> list[LabTest]:
+def read_kfs_dir(folder, kinds=KINDS, pattern="*.dat", skip_extension=True, e_range=E_RANGE) -> list[LabTest]:
     """All KFS files of a folder tree (``TMD/``, ``TMU/``, ``OE/``), with its ``tests_meta.csv``."""
     folder = Path(folder)
     if not folder.is_dir():
@@ -233,7 +281,7 @@ def read_kfs_dir(folder, kinds=KINDS, pattern="*.dat", skip_extension=True) -> l
     tests = []
     for p in sorted(folder.rglob(pattern), key=lambda q: (q.parent.name, _natural(q.stem))):
         try:
-            t = read_kfs(p, meta=meta)
+            t = read_kfs(p, meta=meta, e_range=e_range)
         except ConfigError as exc:
             if skip_extension and "extension test" in str(exc):
                 continue
@@ -250,7 +298,7 @@ def _natural(s):
 
 # --- generic CSV -------------------------------------------------------------------------
 def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logarithmic", test_id=None,
-                   p0=None, e0=None, meta=None) -> list[LabTest]:
+                   p0=None, e0=None, meta=None, e_range=E_RANGE) -> list[LabTest]:
     """Read one or several tests from a CSV file with a header line.
 
     ``columns``: granjax name -> CSV header (default: the same names); ``units``: granjax
@@ -258,7 +306,9 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     and kPa); ``sign = -1`` for tension-positive files; ``strain``: ``"engineering"`` or
     ``"logarithmic"``; ``test_id``: the header of a column holding several tests. Initial
     state: ``p0``/``e0`` arguments, else ``meta[test]`` (``{"p0": .., "e0": ..}``), else the
-    first row (``p``, ``e``).
+    first row (``p``, ``e``). ``e_range``: the plausible void ratios (default
+    :data:`E_RANGE`); a value outside is an error naming the line. The file may start with
+    a UTF-8 byte-order mark (what spreadsheet programs write).
     """
     path = Path(path)
     where = str(path)
@@ -270,13 +320,19 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         _fail(where, "file not found")
     columns = dict(columns or {})
     units = {k: str(v) for k, v in (units or {}).items()}
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            _fail(where, "empty file")
-        body = [(k, r) for k, r in enumerate(reader, start=2) if any(c.strip() for c in r)]
+    e_range = check_e_range(e_range)
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                _fail(where, "empty file")
+            body = [(k, r) for k, r in enumerate(reader, start=2) if any(c.strip() for c in r)]
+    except UnicodeDecodeError as exc:
+        _fail(where, f"not UTF-8 text (byte {exc.start}: {exc.reason}); save the file as UTF-8 CSV")
+    except csv.Error as exc:
+        _fail(where, f"not a readable CSV file ({exc})")
     wanted = {name: columns.get(name, name) for name in
               set(NEEDED[kind]) | {k for k in columns if k != "test_id"} | ({"e"} if "e" in header or "e" in columns else set())}
     for name, col in wanted.items():
@@ -295,6 +351,7 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             _fail(f"{where}:{k}", f"{len(row)} cells, the header has {len(header)}")
         tid = row[id_col].strip() if id_col is not None else path.stem
         g = groups.setdefault(tid, {n: [] for n in present})
+        g.setdefault("__lines__", []).append(k)
         for name, j in present.items():
             cell = row[j].strip()
             try:
@@ -309,6 +366,7 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     tests = []
     for tid, g in groups.items():
         data = {}
+        line_no = np.asarray(g.pop("__lines__"))
         for name, vals in g.items():
             col = np.asarray(vals, dtype=float)
             unit = units.get(name, "-" if name in STRAINS else "kPa" if name in STRESSES else None)
@@ -331,10 +389,10 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             p_start = data["p"][0] if "p" in data else max(data["sig1"][0], 1.0)
         e_start = e0 if e0 is not None else m.get("e0", data["e"][0] if "e" in data else None)
         test = LabTest(id=tid, kind=kind, data=data, p0=float(p_start),
-                       e0=None if e_start is None else float(e_start), source=where, meta=dict(m))
+                       e0=None if e_start is None else float(e_start), source=where, meta=dict(m), lines=line_no)
         if test.e0 is None:
             _fail(f"{where} ({tid})", "no initial void ratio: give an 'e' column, meta or e0")
-        _check_columns(test, f"{where} ({tid})")
+        _check_columns(test, f"{where} ({tid})", e_range)
         tests.append(test)
     return tests
 

@@ -37,7 +37,12 @@ def read_csv(path) -> dict:
 
 
 def write_json(obj, path) -> Path:
+    """Write ``obj`` as JSON, atomically (a kill mid-write leaves the old file whole)."""
+    import os
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+    os.replace(tmp, path)
     return path

@@ -23,12 +23,26 @@ def _versions():
             "optax": optax.__version__, "numpy": np.__version__, "python": platform.python_version()}
 
 
+def convergence(res):
+    """Why the fit stopped and how well it converged (``fit.json``, the console)."""
+    from ._calibrate import STOP_REASONS
+
+    reason = res.stop_reason
+    return dict({"stop_reason": reason, "message": STOP_REASONS.get(reason, reason),
+                 "converged": reason in ("ftol", "xtol", "gtol", "no_improvement"),
+                 "iterations": max(len(res.history) - 1, 0)}, **res.diagnostics)
+
+
 def fit_summary(res, tests, validate=(), settings=None):
     """The ``fit.json`` document of a :class:`~granjax._calibrate.FitResult`."""
     free = list(res.free)
+    on_bound = set(res.diagnostics.get("on_bound", ()))
     doc = {
         "law": res.law.name,
-        "parameters": {k: {"value": res.params[k], "se": res.se[k]} for k in free},
+        "parameters": {k: dict({"value": res.params[k], "se": res.se[k]},
+                               **({"on_bound": True, "se_note": "on a bound: the standard error is meaningless"}
+                                  if k in on_bound else {})) for k in free},
+        "convergence": convergence(res),
         "fixed": {k: float(v) for k, v in res.params.items() if k not in free},
         "correlation": {"names": free, "matrix": np.asarray(res.correlation).tolist()},
         "loss": res.loss,

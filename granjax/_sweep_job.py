@@ -173,7 +173,8 @@ def _jsonable(a):
 def _failures(result):
     out = {}
     codes, counts = np.unique(result.status[result.status != err.OK], return_counts=True)
-    out["status"] = {err.MESSAGES.get(int(c), str(c)): int(n) for c, n in zip(codes, counts)}
+    out["status"] = {err.Status(int(c)).name: int(n) for c, n in zip(codes, counts)}
+    out["status_messages"] = {err.Status(int(c)).name: err.Status(int(c)).message for c in codes}
     nan = ~np.isfinite(result.quantities) & result.ok[:, None]
     out["undefined_in_successful_runs"] = {
         lab: int(nan[:, j].sum()) for j, lab in enumerate(result.labels) if nan[:, j].any()}
@@ -208,7 +209,7 @@ def _write_json(path, result, settings):
         loc = result.local
         doc["local"] = {"x0": dict(zip(result.design.names, loc["x0"].tolist())),
                         "q0": dict(zip(result.labels, _jsonable(loc["q0"]))),
-                        "status": loc["status"],
+                        "status": err.Status(int(loc["status"])).name,
                         "jacobian": {lab: dict(zip(result.design.names, _jsonable(loc["jacobian"][j])))
                                      for j, lab in enumerate(result.labels)},
                         "elasticity": {lab: dict(zip(result.design.names, _jsonable(loc["elasticity"][j])))

@@ -87,7 +87,7 @@ def check(trajectory: Trajectory, program=None) -> Trajectory:
         if bad.size:
             raise err.SimulationError(
                 f"{bad.shape[0]} stage run(s) failed in the batch (first: batch index {bad[0][:-1].tolist()}, "
-                f"stage {bad[0][-1]}: {err.MESSAGES[int(status[tuple(bad[0])])]})",
+                f"stage {bad[0][-1]}: {err.Status.describe(status[tuple(bad[0])])})",
                 trajectory, status=status,
             )
         return trajectory
@@ -98,7 +98,7 @@ def check(trajectory: Trajectory, program=None) -> Trajectory:
             until = f" (until {program.stages[k].until})" if program is not None else ""
             last = {c: float(cols[c][-1]) for c in ("t", "eps1", "sig1", "sig3", "p", "q", "v")} if len(cols["t"]) else {}
             where = ", ".join(f"{c}={val:.6g}" for c, val in last.items())
-            msg = f"stage {k} ({name}){until} failed: {err.MESSAGES[int(s)]}"
+            msg = f"stage {k} ({name}){until} failed: {err.Status.describe(s)}"
             if s == err.LEFT_DOMAIN:
                 msg += " (sigma_i > 0 required)"
             msg += f"; state reached: {where}"

@@ -2,7 +2,7 @@
 
 import jax.numpy as jnp
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 
 import granjax as gj
@@ -26,21 +26,29 @@ def test_origin_dilatancy_any_state(M, s3, e0):
 
 
 @SETTINGS
-@given(M=M_, s3=S3, r=R, e0=E0)
-def test_drained_dilatancy_is_rowe(M, s3, r, e0):
-    """Along s3 = const: K = -depsv/deps1 = r/(1+M) - 1, independent of C0 (while loading)."""
+@given(M=M_, s3=S3, u=st.floats(0.0, 0.999), e0=E0)
+def test_drained_dilatancy_is_rowe(M, s3, u, e0):
+    """Along s3 = const: K = -depsv/deps1 = r/(1+M) - 1, independent of C0 (while loading:
+    the stress ratio is drawn below the peak, r = 1 + u (r_p - 1), so every draw checks)."""
     params = dict(BASE, M=M)
+    r_p = float(LAW.stiffness.peak_ratio(params, jnp.full(3, s3), 1 + e0))  # at p = s3: r is set next
+    r = 1.0 + u * (r_p - 1.0)
     sigma = jnp.array([r * s3, s3, s3])
+    r_p = float(LAW.stiffness.peak_ratio(params, sigma, 1 + e0))  # psi moves with p
+    event("below the peak" if r < r_p else "beyond the peak (p moved psi)")
+    assume(r < r_p)
     _, deps, zone, _ = gj.response(LAW, params, gj.drained_triaxial(1e-3, "eps1 >= 1"), sigma, 1 + e0)
-    E = float(LAW.stiffness.stiffness(params, sigma, 1 + e0))
-    if E > 0:
-        assert int(zone) == 0
-        assert abs(float(-deps.sum() / deps[0]) - (r / (1 + M) - 1)) < 1e-9
+    assert float(LAW.stiffness.stiffness(params, sigma, 1 + e0)) > 0
+    assert int(zone) == 0
+    assert abs(float(-deps.sum() / deps[0]) - (r / (1 + M) - 1)) < 1e-9
+
+
+PRESET_COUNTS = {"solved": 0, "no zone": 0}
 
 
 @SETTINGS
 @given(M=M_, s3=S3, r=R, e0=E0, k=st.floats(-1.0, 3.0))
-def test_every_preset_solves_its_rows(M, s3, r, e0, k):
+def _every_preset_solves_its_rows(M, s3, r, e0, k):
     params = dict(BASE, M=M)
     sigma = jnp.array([r * s3, s3, s3])
     for stage in (gj.isotropic(1.0, "p >= 1e9"), gj.drained_triaxial(1e-3, "eps1 >= 1"),
@@ -48,11 +56,23 @@ def test_every_preset_solves_its_rows(M, s3, r, e0, k):
                   gj.oedometric(1.0, "sig1 >= 1e9"), gj.proportional(k, 1.0, "p >= 1e9"),
                   gj.true_triaxial(0.3, 1e-3, "eps1 >= 1")):
         dsig, deps, _, n_adm = gj.response(LAW, params, stage, sigma, 1 + e0)
-        if int(n_adm) == 0:
-            continue
-        lhs = stage.S @ dsig + stage.E @ deps
-        scale = 1.0 + float(jnp.max(jnp.abs(dsig)))
-        np.testing.assert_allclose(lhs, stage.b, atol=1e-9 * scale)
+        # a stress-controlled preset beyond the peak has no admissible zone (a documented
+        # failure, NO_ZONE): counted, and its rows are not checked
+        solved = int(n_adm) > 0
+        PRESET_COUNTS["solved" if solved else "no zone"] += 1
+        event(f"{stage.name}: {'solved' if solved else 'no zone'}")
+        if solved:
+            lhs = stage.S @ dsig + stage.E @ deps
+            scale = 1.0 + float(jnp.max(jnp.abs(dsig)))
+            np.testing.assert_allclose(lhs, stage.b, atol=1e-9 * scale)
+
+
+def test_every_preset_solves_its_rows():
+    PRESET_COUNTS.update(solved=0, **{"no zone": 0})
+    _every_preset_solves_its_rows()
+    total = sum(PRESET_COUNTS.values())
+    assert total >= 7 * 20
+    assert PRESET_COUNTS["no zone"] <= 0.25 * total, PRESET_COUNTS  # the rows were checked on most draws
 
 
 @SETTINGS
@@ -62,8 +82,8 @@ def test_power_nu_is_monotone_and_half_at_characteristic(M, lo, hi, x1, x2):
     params = {"M": M, "beta_lo": lo, "beta_hi": hi}
     nu = lambda x: float(law.nu(params, jnp.array([100.0, 100.0 * x, 100.0 * x])))  # noqa: E731
     assert abs(nu(1 / (1 + M)) - 0.5) < 1e-12
-    if x1 < x2:
-        assert nu(x1) >= nu(x2)
+    x1, x2 = sorted((x1, x2))  # every draw checks monotonicity
+    assert nu(x1) >= nu(x2)
 
 
 @SETTINGS
