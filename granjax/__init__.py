@@ -97,6 +97,7 @@ from ._nu import (  # noqa: E402
     CallableNu as CallableNu,
     Dissipation as Dissipation,
     PowerNu as PowerNu,
+    BrokenRowe as BrokenRowe,
     Rowe as Rowe,
     RoweDissipation as RoweDissipation,
     SchofieldWroth as SchofieldWroth,

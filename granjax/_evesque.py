@@ -88,7 +88,7 @@ class _EvesqueBase(AbstractLaw):
         d = dict(
             M=2.0, E_ref=60_000.0, n=0.5, p_ref=100.0, Gamma=1.90, lam=0.03, k_p=4.0,
             k_u=3.0, nu_u=0.2, beta_lo=1.0, beta_hi=1.0, alpha=1.0, nu_prime=0.25,
-            nu_dprime=0.25, delta_inf=0.5, xi0=0.005, k_delta=0.0,
+            nu_dprime=0.25, delta_inf=0.5, xi0=0.005, k_delta=0.0, x_break=0.6, k_res=0.05,
         )
         return {k: d[k] for k in self.parameter_names() if k in d}
 
@@ -97,6 +97,9 @@ class _EvesqueBase(AbstractLaw):
         for k in positive:
             if k in params and not float(jnp.min(jnp.asarray(params[k]))) > 0.0:
                 raise ValueError(f"law {self.name!r}: parameter {k} = {params[k]} must be > 0")
+        if "k_res" in params and not (0.0 <= float(jnp.min(jnp.asarray(params["k_res"])))
+                                      and float(jnp.max(jnp.asarray(params["k_res"]))) < 1.0):
+            raise ValueError(f"law {self.name!r}: parameter k_res = {params['k_res']} must be in [0, 1)")
         for k in ["lam", "k_p", "n"]:
             if k in params and not float(jnp.min(jnp.asarray(params[k]))) >= 0.0:
                 raise ValueError(f"law {self.name!r}: parameter {k} = {params[k]} must be >= 0")

@@ -119,6 +119,29 @@ class PowerNu(AbstractNuLaw):
         return 0.5 * jnp.exp(beta * jnp.log(xc / x))
 
 
+class BrokenRowe(AbstractNuLaw):
+    """Rowe's law below a break ratio, a power-law deviation above it (the paper's remark 2:
+    Hostun sand leaves Rowe for ``0.6 < s3/s1 < 1`` and follows it below 0.6).
+
+    With ``x = s3/s1``: ``nu = nu_R(x) = 1 / (2 (1+M) x)`` for ``x <= x_break`` and
+    ``nu = nu_R(x_break) (x_break / x) ** beta_hi`` above (continuous at the break;
+    ``beta_hi = 1`` is Rowe everywhere). The characteristic state stays ``s1/s3 = 1 + M``
+    while ``x_break >= 1/(1+M)``; the dilatancy at the origin becomes
+    ``1 - 2 nu_R(x_break) x_break ** beta_hi``. Because the oedometric asymptote
+    ``K0 = (1 + sqrt(9 + 8M)) / (4 (1+M))`` lies below the break (0.5 at M = 2 for a
+    break at 0.6), it is Rowe's whatever ``beta_hi`` (the paper's conclusion)."""
+
+    def parameter_names(self):
+        return ("M", "beta_hi", "x_break")
+
+    def nu(self, params, sigma):
+        x = sigma[2] / sigma[0]
+        xb = params["x_break"]
+        rowe = 0.5 / ((1.0 + params["M"]) * x)
+        at_break = 0.5 / ((1.0 + params["M"]) * xb)
+        return jnp.where(x <= xb, rowe, at_break * jnp.exp(params["beta_hi"] * jnp.log(xb / x)))
+
+
 class CallableNu(AbstractNuLaw):
     """A user nu-law: ``fn(params, sigma) -> nu`` (a function or an equinox module).
 
@@ -156,6 +179,7 @@ __all__ = [
     "SchofieldWroth",
     "RoweDissipation",
     "PowerNu",
+    "BrokenRowe",
     "CallableNu",
     "rowe_dissipation",
     "schofield_wroth_dissipation",

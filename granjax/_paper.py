@@ -41,6 +41,95 @@ def _dilatancy(law, params, stage, sigma, v):
     return float(deps.sum() / deps[0])
 
 
+def oedometric_K0_fixed_point(nu_of_x, lo=0.05, hi=0.999):
+    """The asymptote of Eq. (9) for any ``nu = g(s3/s1)``: the root of ``K (1 - g(K)) = g(K)``
+    (where ``ds3/ds1 = nu/(1 - nu)`` equals ``s3/s1``), by bisection."""
+    f = lambda K: K * (1.0 - nu_of_x(K)) - nu_of_x(K)  # noqa: E731
+    a, b = lo, hi
+    if f(a) * f(b) > 0:
+        raise ValueError("no oedometric fixed point in the bracket")
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        if f(a) * f(m) <= 0:
+            b = m
+        else:
+            a = m
+    return 0.5 * (a + b)
+
+
+def oedometric_K0(law, params, ratio=100.0):
+    """``s3/s1`` of an oedometric compression from ``p = 100`` to ``s1 = ratio * 100``."""
+    prog = st.program(st.oedometric(1.0, f"sig1 >= {100.0 * ratio}"))
+    tr = check(simulate(law, params, prog, initial_state(p=100.0, e=0.8)), prog)
+    return float(tr.final("sig3") / tr.final("sig1"))
+
+
+def remarks(rows, P):
+    """The paper's remarks 1-5 on the oedometric K0 and the anisotropic response."""
+    from ._evesque import EvesqueInducedAnisotropy
+    from ._nu import BrokenRowe, PowerNu
+
+    law = EvesqueIsotropic()
+
+    def g(law, params):
+        return lambda K: float(law.nu_law.nu(params, jnp.array([1.0, K, K])))
+
+    # 1. any nu = g(s3/s1) has an asymptotic K0: the fixed point of Eq. (9)
+    for name, nu_law, extra in (("power", PowerNu(), dict(beta_lo=1.6, beta_hi=1.6)),):
+        law_r = EvesqueIsotropic(nu_law=nu_law)
+        Pr = dict(law_r.default_params(), **{k: v for k, v in P.items() if k in law_r.parameter_names()}, **extra)
+        fixed = oedometric_K0_fixed_point(g(law_r, Pr))
+        _row(rows, f"remark1_K0_{name}", f"a non-Rowe nu-law ({name}) has its own asymptotic oedometric K0",
+             "remark 1: K0 exists for any nu = g(s3/s1), the fixed point of Eq. 9", fixed,
+             oedometric_K0(law_r, Pr), 1e-3, ["tests/test_claims.py::test_remark1_any_nu_law_has_an_oedometric_asymptote"],
+             note=f"Rowe's K0 is {float(oedometric_K0_rowe(P['M'])):.4f}")
+    # 2. a Hostun-like deviation from Rowe above s3/s1 = 0.6 leaves K0 unchanged
+    law_h = EvesqueIsotropic(nu_law=BrokenRowe())
+    worst = 0.0
+    for beta in (0.4, 2.5):
+        Ph = dict(law_h.default_params(), **{k: P[k] for k in ("M", "E_ref", "n", "p_ref")}, beta_hi=beta, x_break=0.6)
+        K0h = oedometric_K0(law_h, Ph)
+        worst = max(worst, abs(K0h - float(oedometric_K0_rowe(P["M"]))))
+    _row(rows, "remark2_hostun_K0", "Rowe broken above s3/s1 = 0.6 (beta_hi 0.4 and 2.5): K0 unchanged (worst deviation)",
+         "remark 2: K0 stays Rowe's when Rowe holds below s3/s1 = 0.6", 0.0, worst, 1e-3,
+         ["tests/test_claims.py::test_remark2_hostun_deviation_keeps_K0"])
+    # 3. alpha - nu'' = 1 - nu keeps K0 (the strain-induced anisotropy, nu'' = nu)
+    ind = EvesqueInducedAnisotropy()
+    Pi = dict(ind.default_params(), delta_inf=0.7, xi0=0.001)
+    _row(rows, "remark3_anisotropic_K0", "an anisotropic response with alpha - nu'' = 1 - nu (induced, delta = 0.7)",
+         "remark 3: the same K0 if alpha - nu'' = 1 - nu", oedometric_K0(law, P), oedometric_K0(ind, Pi), 1e-6,
+         ["tests/test_responses.py::test_induced_anisotropy_keeps_jaky_K0"], relative=True)
+    # 4. with alpha - nu'' = 1 - nu, dp = 0 on the undrained path iff nu' = nu
+    sig = jnp.array([180.0, 100.0, 100.0])
+    nu = float(law.nu(P, sig))
+    slopes = [undrained_slope_anisotropic(nu, nu + d, nu, 1.0) for d in (0.0, 0.05)]
+    _row(rows, "remark4_dp0_means_nu_prime_is_nu", "undrained dp/dq with nu'' = nu, alpha = 1: zero iff nu' = nu",
+         "remark 4: dp = 0 in the first undrained stage implies nu = nu'", 0.0, 1.0 / float(slopes[0]), 1e-12,
+         ["tests/test_claims.py::test_remark4_and_5_axisymmetric_tests_see_alpha_minus_nu_dprime"],
+         note=f"nu' = nu + 0.05 gives dq/dp = {float(slopes[1]):.3g}")
+    # 5. axisymmetric tests see alpha - nu'' only: alpha = 1 loses nothing
+    _row(rows, "remark5_alpha_one", "(alpha, nu'') = (1, 0.25) and (1.3, 0.55): the same drained, undrained and "
+         "oedometric increments at sheared states (largest relative difference)",
+         "remark 5: alpha = 1 without loss of generality", 0.0, alpha_one_difference(P), 1e-12,
+         ["tests/test_claims.py::test_remark4_and_5_axisymmetric_tests_see_alpha_minus_nu_dprime"])
+
+
+def alpha_one_difference(P):
+    """Largest relative difference of the axisymmetric increments (drained, undrained,
+    oedometric) between two anisotropic laws of equal ``alpha - nu''`` (remark 5)."""
+    an = EvesqueAnisotropic()
+    base = dict(an.default_params(), **{k: P[k] for k in P if k in an.parameter_names()}, nu_prime=0.22)
+    a = dict(base, alpha=1.0, nu_dprime=0.25)
+    b = dict(base, alpha=1.3, nu_dprime=0.55)
+    worst = 0.0
+    for stage in (st.drained_triaxial(1e-3, "eps1 >= 1"), st.undrained(1e-3, "eps1 >= 1"), st.oedometric(1.0, "sig1 >= 1e9")):
+        for sigma in ((100.0, 100.0, 100.0), (180.0, 100.0, 100.0), (250.0, 90.0, 90.0)):
+            za = jnp.concatenate(response(an, a, stage, jnp.asarray(sigma), 1.75)[:2])
+            zb = jnp.concatenate(response(an, b, stage, jnp.asarray(sigma), 1.75)[:2])
+            worst = max(worst, float(jnp.max(jnp.abs(za - zb)) / jnp.max(jnp.abs(za))))
+    return worst
+
+
 def claims_and_figures(out: Path, log=print):
     import time
 
@@ -143,6 +232,8 @@ def claims_and_figures(out: Path, log=print):
     figs["k0_jaky.png"] = fig
 
     lap("K0")
+    remarks(rows, P)
+    lap("remarks 1-5")
     # --- anisotropic undrained slope (Eq. 7) ---------------------------------------------
     an = EvesqueAnisotropic(stiffness=PowerStiffness())
     Pa = dict(an.default_params(), alpha=1.0, nu_prime=0.30, nu_dprime=0.28)

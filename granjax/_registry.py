@@ -12,7 +12,7 @@ from ._errors import ConfigError
 from ._camclay import CamClay, ModifiedCamClay, OriginalCamClay
 from ._evesque import EvesqueAnisotropic, EvesqueInducedAnisotropy, EvesqueIsotropic
 from ._law import AbstractLaw
-from ._nu import AbstractNuLaw, CallableNu, PowerNu, Rowe, RoweDissipation, SchofieldWroth
+from ._nu import AbstractNuLaw, BrokenRowe, CallableNu, PowerNu, Rowe, RoweDissipation, SchofieldWroth
 from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, PowerStiffness
 
 LAWS = {
@@ -28,6 +28,7 @@ NU_LAWS = {
     "rowe_dissipation": RoweDissipation,
     "schofield_wroth": SchofieldWroth,
     "power": PowerNu,
+    "broken_rowe": BrokenRowe,
 }
 STIFFNESS = {"density": DensityStiffness, "power": PowerStiffness}
 

@@ -56,33 +56,40 @@ class DensityStiffness(AbstractStiffness):
     """Peak, softening and critical state from density (SPEC §3).
 
     ``E = E_ref (s3/p_ref)^n (r_p - r) / (r_p - 1)`` with ``r = s1/s3``,
-    ``r_p = 1 + M exp(-k_p min(psi, 0))`` and ``psi = v - Gamma + lam ln(p/p_ref)``.
+    ``r_p = 1 + M exp(-k_p psi)`` and ``psi = v - Gamma + lam ln(p/p_ref)``.
     Dense samples (``psi < 0``) have ``r_p > 1 + M``: they peak above the
-    characteristic state, dilate, and soften towards ``psi = 0, r = 1 + M``. Loose ones
-    (``psi >= 0``) have ``r_p = 1 + M``: they harden to the characteristic state, where
-    ``E`` and the dilatancy vanish together (the critical state at large strain).
-    ``E = 0`` at ``r = r_p``.
+    characteristic state, dilate, and soften towards ``psi = 0, r = 1 + M``. ``E = 0``
+    at ``r = r_p``.
 
-    A peak below the characteristic state (``r_p < 1 + M``, as ``exp(-k_p psi)`` gave
-    loose states before issue 14) cannot be: under undrained control every increment
-    scales with ``E`` while ``v`` is fixed, so such a sample stalls at ``E = 0`` below
-    the line ``q = M'' p`` that the paper's loose samples reach.
+    Loose samples (``psi > 0``) have ``r_p < 1 + M``: there ``r_p`` is a knee, not a peak.
+    Past it the stiffness keeps a residual fraction ``k_res`` of the characteristic
+    state's form, ``E >= k_res E_ref (s3/p_ref)^n (1 + M - r) / M``, so the sample goes
+    on hardening and contracting (``nu < 1/2``) until ``psi = 0, r = 1 + M``, the critical
+    state (drained), or up to the line ``q = M'' p`` at constant ``p`` (undrained, where
+    ``v`` and so ``psi`` are fixed). ``k_res = 0`` is the law before issue 14, under which
+    a loose undrained sample stalled at ``E = 0`` below the line (e0 = 0.95, p0 = 100:
+    ``eta = 1.064 < M'' = 1.2`` from ``eps1 = 4 %`` to 20 %), against the paper. The
+    expression is continuous at ``psi = 0`` (``r_p = 1 + M``, where both forms agree) and
+    leaves dense samples and every state below the knee unchanged.
     """
 
     def parameter_names(self):
-        return ("E_ref", "n", "p_ref", "Gamma", "lam", "k_p", "M")
+        return ("E_ref", "n", "p_ref", "Gamma", "lam", "k_p", "M", "k_res")
 
     def reference(self, params, sigma, v):
         return params["E_ref"] * (sigma[2] / params["p_ref"]) ** params["n"]
 
     def peak_ratio(self, params, sigma, v):
         psi = state_parameter(params, sigma, v)
-        return 1.0 + params["M"] * jnp.exp(-params["k_p"] * jnp.minimum(psi, 0.0))
+        return 1.0 + params["M"] * jnp.exp(-params["k_p"] * psi)
 
     def stiffness(self, params, sigma, v):
         rp = self.peak_ratio(params, sigma, v)
         r = sigma[0] / sigma[2]
-        return self.reference(params, sigma, v) * (rp - r) / (rp - 1.0)
+        shape = (rp - r) / (rp - 1.0)
+        residual = params["k_res"] * (1.0 + params["M"] - r) / params["M"]
+        loose = rp < 1.0 + params["M"]
+        return self.reference(params, sigma, v) * jnp.where(loose, jnp.maximum(shape, residual), shape)
 
 
 class CallableStiffness(AbstractStiffness):

@@ -64,13 +64,16 @@ def test_kfs_reader_errors_on_headers_and_files(tmp_path):
 
 
 def test_kfs_reader_warnings(tmp_path):
-    # a tiny backward step is logger noise: dropped with a warning; a silly e0 warns too
+    # a tiny backward step is logger noise: dropped with a warning; a silly e is an error
+    # naming the line (issue 16), unless e_range widens the range
     body = _rows(6) + "10.01\t1\t-4.5\t6\t0.79\t200\t160\t1.2\n10.005\t1\t-4.5\t6\t0.79\t201\t160\t1.2\n10.02\t1\t-4.5\t6\t0.79\t202\t160\t1.2\n"
     with pytest.warns(DataWarning, match="steps back"):
         t = read_kfs(_kfs_file(tmp_path, body))
     assert np.all(np.diff(t.data["eps1"]) >= 0)
-    with pytest.warns(DataWarning, match="outside the physical range"):
-        read_kfs(_kfs_file(tmp_path, _rows().replace("\t0.8", "\t3.1")))
+    silly = _kfs_file(tmp_path, _rows().replace("\t0.8", "\t3.1"))
+    with pytest.raises(gj.ConfigError, match=r"TMD99\.dat:\d+: void ratio e = 3\.1 is outside the plausible range"):
+        read_kfs(silly)
+    assert read_kfs(silly, e_range=(0.2, 4.0)).e0 == 3.1
     headless = "** eps1 epsv eps3 epsq Porenzahl q p eta\n\n"
     with pytest.warns(DataWarning, match="no units line"):
         t = read_kfs(_kfs_file(tmp_path, _rows(), head=headless))

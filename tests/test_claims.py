@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import granjax as gj
+from granjax._nu import dilatancy_at_origin
 
 M_VALUES = (1.0, 2.0, 3.0)
 
@@ -179,3 +180,52 @@ def test_anisotropic_reduces_to_isotropic():
     a = gj.response(iso, params, st, sigma, 1.75)
     b = gj.response(aniso, dict(pa, nu_prime=0.1), st, sigma, 1.75)
     np.testing.assert_allclose(a[1][0], b[1][0], rtol=1e-12)
+
+
+# --- the paper's remarks 1-5 (oedometric K0 and the anisotropic response) -------------------
+@pytest.mark.parametrize("nu_law, extra", [(gj.PowerNu(), dict(beta_lo=1.6, beta_hi=1.6)),
+                                           (gj.PowerNu(), dict(beta_lo=0.7, beta_hi=1.3))])
+def test_remark1_any_nu_law_has_an_oedometric_asymptote(nu_law, extra):
+    """Remark 1: not Rowe, yet an asymptotic K0 exists, at the fixed point of Eq. (9)."""
+    from granjax._paper import oedometric_K0, oedometric_K0_fixed_point
+
+    law = gj.EvesqueIsotropic(nu_law=nu_law)
+    P = dict(law.default_params(), **extra)
+    fixed = oedometric_K0_fixed_point(lambda K: float(nu_law.nu(P, jnp.array([1.0, K, K]))))
+    assert abs(fixed - float(gj.oedometric_K0_rowe(P["M"]))) > 0.02  # not Rowe's number
+    assert oedometric_K0(law, P) == pytest.approx(fixed, abs=1e-3)
+
+
+def test_remark2_hostun_deviation_keeps_K0():
+    """Remark 2: leaving Rowe above s3/s1 = 0.6 changes the dilatancy at the origin, not K0."""
+    from granjax._paper import oedometric_K0
+
+    law = gj.EvesqueIsotropic(nu_law=gj.BrokenRowe())
+    for beta in (0.4, 2.5):
+        P = dict(law.default_params(), beta_hi=beta, x_break=0.6)
+        origin = float(dilatancy_at_origin(law.nu_law, P))
+        assert abs(origin - 2.0 / 3.0) > 0.05  # the origin is not Rowe's M/(1+M)
+        assert oedometric_K0(law, P) == pytest.approx(float(gj.oedometric_K0_rowe(P["M"])), abs=1e-3)
+    # beta_hi = 1 is Rowe everywhere
+    P1 = dict(law.default_params(), beta_hi=1.0)
+    for r in (1.0, 1.5, 2.5, 4.0):
+        s = jnp.array([r * 100.0, 100.0, 100.0])
+        assert float(law.nu_law.nu(P1, s)) == pytest.approx(float(gj.Rowe().nu(P1, s)), rel=1e-14)
+
+
+def test_remark4_and_5_axisymmetric_tests_see_alpha_minus_nu_dprime():
+    """Remark 4: with alpha - nu'' = 1 - nu, the undrained path has dp = 0 iff nu' = nu.
+    Remark 5: axisymmetric tests see alpha - nu'' only, so alpha = 1 loses nothing."""
+    from granjax._paper import alpha_one_difference
+
+    law = gj.EvesqueAnisotropic(stiffness=gj.PowerStiffness())
+    st = gj.undrained(1e-3, "eps1 >= 1")
+    sigma = jnp.array([180.0, 100.0, 100.0])
+    base = law.default_params()
+    nu = float(law.nu(base, sigma))
+    for d, vertical in ((0.0, True), (0.05, False), (-0.05, False)):
+        P = dict(base, alpha=1.0, nu_dprime=nu, nu_prime=nu + d)
+        dsig, _, _, _ = gj.response(law, P, st, sigma, 1.75)
+        dp, dq = float(jnp.mean(dsig)), float(dsig[0] - dsig[2])
+        assert (abs(dp) < 1e-12 * abs(dq)) == vertical
+    assert alpha_one_difference(gj.EvesqueIsotropic().default_params()) < 1e-12

@@ -105,7 +105,7 @@ def test_stress_control_past_the_peak_fails_with_state_and_partial_trajectory():
     with pytest.raises(gj.SimulationError) as exc:
         gj.check(tr, prog)
     msg = str(exc.value)
-    assert "stage 0 (drained_triaxial) (until q >= 2000) failed: no zone of the law admits" in msg
+    assert "stage 0 (drained_triaxial) (until q >= 2000) failed: NO_ZONE: no zone of the law admits" in msg
     assert "state reached" in msg and "q=" in msg
     cols = exc.value.trajectory.columns()
     assert len(cols["t"]) > 10 and np.all(np.isfinite(cols["q"]))

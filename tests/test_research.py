@@ -184,8 +184,8 @@ def test_neural_nu_example_beats_an_untrained_network(kfs):
         warnings.simplefilter("ignore", gj.DataWarning)
         tests = [t for t in gj.read_kfs_dir(kfs / "TMD") if t.id in ("TMD1", "TMD5", "TMD9", "TMD12", "TMD3", "TMD8")]
     # fixed parameters: the Rowe fit of the 14 training tests (python examples/neural_nu.py)
-    params = dict(gj.EvesqueIsotropic().default_params(), M=2.295217, E_ref=21804.07, n=0.8826, Gamma=1.97274,
-                  lam=0.032999, k_p=3.294235)
+    params = dict(gj.EvesqueIsotropic().default_params(), M=2.299314, E_ref=21973.64, n=0.877731, Gamma=1.971226,
+                  lam=0.032700, k_p=3.303537)
     res, net = nn.run(tests, ("TMD3", "TMD8"), steps=20, n_points=12, params=params, log=None)
     print(res["train_loss"], res["held_back_loss"])
     assert res["train_loss"]["trained"] < res["train_loss"]["untrained"] - 1e-4
@@ -243,8 +243,8 @@ def test_induced_anisotropy_zero_is_isotropic_undrained_and_slope_matches_spec()
             nu = float(INDUCED.nu(LOOSE, sigma))
             d = float(INDUCED.delta(LOOSE, x, sigma, jnp.asarray(v)))
             assert 0.01 < d <= 0.7
-            nu_p = nu + d * (1 - 2 * nu)
-            expect = gj.undrained_slope_anisotropic(nu, nu_p, nu_p, 1.0)
+            nu_p = nu + 2 * d * (1 - 2 * nu)
+            expect = gj.undrained_slope_anisotropic(nu, nu_p, nu, 1.0)
             assert abs(float(dq / dp) - expect) < 1e-9 * abs(expect)
             assert abs(expect - (-3 * (3 - 4 * d) / (4 * d))) < 1e-9 * abs(expect)  # 1 - 2 nu cancels
             assert abs(float(jnp.sum(deps))) < 1e-14 and int(zone) == 0
@@ -265,15 +265,17 @@ def test_induced_anisotropy_extension_zone_stays_isotropic():
 
 
 def test_induced_anisotropy_keeps_the_characteristic_state():
-    """Loose samples lose p, then switch exactly at nu = 1/2 (r* = 1 + M, transcritical) and
-    follow the characteristic line; the 'through' branch crosses the singular point."""
+    """A slightly dense sample (e0 = 0.86 at p = 200: psi0 = -0.019) loses p, then switches
+    exactly at nu = 1/2 (r* = 1 + M, transcritical) and follows the characteristic line; the
+    'through' branch crosses the singular point. (Truly loose samples, psi0 > 0, reach the
+    line with E = 0 there, a steady state: tests/test_responses.py.)"""
     M = float(LOOSE["M"])
     s0 = gj.initial_state(p=200.0, e=0.86)
     tr = gj.check(gj.simulate(INDUCED, LOOSE, gj.program(gj.undrained(1e-3, "eps1 >= 0.08")), s0))
     c = tr.columns()
     before, on = c["branch"] == 0, c["branch"] == 1
     assert before.sum() > 5 and on.sum() > 5
-    assert c["p"][before][-1] < 0.7 * c["p"][0]  # a loose sample loses mean pressure
+    assert c["p"][before][-1] < 0.7 * c["p"][0]  # the induced anisotropy: p falls
     assert np.all(np.diff(c["q"][before]) > 0)  # no fold: q keeps rising under strain control
     r = c["sig1"] / c["sig3"]
     assert abs(r[before][-1] - (1 + M)) < 1e-6 * (1 + M)  # the switch is at the characteristic state
@@ -303,7 +305,8 @@ def test_induced_anisotropy_singular_point_is_the_characteristic_state_below_thr
 
     f = jax.jit(jax.vmap(jax.vmap(det, (None, 0)), (0, None)))
     below = np.asarray(f(jnp.array([-0.9, -0.3, 0.0, 0.3, 0.5, 0.7, 0.749]), jnp.linspace(1.001, r_star - 1e-6, 2001)))
-    above = np.asarray(f(jnp.array([-0.9, -0.3, 0.0, 0.3, 0.5, 0.7, 0.749]), jnp.linspace(r_star + 1e-6, r_star + 0.02, 50)))
+    # (past r*, the second zero nu = 1/(4 delta - 1) comes close for delta -> 3/4: 3.006 at 0.749)
+    above = np.asarray(f(jnp.array([-0.9, -0.3, 0.0, 0.3, 0.5, 0.7, 0.749]), jnp.linspace(r_star + 1e-6, r_star + 0.002, 50)))
     assert np.all(below < 0) and np.all(above > 0)
     folds = np.asarray(f(jnp.array([0.76, 0.8]), jnp.linspace(1.001, r_star - 1e-6, 2001)))
     assert np.all(folds[:, 0] < 0) and np.all(folds[:, -1] > 0)
@@ -370,6 +373,6 @@ def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
 
     r_and_J = jax.jit(lambda th: (r(th), jax.jacfwd(r)(th)))
     r_iso, _ = r_and_J(space.to_theta(dict(delta_inf=0.0, xi0=0.01, k_delta=1.0)))
-    th, loss, hist, _ = levenberg_marquardt(r_and_J, space.to_theta(ex.START), max_iter=2)
+    th, loss, hist, _, _ = levenberg_marquardt(r_and_J, space.to_theta(ex.START), max_iter=2)
     assert len(hist) == 3 and hist[-1] < hist[0]
     assert loss < 0.5 * float(r_iso @ r_iso) and float(space.to_phys(th)["delta_inf"]) < 0.75

@@ -90,8 +90,8 @@ def test_cyclic_undrained_program_stays_undrained():
 def test_loose_undrained_sample_reaches_the_characteristic_line(e0):
     """psi0 > 0 (looser than critical): the isotropic law's undrained path is vertical and
     must reach q = M'' p (r = 1 + M), not stall below it (before issue 14 it stopped at
-    eta = 1.064 < M'' = 1.2 for e0 = 0.95). The loose peak sits on the line: E and
-    1 - 2 nu vanish there together, a steady state at constant p."""
+    eta = 1.064 < M'' = 1.2 for e0 = 0.95, from eps1 = 4 % to 20 %). Past the loose knee
+    the residual stiffness carries it on; E and 1 - 2 nu vanish together on the line."""
     from granjax._stiffness import state_parameter
 
     s0 = gj.initial_state(p=100.0, e=e0)
@@ -104,8 +104,9 @@ def test_loose_undrained_sample_reaches_the_characteristic_line(e0):
     np.testing.assert_allclose(c["p"], 100.0, rtol=1e-7)  # vertical
     assert np.all(np.diff(c["eta"]) > -1e-7)
     at4 = np.argmax(c["eps1"] >= 0.04)
-    assert c["eta"][at4] > 0.999 * M2  # on the line after a few percent, not stalled below it
-    assert c["eta"][-1] == pytest.approx(M2, rel=1e-6)
+    assert c["eta"][-1] - c["eta"][at4] > 0.02  # still moving after 4 % (the old law had stalled)
+    assert c["eta"][-1] == pytest.approx(M2, rel=2e-3)  # onto the line
+    assert np.all(c["eta"] <= M2 * (1 + 1e-9))
 
 
 def test_loose_undrained_sample_with_induced_anisotropy_loses_pressure_onto_the_line():
@@ -121,11 +122,18 @@ def test_loose_undrained_sample_with_induced_anisotropy_loses_pressure_onto_the_
 
 def test_loose_drained_sample_keeps_its_properties():
     """The loose-state change keeps the drained law: dilatancy M/(1+M) at the origin, a
-    contracting sample hardening to r = 1 + M with vanishing dilatancy (critical state)."""
+    contracting sample hardening to r = 1 + M with vanishing dilatancy (the critical state
+    at large strain). How far it contracts towards psi = 0 depends on k_res (k_res -> 0:
+    all the way, as before issue 14, at the price of the undrained stall)."""
+    from granjax._stiffness import state_parameter
+
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.4"))
     tr = gj.check(gj.simulate(LAW, PARAMS, prog, gj.initial_state(p=100.0, e=0.95)), prog)
     c = tr.columns()
     M = float(PARAMS["M"])
+    psi = [float(state_parameter(PARAMS, tr.sigma[k], tr.v[k])) for k in (0, int(np.sum(tr.valid)) - 1)]
+    assert psi[0] > 0.04 and 0 < psi[1] < psi[0] - 0.005  # contracted towards the critical state line
+    assert np.all(np.diff(c["epsv"]) > -1e-9)  # and contracted all along
     de = np.gradient(c["epsv"], c["eps1"])
     _, deps, _, _ = gj.response(LAW, PARAMS, prog.stages[0], tr.sigma[0], tr.v[0])
     assert float(jnp.sum(deps) / deps[0]) == pytest.approx(M / (1 + M), rel=1e-12)
