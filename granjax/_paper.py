@@ -41,6 +41,24 @@ def _dilatancy(law, params, stage, sigma, v):
     return float(deps.sum() / deps[0])
 
 
+def branch_dissipation(char, through, d_eps1=0.002):
+    """Work on the two branches past the undrained singular point (``char``, ``through``:
+    trajectory columns of the same sample), over ``d_eps1``: ``integral sigma . deps``, and
+    ``integral q deps1``, which it equals when both branches strain alike,
+    ``deps = (1, -1/2, -1/2) deps1`` (eps_v = 0, axisymmetric)."""
+    k = int(np.argmax(char["branch"] == 1))
+    e_b = float(char["eps1"][k])
+
+    def works(c):
+        m = (c["eps1"] >= e_b) & (c["eps1"] <= e_b + d_eps1)
+        full = sum(float(np.trapezoid(c[f"sig{i}"][m], c[f"eps{i}"][m])) for i in (1, 2, 3))
+        return full, float(np.trapezoid(c["q"][m], c["eps1"][m]))
+
+    (w_c, q_c), (w_t, q_t) = works(char), works(through)
+    return dict(work_characteristic=w_c, work_through=w_t, q_work_characteristic=q_c, q_work_through=q_t,
+                difference=w_c - w_t, q_difference=q_c - q_t)
+
+
 def oedometric_K0_fixed_point(nu_of_x, lo=0.05, hi=0.999):
     """The asymptote of Eq. (9) for any ``nu = g(s3/s1)``: the root of ``K (1 - g(K)) = g(K)``
     (where ``ds3/ds1 = nu/(1 - nu)`` equals ``s3/s1``), by bisection."""
@@ -130,6 +148,32 @@ def alpha_one_difference(P):
     return worst
 
 
+def camclay_undrained_turns(mcc, occ, Pc, ocrs=(1.5, 6.0)):
+    """Undrained paths of MCC and OCC from over-consolidated states (wet: OCR below the
+    critical ratio of the yield curve, 2 for MCC and e for OCC; dry above it)."""
+    out = []
+    prog = st.program(st.undrained(1e-3, "eps1 >= 0.3", branch="through"))
+    for name, law_c, wet_below in (("MCC", mcc, 2.0), ("OCC", occ, float(np.e))):
+        for OCR in ocrs:
+            s0 = law_c.initial_state(Pc, p=100.0, OCR=OCR)
+            c = check(simulate(law_c, Pc, prog, s0), prog).columns()
+            elastic = c["zone"] == 0
+            kept = bool(np.max(np.abs(c["p"][elastic] - 100.0)) < 1e-6)
+            wet = OCR < wet_below
+            turned = (c["p"][-1] < 100.0 - 1.0) if wet else (c["p"][-1] > 100.0 + 1.0)
+            on_csl = abs(c["eta"][-1] / float(Pc["M"]) - 1) < 1e-3
+            out.append(dict(law=name, OCR=OCR, wet=wet, p0=100.0, p_end=float(c["p"][-1]),
+                            eta_end=float(c["eta"][-1]), as_claimed=bool(kept and turned and on_csl)))
+    return out
+
+
+def camclay_elastic_oedometric_slope(law_c, Pc, OCR=4.0):
+    """``dq/dp`` of the oedometric response inside the yield surface."""
+    s0 = law_c.initial_state(Pc, p=100.0, OCR=OCR)
+    dsig, _, _, _ = response(law_c, Pc, st.oedometric(1.0, "sig1 >= 1e9"), s0.sigma, s0.v, s0.x)
+    return float((dsig[0] - dsig[2]) / jnp.mean(dsig))
+
+
 def claims_and_figures(out: Path, log=print):
     import time
 
@@ -172,11 +216,12 @@ def claims_and_figures(out: Path, log=print):
 
     # --- undrained, isotropic: Fig. 2 --------------------------------------------------
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-    bif = {}
+    bif, curves = {}, {}
     for e0, color in ((0.70, "C0"), (0.75, "C1")):
         for branch, ls in (("characteristic", "-"), ("through", "--")):
             prog = st.program(st.undrained(1e-3, "eps1 >= 0.05", branch=branch))
             c = check(simulate(law, P, prog, initial_state(p=100.0, e=e0)), prog).columns()
+            curves[(e0, branch)] = c
             ax[0].plot(c["p"], c["q"], ls=ls, color=color, label=f"e0 = {e0:.2f}, {branch}")
             ax[1].plot(c["eps1"] * 100, c["q"], ls=ls, color=color)
             if branch == "characteristic":
@@ -199,6 +244,15 @@ def claims_and_figures(out: Path, log=print):
     _row(rows, "undrained_characteristic_line", "after it, the path follows q = M s3 (eta = M'') with p rising",
          "follow the characteristic line", 0.0, max(v["on_line"] for v in bif.values()), 1e-8,
          ["tests/test_claims.py::test_undrained_vertical_then_characteristic_line"], note=f"p: 100 -> {b['p_end']:.0f} kPa by eps1 = 5 % (e0 = 0.70)")
+    en = branch_dissipation(curves[(0.70, "characteristic")], curves[(0.70, "through")])
+    _row(rows, "branch_dissipation", "work past the singular point over d_eps1 = 0.002 (e0 = 0.70), characteristic "
+         "minus dp = 0 branch (kPa): integral sigma.deps against integral q deps1",
+         "the characteristic branch dissipates less than the one at dp = 0", en["q_difference"], en["difference"], 1e-3,
+         ["tests/test_claims.py::test_branch_dissipation_past_the_singular_point"], relative=True,
+         note=f"NOT REPRODUCED: with eps_v = 0 both branches strain alike, deps = (1, -1/2, -1/2) deps1, so the "
+         f"work rate is q deps1 and the characteristic branch, where q rises with p, takes more: "
+         f"{en['work_characteristic']:.4f} against {en['work_through']:.4f} kPa (Rowe's D = M s3 deps1 too: s3 "
+         "rises on it, falls at dp = 0). The rule, not least dissipation, selects the branch.")
 
     lap("undrained")
     # --- oedometric K0 and Jaky ----------------------------------------------------------
@@ -299,6 +353,22 @@ def claims_and_figures(out: Path, log=print):
             ax4[2].plot(c["p"], c["q"], ls=ls, label=f"{variant}")
     _row(rows, "camclay_critical_state", "drained MCC and OCC from OCR 1, 2, 8 end on eta = M and v = Gamma - lam ln(p/p_ref)",
          "critical state line", 0.0, csl_err, 1e-4, ["tests/test_camclay.py::test_drained_reaches_critical_state_line"])
+    # appendix: over-consolidated undrained paths turn left on the wet (loose) side of the
+    # yield curve, right on the dry (dense) side, and end on the critical state line
+    turns = camclay_undrained_turns(mcc, occ, Pc)
+    _row(rows, "camclay_undrained_oc_turns",
+         "MCC and OCC undrained from OCR 1.5 (wet) and 6 (dry): share of the four paths that keep p until yield, "
+         "then lose p (wet) or gain p (dry), and end at eta = M",
+         "appendix: the undrained path turns left when loose, right when dense, on the yield curve", 1.0,
+         float(np.mean([t["as_claimed"] for t in turns])), 0.0,
+         ["tests/test_camclay.py::test_overconsolidated_undrained_paths_turn_left_wet_right_dry"],
+         note="; ".join(f"{t['law']} OCR {t['OCR']:g}: p {t['p0']:.0f} -> {t['p_end']:.0f} kPa" for t in turns))
+    # appendix: the initial (elastic) oedometric stress path, dq/dp = 3 (1 - 2 nu) / (1 + nu)
+    slope = camclay_elastic_oedometric_slope(mcc, Pc)
+    nu_e = float(Pc["nu_e"])
+    _row(rows, "camclay_elastic_oedometric_slope", "Cam-clay inside the yield surface (OCR 4), oedometric dq/dp",
+         "appendix: the elastic oedometric slope 3(1 - 2 nu)/(1 + nu)", 3 * (1 - 2 * nu_e) / (1 + nu_e), slope, 1e-10,
+         ["tests/test_camclay.py::test_elastic_oedometric_slope"], relative=True)
     ax4[0].set(xlabel="ε1 [%]", ylabel="q [kPa]", title="(a) drained")
     ax4[1].set(xlabel="p [kPa]", ylabel="q [kPa]", title="(b) undrained, normally consolidated")
     ax4[2].set(xlabel="p [kPa]", ylabel="q [kPa]", title="(c) oedometric (OCC: none for M < 3/2)")
@@ -311,13 +381,13 @@ def claims_and_figures(out: Path, log=print):
     lap("fig 4")
     # --- the appendix's comparison, as numbers -----------------------------------------
     s0 = jnp.array([100.0, 100.0, 100.0])
-    for name, law_x, Px, v0 in (("evesque (M = 2, e0 = 0.80)", law, P, 1.8),
-                                ("modified Cam-clay (M = 1.2, NC)", mcc, Pc, float(mcc.initial_state(Pc, p=100.0).v))):
-        dsig, deps, _, _ = response(law_x, Px, drained, s0, v0)
+    for name, law_x, Px in (("evesque (M = 2, e0 = 0.80)", law, P), ("modified Cam-clay (M = 1.2, NC)", mcc, Pc),
+                            ("original Cam-clay (M = 1.2, NC)", occ, Pc)):
+        st0 = initial_state(p=100.0, v=1.8) if law_x is law else law_x.initial_state(Pc, p=100.0)
+        dsig, deps, _, _ = response(law_x, Px, drained, s0, st0.v, st0.x)
         und = st.program(st.undrained(1e-3, "eps1 >= 0.05", branch="characteristic"))
-        st0 = initial_state(p=100.0, v=v0) if law_x is law else mcc.initial_state(Pc, p=100.0)
         cu = check(simulate(law_x, Px, und, st0)).columns()
-        co = check(simulate(law_x, Px, oedo, st0)).columns()
+        co = simulate(law_x, Px, oedo, st0)
         comparison.append(dict(
             model=name,
             drained_initial_dq_deps1_kPa=float((dsig[0] - dsig[2]) / deps[0]),
@@ -325,7 +395,8 @@ def claims_and_figures(out: Path, log=print):
             undrained_bifurcation=bool(np.any(cu["branch"] == 1)),
             undrained_eta_at_bifurcation=float(cu["eta"][cu["branch"] == 0][-1]) if np.any(cu["branch"] == 1) else None,
             undrained_p_end_over_p0=float(cu["p"][-1] / 100.0),
-            oedometric_K0=float(co["sig3"][-1] / co["sig1"][-1]),
+            # OCC at M = 1.2 < 3/2 has no oedometric ray (its path sits at the vertex q = 0)
+            oedometric_K0=float(co.final("sig3") / co.final("sig1")) if bool(co.ok()) else None,
         ))
 
     lap("comparison")

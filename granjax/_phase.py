@@ -95,8 +95,13 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         return jnp.where(args.watch_switch, law.switch(params, sigma, v, x), -1.0)
 
     switching = law.max_switches > 0
-    cond = (stop_fn, domain_fn, no_zone_fn) + ((bif_fn,) if bifurcation else ()) + (
-        (switch_fn,) if switching else ())
+    # When several events trigger in one step, diffrax takes the first in this order (and
+    # root-finds that one): list them in the order they happen along a path. A yield
+    # surface or the bifurcation comes before the domain's edge (a heavily
+    # over-consolidated undrained Cam-clay sample stepped over its yield point onto
+    # sigma3 = 0 when the domain event came first).
+    cond = (stop_fn,) + ((switch_fn,) if switching else ()) + ((bif_fn,) if bifurcation else ()) + (
+        domain_fn, no_zone_fn)
     root = optx.Newton(rtol=options.event_tol, atol=options.event_tol)
     adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
     sol = dfx.diffeqsolve(
@@ -125,10 +130,11 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     # last the solver's final state.
     y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
     ys = jax.tree_util.tree_map(lambda a, b0, b1: a.at[0].set(b0).at[-1].set(b1), ys, y0, y_end)
-    mask = sol.event_mask
-    stop_hit, dom_hit, zone_lost = mask[0], mask[1], mask[2]
-    bif_hit = mask[3] if bifurcation else jnp.asarray(False)
-    switch_hit = mask[-1] if switching else jnp.asarray(False)
+    mask = list(sol.event_mask)
+    stop_hit = mask.pop(0)
+    switch_hit = mask.pop(0) if switching else jnp.asarray(False)
+    bif_hit = mask.pop(0) if bifurcation else jnp.asarray(False)
+    dom_hit, zone_lost = mask
     res = sol.result
     ran_ok = (res == dfx.RESULTS.successful) | (res == dfx.RESULTS.event_occurred)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y_end)]))

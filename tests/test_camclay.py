@@ -180,3 +180,29 @@ def test_config_initial_OCR_and_errors():
         gj.parse_program(dict(doc, law={"name": "evesque"}))
     with pytest.raises(gj.ConfigError, match="kappa"):
         gj.parse_program(dict(doc, law={"name": "occ", "params": {"kappa": 0.5}}))
+
+
+def test_overconsolidated_undrained_paths_turn_left_wet_right_dry():
+    """The appendix: an over-consolidated undrained path keeps p (elastic, isotropic
+    elasticity) up to the yield curve, then turns left on its wet (loose) side and right on
+    its dry (dense) side, and ends on the critical state line. OCR 6 used to step over its
+    yield point onto sigma3 = 0 (LEFT_DOMAIN): the domain event was listed before the
+    switch, and diffrax takes the first listed of the events of one step."""
+    from granjax._paper import camclay_undrained_turns
+
+    P = MCC.default_params()
+    turns = camclay_undrained_turns(MCC, OCC, P, ocrs=(1.5, 6.0))
+    assert [t["wet"] for t in turns] == [True, False, True, False]
+    for t in turns:
+        assert t["as_claimed"], t
+        assert (t["p_end"] < t["p0"]) == t["wet"]
+
+
+@pytest.mark.parametrize("law", [MCC, OCC], ids=["mcc", "occ"])
+def test_elastic_oedometric_slope(law):
+    """Inside the yield surface the oedometric path has dq/dp = 3 (1 - 2 nu_e) / (1 + nu_e)."""
+    from granjax._paper import camclay_elastic_oedometric_slope
+
+    for nu_e in (0.0, 0.25, 0.4):
+        P = dict(law.default_params(), nu_e=nu_e)
+        assert camclay_elastic_oedometric_slope(law, P) == pytest.approx(3 * (1 - 2 * nu_e) / (1 + nu_e), rel=1e-12)

@@ -229,3 +229,25 @@ def test_remark4_and_5_axisymmetric_tests_see_alpha_minus_nu_dprime():
         dp, dq = float(jnp.mean(dsig)), float(dsig[0] - dsig[2])
         assert (abs(dp) < 1e-12 * abs(dq)) == vertical
     assert alpha_one_difference(gj.EvesqueIsotropic().default_params()) < 1e-12
+
+
+def test_branch_dissipation_past_the_singular_point(undrained_dense):
+    """The paper argues the characteristic branch dissipates less than continuing at
+    dp = 0. With eps_v = 0 both branches strain alike (deps = (1, -1/2, -1/2) deps1), so
+    the work rate is q deps1 on both, and the characteristic branch, where q rises with p,
+    takes more, for every sample here and every interval (not reproduced: granjax
+    follows the paper's rule, and says so in claims.json)."""
+    from granjax._paper import branch_dissipation
+
+    _, out = undrained_dense
+    char, through = (out[b][1].columns() for b in ("characteristic", "through"))  # e0 = 0.70, p0 = 100
+    for d in (0.001, 0.002, 0.01):
+        en = branch_dissipation(char, through, d_eps1=d)
+        assert en["difference"] == pytest.approx(en["q_difference"], rel=1e-9)
+        assert en["work_characteristic"] > en["work_through"] > 0
+    # and Rowe's dissipation D = M s3 (1 + K) deps1 (K = 0): s3 rises on the line, falls at dp = 0
+    k = int(np.argmax(char["branch"] == 1))
+    later = char["eps1"][k] + 0.005
+    s3_char = np.interp(later, char["eps1"], char["sig3"])
+    s3_through = np.interp(later, through["eps1"], through["sig3"])
+    assert s3_char > char["sig3"][k] > s3_through

@@ -14,7 +14,13 @@ def test_granjax_paper_command(tmp_path):
 
     assert main(["paper", "-o", str(tmp_path)]) == 0
     doc = json.loads((tmp_path / "claims.json").read_text())
-    assert doc["all_passed"] and len(doc["claims"]) >= 15
+    assert doc["all_passed"] and len(doc["claims"]) >= 22
+    ids = {r["id"] for r in doc["claims"]}
+    assert {"remark1_K0_power", "remark2_hostun_K0", "remark3_anisotropic_K0", "remark4_dp0_means_nu_prime_is_nu",
+            "remark5_alpha_one", "camclay_undrained_oc_turns", "camclay_elastic_oedometric_slope",
+            "branch_dissipation"} <= ids
+    energy = next(r for r in doc["claims"] if r["id"] == "branch_dissipation")
+    assert energy["note"].startswith("NOT REPRODUCED") and energy["computed"] > 0  # characteristic takes more work
     root = Path(__file__).resolve().parent.parent
     for row in doc["claims"]:
         err = abs(row["computed"] - row["expected"]) / (abs(row["expected"]) if row["relative"] else 1.0)
@@ -28,7 +34,16 @@ def test_granjax_paper_command(tmp_path):
     for name in ("fig2_undrained.png", "fig4_camclay.png", "k0_jaky.png", "hvorslev_roscoe.png", "comparison.json"):
         assert (tmp_path / name).stat().st_size > 1000
     comp = json.loads((tmp_path / "comparison.json").read_text())
-    evesque, mcc = comp["comparison"]
-    assert evesque["undrained_bifurcation"] and not mcc["undrained_bifurcation"]
+    evesque, mcc, occ = comp["comparison"]
+    assert "original" in occ["model"] and "modified" in mcc["model"]
+    # the appendix's comparison, asserted: the incremental model bifurcates onto q = M'' p
+    # (M'' = 1.2), keeps Jaky's K0 and contracts M/(1+M) at the origin; both Cam-clays
+    # (normally consolidated) lose p undrained without a bifurcation and contract
+    assert evesque["undrained_bifurcation"] and abs(evesque["undrained_eta_at_bifurcation"] - 1.2) < 1e-6
     assert abs(evesque["oedometric_K0"] - 0.5) < 1e-4
+    assert abs(evesque["drained_initial_dilatancy"] - 2.0 / 3.0) < 1e-12
+    for cc in (mcc, occ):
+        assert not cc["undrained_bifurcation"] and cc["undrained_p_end_over_p0"] < 1.0
+        assert cc["drained_initial_dilatancy"] > 0
+    assert abs(mcc["oedometric_K0"] - 0.5) > 0.05  # MCC's K0 is not Jaky's (0.671 in the kappa -> 0 limit)
     assert all(p["distance"] < 2e-2 for p in comp["hvorslev_roscoe"]["paths"])  # all end near one critical state
