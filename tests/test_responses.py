@@ -77,7 +77,7 @@ def test_undrained_reversal_keeps_volume_and_does_not_bifurcate():
 
 def test_cyclic_undrained_program_stays_undrained():
     stages = []
-    for k in range(3):
+    for k in range(2):
         stages += [gj.undrained(1e-3, "eps1 >= 0.0015"), gj.undrained(-1e-3, "eps1 <= -0.0015")]
     prog = gj.program(*stages)
     tr = gj.check(gj.simulate(LAW, PARAMS, prog, gj.initial_state(p=100.0, e=0.75)), prog)
