@@ -6,7 +6,7 @@
    (``TMD``), as ``calibration/kfs.toml`` does.
 2. Keep those parameters and fit (Levenberg-Marquardt, forward-mode derivatives) only
    the anisotropy ``delta_inf, xi0, k_delta`` of :class:`granjax.EvesqueInducedAnisotropy`
-   (``nu' = nu'' = nu + delta (1 - 2 nu)``, ``delta`` growing with deviatoric strain) to
+   (``nu' = nu + 2 delta (1 - 2 nu)``, ``nu'' = nu``, ``delta`` growing with deviatoric strain) to
    the undrained compression tests (``TMU``). The drained tests cannot see it: only
    ``C0`` and ``nu`` enter a drained test at constant ``s3``, so step 1 stays valid.
 3. Write the report (``fit.json``, ``fit.png``...) of the undrained fit with the
