@@ -37,6 +37,7 @@ from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
 from ._law import AbstractLaw, Zones
 from ._nu import AbstractNuLaw, Rowe
@@ -97,6 +98,13 @@ class _EvesqueBase(AbstractLaw):
         for k in positive:
             if k in params and not float(jnp.min(jnp.asarray(params[k]))) > 0.0:
                 raise ValueError(f"law {self.name!r}: parameter {k} = {params[k]} must be > 0")
+        if "x_break" in params:
+            xb, M = np.asarray(params["x_break"], dtype=float), np.asarray(params["M"], dtype=float)
+            if not (np.all(xb < 1.0) and np.all(xb >= 1.0 / (1.0 + M))):
+                raise ValueError(
+                    f"law {self.name!r}: parameter x_break = {params['x_break']} must be in [1/(1+M), 1) "
+                    f"= [{float(np.min(1.0 / (1.0 + M))):.4g}, 1): the characteristic state s1/s3 = 1 + M must "
+                    "lie where Rowe's law holds")
         if "k_res" in params and not (0.0 <= float(jnp.min(jnp.asarray(params["k_res"])))
                                       and float(jnp.max(jnp.asarray(params["k_res"]))) < 1.0):
             raise ValueError(f"law {self.name!r}: parameter k_res = {params['k_res']} must be in [0, 1)")

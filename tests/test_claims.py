@@ -206,6 +206,9 @@ def test_remark2_hostun_deviation_keeps_K0():
         origin = float(dilatancy_at_origin(law.nu_law, P))
         assert abs(origin - 2.0 / 3.0) > 0.05  # the origin is not Rowe's M/(1+M)
         assert oedometric_K0(law, P) == pytest.approx(float(gj.oedometric_K0_rowe(P["M"])), abs=1e-3)
+    with pytest.raises(ValueError, match=r"x_break = 0.2 must be in \[1/\(1\+M\), 1\)"):
+        gj.simulate(law, dict(law.default_params(), x_break=0.2), gj.program(gj.oedometric(1.0, "sig1 >= 500")),
+                    gj.initial_state(p=100.0, e=0.8))
     # beta_hi = 1 is Rowe everywhere
     P1 = dict(law.default_params(), beta_hi=1.0)
     for r in (1.0, 1.5, 2.5, 4.0):
