@@ -165,8 +165,6 @@ def test_levenberg_marquardt_reports_why_it_stopped():
 def test_calibration_checkpoints_and_resumes(tmp_path):
     """Each accepted step is written to progress.json; --resume continues from it, and a
     checkpoint of another calibration is refused."""
-    from granjax._calibrate import FIT_OPTIONS, simulate_test  # noqa: F401
-
     law = gj.EvesqueIsotropic()
     true = dict(law.default_params(), M=2.2)
     tests = []
