@@ -49,8 +49,10 @@ class Phase(eqx.Module):
     watch_switch: jnp.ndarray
 
 
-def make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_switch) -> Phase:
-    red = phase_reduction(law, params, S, E, y[0], y[2], y[3], reference=True)
+def make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_switch, reference=True) -> Phase:
+    """``reference``: give each zone its reference sign (needed where the determinant's
+    sign is read: the bifurcation watch and the ``through`` branch labels)."""
+    red = phase_reduction(law, params, S, E, y[0], y[2], y[3], reference=reference)
     return Phase(red=red, stage=stage, t_stage0=t_stage0, u_ref=u_ref, watch_switch=watch_switch)
 
 
@@ -191,7 +193,8 @@ def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bra
     status = jnp.asarray(err.SKIPPED)
     for _ in range(1 + law.max_switches):
         watch_sw = (law.switch(params, y[0], y[2], y[3]) < -law.switch_tol) if law.max_switches else jnp.asarray(False)
-        phase = make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_sw)
+        phase = make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_sw,
+                           reference=watch_bif or branch == "through")
         t1 = jnp.where(go, t_stage0 + stage.t_max, t)
         grid, ys, y_last, t_last, st_j = solve_phase(law, params, phase, y, t, t1, watch_bif, options)
         pieces.append(points(law, params, phase, grid, ys, stage_index, branch, go))
