@@ -217,7 +217,7 @@ def _compare_fit(name, tests, cfg, log):
     if isinstance(law, CamClay):
         start = camclay_start(tests, start)
     if log:
-        log(f"side-by-side fit with {name} (its own starts from the data, to convergence):")
+        log(f"side-by-side fit with {name} (its own start, run to convergence):")
     return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=max(cfg["max_iter"], 60),
                weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], log=log)
 
@@ -287,9 +287,14 @@ def run(cfg, out, log=print, resume=False):
                     f"{max(len(earlier) - 1, 0)} step(s))")
     key = _progress_key(cfg, fitted)
 
+    best = [np.inf]
+
     def checkpoint(s, params, loss, history, finished=False):
-        write_json({"key": key, "start": s, "params": params, "loss": loss, "history": earlier + history,
-                    "finished": finished}, out / PROGRESS)
+        # the best point over every start so far (a later start's first steps may be worse)
+        if finished or loss < best[0]:
+            best[0] = min(best[0], loss)
+            write_json({"key": key, "start": s, "params": params, "loss": loss, "history": earlier + history,
+                        "finished": finished}, out / PROGRESS)
 
     if log:
         log(f"calibrating {cfg['law'].name} on {len(fitted)} test(s): {', '.join(t.id for t in fitted)}")

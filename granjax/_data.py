@@ -346,12 +346,13 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             _fail(where, f"missing test-id column {test_id!r}; header has {', '.join(header)}")
         id_col = header.index(test_id)
     groups: dict[str, dict[str, list]] = {}
+    lines: dict[str, list[int]] = {}  # the file line of each test's rows
     for k, row in body:
         if len(row) < len(header):
             _fail(f"{where}:{k}", f"{len(row)} cells, the header has {len(header)}")
         tid = row[id_col].strip() if id_col is not None else path.stem
         g = groups.setdefault(tid, {n: [] for n in present})
-        g.setdefault("__lines__", []).append(k)
+        lines.setdefault(tid, []).append(k)
         for name, j in present.items():
             cell = row[j].strip()
             try:
@@ -366,7 +367,7 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     tests = []
     for tid, g in groups.items():
         data = {}
-        line_no = np.asarray(g.pop("__lines__"))
+        line_no = np.asarray(lines[tid])
         for name, vals in g.items():
             col = np.asarray(vals, dtype=float)
             unit = units.get(name, "-" if name in STRAINS else "kPa" if name in STRESSES else None)
