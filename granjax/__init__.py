@@ -35,6 +35,7 @@ from ._driver import (  # noqa: E402
 )
 from ._config import Config as Config, load_program as load_program, parse_program as parse_program  # noqa: E402
 from ._errors import ConfigError as ConfigError, SimulationError as SimulationError, Status as Status  # noqa: E402
+from ._hvorslev import hvorslev_roscoe as hvorslev_roscoe, incremental_plane as incremental_plane  # noqa: E402
 from ._io import read_csv as read_csv, write_csv as write_csv  # noqa: E402
 from ._plot import plot_trajectory as plot_trajectory  # noqa: E402
 from ._evesque import (  # noqa: E402

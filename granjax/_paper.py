@@ -23,6 +23,7 @@ from ._camclay import CamClay, oedometric_eta_limit
 from ._conventions import M_triaxial, rowe_M_from_phi
 from ._driver import Options, check, initial_state, response, simulate
 from ._evesque import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic
+from ._hvorslev import hvorslev_roscoe
 from ._io import write_json
 from ._stiffness import PowerStiffness
 
@@ -172,6 +173,84 @@ def camclay_elastic_oedometric_slope(law_c, Pc, OCR=4.0):
     s0 = law_c.initial_state(Pc, p=100.0, OCR=OCR)
     dsig, _, _, _ = response(law_c, Pc, st.oedometric(1.0, "sig1 >= 1e9"), s0.sigma, s0.v, s0.x)
     return float((dsig[0] - dsig[2]) / jnp.mean(dsig))
+
+
+def _eta_rowe(b, M):
+    """Critical ``q/p`` at Lode parameter ``b`` where ``s1/s3 = 1 + M``: ``3 M sqrt(1 - b + b^2)/(3 + M (1 + b))``."""
+    return 3.0 * M * np.sqrt(1.0 - b + b * b) / (3.0 + M * (1.0 + b))
+
+
+def _hvorslev_rows(rows, hr, M, M2):
+    """The Hvorslev-Roscoe claims, from :func:`~granjax._hvorslev.hvorslev_roscoe`'s summary."""
+    dense = [p for p in hr["paths"] if p["kind"] == "drained" and p["side"] == "dense"]
+    closed = hr["drained_arrival_closed_form"]["slope_pcs_dv_dp"]
+    slopes = [p["arrival"][2] / p["arrival"][0] for p in dense]
+    worst = max(slopes, key=lambda s: abs(s - closed))
+    test = "tests/test_hvorslev.py::"
+    _row(rows, "hvorslev_drained_arrival", "dense drained paths reach the critical state along one direction, "
+         "p_cs dv/dp of the arrival (every dense e0) against the slow eigenvector of the flow linearised there",
+         "trajectories arriving at a critical state", closed, worst, 1e-2,
+         [test + "test_dense_drained_paths_arrive_along_the_slow_eigenvector"], relative=True,
+         note=f"e0 = {', '.join(p['label'].split('= ')[1] for p in dense)} at s3 = {hr['critical_state']['s3']:g} kPa")
+    planes = {p["kind"]: p["plane_limit"] for p in hr["paths"] if p.get("plane_limit")}
+    _row(rows, "hvorslev_one_plane", "drained, undrained and constant-p arrivals at one critical state lie in one "
+         "plane: det of their unit directions in (p/p_cs, q/p_cs, v), integrated, against the closed forms",
+         "Hvorslev's and Roscoe's surfaces: one tangent plane at the critical state",
+         hr["arrival_triple_product_closed_form"], hr["arrival_triple_product"], 2e-3,
+         [test + "test_arrivals_at_one_critical_state_are_not_coplanar"],
+         note="NOT REPRODUCED: the arrivals are not coplanar (det = "
+         f"{hr['arrival_triple_product']:.3f}; one tangent plane needs 0). The incremental plane's limit depends on "
+         "the approach, normals " + ", ".join(f"{k} ({', '.join(f'{c:.3f}' for c in n)})" for k, n in planes.items())
+         + "; at the critical state itself the zone is singular (E = 0, nu = 1/2) and allows dq = 0 only. The "
+         "'uniquely defined' matrix of the paper's argument does not exist there.")
+    loose = [p for p in hr["paths"] if p["side"] == "loose"]
+    drained_loose = next(p for p in loose if p["kind"] == "drained")
+    _row(rows, "hvorslev_loose_side", "loose drained paths end on the characteristic line, eta = M'' (and above "
+         "the critical state line)", "loose paths arrive at the critical state from the other side", M2,
+         drained_loose["eta_end"], 1e-6, [test + "test_loose_paths_stop_on_the_characteristic_line"],
+         note="NOT REPRODUCED: loose paths stop on q = M'' p above the critical state line ("
+         + ", ".join(f"{p['label']}: psi = {p['psi_end']:+.4f}" for p in loose) + "). Rowe's nu depends on the "
+         "stress ratio only, so contraction ends at s1/s3 = 1 + M whatever the density: the Roscoe (loose) half "
+         "of the surface needs a state-dependent dilatancy.")
+    tt, ts = hr["true_triaxial"], hr["true_triaxial_state"]
+    _row(rows, "hvorslev_true_triaxial", "three independent increments: at one (p, q, v) the plane depends on the "
+         "Lode parameter b; critical q/p at b = 0.5 from the law's characteristic ratio against Rowe's "
+         "s1/s3 = 1 + M", "the notion is limited to axisymmetric problems",
+         _eta_rowe(tt[-1]["b"], M), tt[-1]["eta_critical"], 1e-12, [test + "test_true_triaxial_planes_depend_on_b"],
+         note=f"REPRODUCED: at (p, q, v) = ({ts['p']:.4g}, {ts['q']:.4g}, {ts['v']:.4f}) the "
+         "slope p_cs dv/dp of the plane is " + ", ".join(f"{t['slope_pcs_dv_dp']:.4f} (b = {t['b']:g})" for t in tt)
+         + "; the critical ratio q/p is " + ", ".join(f"{t['eta_critical']:.3f}" for t in tt)
+         + ": a fourth variable (b) decides the plane and the critical state.")
+
+
+def _hvorslev_figure(plt, hr, curves, P):
+    """Paths of one critical state in (p, q, v) and in (p, v) with the critical state line."""
+    from ._stiffness import critical_specific_volume
+
+    cs = hr["critical_state"]
+    colors = {("drained", "dense"): "C0", ("drained", "loose"): "C3", ("undrained", "dense"): "C1",
+              ("undrained", "loose"): "C2", ("constant_p", "critical"): "C4"}
+    fig = plt.figure(figsize=(12, 5.2))
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    ax = fig.add_subplot(1, 2, 2)
+    for path in hr["paths"]:
+        c = curves[path["label"]]
+        color = colors[(path["kind"], path["side"])]
+        label = f"{path['label']} ({path['side']}){'' if path['reaches'] else ', stops'}"
+        ax3.plot(c["p"], c["q"], c["v"], color=color, label=label)
+        ax.plot(c["p"], c["v"], color=color, label=label)
+        ax.plot(c["p"][-1:], c["v"][-1:], "o" if path["reaches"] else "x", color=color, ms=5)
+    ax3.scatter([cs["p"]], [cs["q"]], [cs["v"]], color="k", s=30)
+    ax3.set(xlabel="p [kPa]", ylabel="q [kPa]", zlabel="v")
+    ax3.set_title("paths of one critical state (black)", fontsize=10)
+    p = np.geomspace(40.0, 500.0, 50)
+    ax.plot(p, critical_specific_volume(P, p), ":", color="0.3", label="critical state line")
+    ax.plot([cs["p"]], [cs["v"]], "ko")
+    ax.set(xlabel="p [kPa]", ylabel="v", xscale="log",
+           title=f"det of arrivals = {hr['arrival_triple_product']:.3f} (0 for one tangent plane)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
 
 
 def claims_and_figures(out: Path, log=print):
@@ -400,26 +479,12 @@ def claims_and_figures(out: Path, log=print):
         ))
 
     lap("comparison")
-    # --- Hvorslev-Roscoe: several densities reaching one critical state ----------------
-    fig = plt.figure(figsize=(7, 6))
-    ax3 = fig.add_subplot(projection="3d")
-    s3c = 150.0
-    p_cs = s3c * (1 + M / 3)
-    v_cs = P["Gamma"] - P["lam"] * np.log(p_cs / P["p_ref"])
-    hr = []
-    for e0 in (0.68, 0.74, 0.80):
-        c = check(simulate(law, P, st.program(st.drained_triaxial(1e-3, "eps1 >= 0.6")), initial_state(p=s3c, e=e0))).columns()
-        ax3.plot(c["p"], c["q"], c["v"], color="C0")
-        hr.append(dict(path="drained", p0=s3c, e0=e0, distance=float(np.hypot(c["p"][-1] / p_cs - 1, c["v"][-1] - v_cs))))
-    for p0 in (40.0, 60.0):
-        c = check(simulate(law, P, st.program(st.undrained(1e-3, f"p >= {0.999 * p_cs}")),
-                           initial_state(p=p0, v=v_cs))).columns()
-        ax3.plot(c["p"], c["q"], c["v"], color="C1")
-        hr.append(dict(path="undrained", p0=p0, e0=v_cs - 1, distance=float(np.hypot(c["p"][-1] / p_cs - 1, c["v"][-1] - v_cs))))
-    ax3.scatter([p_cs], [M2 * p_cs], [v_cs], color="k", s=30)
-    ax3.set(xlabel="p [kPa]", ylabel="q [kPa]", zlabel="v", title="Hvorslev-Roscoe: one critical state, many paths")
-    figs["hvorslev_roscoe.png"] = fig
-    return rows, comparison, dict(critical_state=dict(p=p_cs, q=M2 * p_cs, v=v_cs), paths=hr), figs
+    # --- Hvorslev-Roscoe: how trajectories arrive at one critical state -----------------
+    hr, hr_curves = hvorslev_roscoe(law, P)
+    _hvorslev_rows(rows, hr, M, M2)
+    figs["hvorslev_roscoe.png"] = _hvorslev_figure(plt, hr, hr_curves, P)
+    lap("Hvorslev-Roscoe")
+    return rows, comparison, hr, figs
 
 
 def paper(outdir="granjax-paper", log=print):

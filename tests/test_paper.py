@@ -31,6 +31,8 @@ def test_granjax_paper_command(tmp_path):
             assert re.search(rf"^def {name}\(", (root / path).read_text(), re.M), ref
     slips = [r for r in doc["claims"] if r["note"].startswith("SLIP")]
     assert {r["id"] for r in slips} == {"eq3_sign_slip", "aniso_undrained_slope", "mcc_oedometric"}
+    not_reproduced = {r["id"] for r in doc["claims"] if r["note"].startswith("NOT REPRODUCED")}
+    assert not_reproduced == {"branch_dissipation", "hvorslev_one_plane", "hvorslev_loose_side"}
     for name in ("fig2_undrained.png", "fig4_camclay.png", "k0_jaky.png", "hvorslev_roscoe.png", "comparison.json"):
         assert (tmp_path / name).stat().st_size > 1000
     comp = json.loads((tmp_path / "comparison.json").read_text())
@@ -46,4 +48,7 @@ def test_granjax_paper_command(tmp_path):
         assert not cc["undrained_bifurcation"] and cc["undrained_p_end_over_p0"] < 1.0
         assert cc["drained_initial_dilatancy"] > 0
     assert abs(mcc["oedometric_K0"] - 0.5) > 0.05  # MCC's K0 is not Jaky's (0.671 in the kappa -> 0 limit)
-    assert all(p["distance"] < 2e-2 for p in comp["hvorslev_roscoe"]["paths"])  # all end near one critical state
+    hr = comp["hvorslev_roscoe"]  # the analysis itself is asserted in tests/test_hvorslev.py
+    assert {(p["kind"], p["side"]) for p in hr["paths"]} >= {("drained", "dense"), ("drained", "loose"),
+                                                              ("undrained", "dense"), ("undrained", "loose")}
+    assert {"hvorslev_drained_arrival", "hvorslev_one_plane", "hvorslev_loose_side", "hvorslev_true_triaxial"} <= ids
