@@ -302,7 +302,7 @@ def kfs_benchmark(quick):
     res = cal.fit(law, tests, n_points=30, quantity_weights=qw, log=None)
     t_gj = time.perf_counter() - t0
     base = dict(law.default_params())
-    space = cal.Space(res.free, cal.BOUNDS)
+    space = cal.Space(res.free, cal.fit_bounds(law))
     groups = cal.prepare(tests, 30, quantity_weights=qw)
     r = jax.jit(cal.residual_fn(law, base, space, groups, cal.FIT_OPTIONS))
     th0 = np.asarray(space.to_theta(base))

@@ -46,20 +46,15 @@ from ._driver import MaterialState, Options, simulate
 from ._state import as_leaves
 
 # --- parameter spaces ------------------------------------------------------------------
-BOUNDS = {
-    "M": (0.3, 6.0), "E_ref": (1e3, 1e6), "n": (0.0, 1.0), "Gamma": (1.2, 3.0), "lam": (1e-3, 0.3),
-    "k_p": (0.0, 20.0), "k_u": (1.0, 20.0), "nu_u": (0.0, 0.45), "kappa": (1e-4, 0.1), "nu_e": (0.0, 0.45),
-    "beta_lo": (0.2, 5.0), "beta_hi": (0.2, 5.0), "x_break": (0.2, 0.95), "k_res": (0.0, 0.9), "alpha": (0.5, 2.0), "nu_prime": (0.0, 0.5),
-    "nu_dprime": (0.0, 0.5), "delta_inf": (-0.5, 0.75), "xi0": (1e-5, 1.0),
-    "k_delta": (0.0, 50.0),
-}
-DEFAULT_FREE = {
-    "evesque": ("M", "E_ref", "n", "Gamma", "lam", "k_p"),
-    "evesque_induced": ("delta_inf", "xi0", "k_delta"),
-    "mcc": ("M", "lam", "kappa", "Gamma"),
-    "occ": ("M", "lam", "kappa", "Gamma"),
-    "camclay": ("M", "lam", "kappa", "Gamma"),
-}
+def fit_bounds(law, overrides=None) -> dict:
+    """The box a fit searches for each of ``law``'s parameters (its parameter table's
+    ``bounds``; ``None``: positive and unbounded, mapped with ``exp``), with ``overrides``
+    (``{name: (lo, hi)}``) on top."""
+    out = {k: p.bounds for k, p in law.parameter_table().items()}
+    out.update(overrides or {})
+    return out
+
+
 COMPARED = {"drained": ("q", "epsv"), "undrained": ("q", "p"), "oedometric": ("e",)}
 STRESS_LIKE = {"q", "p", "sig1", "sig3"}
 
@@ -76,7 +71,7 @@ class Space(eqx.Module):
 
     def __init__(self, names, bounds):
         self.names = tuple(names)
-        b = [bounds.get(k, BOUNDS.get(k)) for k in self.names]
+        b = [bounds.get(k) for k in self.names]
         self.bounded = tuple(x is not None for x in b)
         self.lo = jnp.asarray([x[0] if x is not None else 0.0 for x in b], dtype=float)
         self.hi = jnp.asarray([x[1] if x is not None else 1.0 for x in b], dtype=float)
@@ -498,12 +493,12 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     t0 = time.perf_counter()
     base = dict(law.default_params())
     base.update(start or {})
-    free = tuple(free or DEFAULT_FREE.get(law.name if law.name != "camclay" else "camclay", base))
+    free = tuple(free or law.default_free() or base)
     unknown = [k for k in free if k not in base]
     if unknown:
         raise ValueError(f"fit: free parameter(s) {unknown} not parameters of law {law.name!r} "
                          f"({', '.join(law.parameter_names())})")
-    space = Space(free, dict(BOUNDS, **(bounds or {})))
+    space = Space(free, fit_bounds(law, bounds))
     for k in free:
         b = space.bounds[k]
         if b is not None and not (b[0] < float(base[k]) < b[1]):

@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._calibrate import DEFAULT_FREE, fit, prediction
+from ._calibrate import fit, prediction
+from ._parameters import same_meaning
 from ._data import E_RANGE, KINDS, DataWarning, check_e_range, read_csv_tests, read_kfs, read_kfs_dir, read_meta
 from ._errors import ConfigError
 
@@ -141,7 +142,7 @@ def parse_config(doc, base=Path("."), source="<dict>"):
     bad = set(fit_spec) - allowed
     if bad:
         raise ConfigError(f"fit: unknown key(s) {', '.join(sorted(bad))} (allowed: {', '.join(sorted(allowed))})")
-    free = fit_spec.get("free", list(DEFAULT_FREE.get(law.name, ())))
+    free = fit_spec.get("free", list(law.default_free()))
     for k in free:
         if k not in law.parameter_names():
             raise ConfigError(f"fit.free: {k!r} is not a parameter of law {law.name!r} ({', '.join(law.parameter_names())})")
@@ -202,8 +203,8 @@ def _compare_fit(name, tests, cfg, log):
 
     law = make_law(name)
     if cfg.get("compare_free") is not None:
-        # the configured parameters, with only compare.free refitted (none: a prediction)
-        start = {k: v for k, v in cfg["params"].items() if k in law.parameter_names()}
+        # only compare.free refitted (none: a prediction)
+        start = comparison_start(cfg["law"], cfg["params"], law)
         if not cfg["compare_free"]:
             if log:
                 log(f"side-by-side prediction with {name} (nothing refitted)")
@@ -220,6 +221,15 @@ def _compare_fit(name, tests, cfg, log):
         log(f"side-by-side fit with {name} (its own start, run to convergence):")
     return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=max(cfg["max_iter"], 60),
                weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], log=log)
+
+
+def comparison_start(main_law, params, law):
+    """Start of the comparison ``law`` from the main law's ``params``: the parameters that
+    mean the same in both (:func:`~granjax._parameters.same_meaning`: the critical state
+    line's ``Gamma``, ``lam``, ``p_ref``; Rowe's ``M`` is not Cam-clay's), the comparison
+    law's defaults for the rest."""
+    main, mine = main_law.parameter_table(), law.parameter_table()
+    return dict(law.default_params(), **{k: v for k, v in params.items() if same_meaning(main.get(k), mine.get(k))})
 
 
 def camclay_start(tests, start):

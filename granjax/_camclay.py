@@ -42,6 +42,7 @@ import numpy as np
 
 from ._conventions import mean_stress
 from ._law import AbstractLaw, Zones
+from ._parameters import CAMCLAY_GAMMA, CAMCLAY_LAM, CAMCLAY_M, KAPPA, NU_E, P_REF
 
 # A state with f (normalised) >= -_TOL counts as "on the yield surface" in phases that do
 # not watch the switch (the drift of f under plastic flow is ~1e-9 for MCC, ~1e-6 for OCC
@@ -76,27 +77,15 @@ class CamClay(AbstractLaw):
             raise ValueError(f"law camclay: variant = {self.variant!r}; use 'modified' or 'original'")
 
     # --- parameters -----------------------------------------------------------------
-    def parameter_names(self):
-        return ("M", "lam", "kappa", "nu_e", "Gamma", "p_ref")
-
-    def default_params(self):
-        return dict(M=1.2, lam=0.1, kappa=0.02, nu_e=0.25, Gamma=2.0, p_ref=100.0)
+    def parameters(self):
+        return (CAMCLAY_M, CAMCLAY_LAM, KAPPA, NU_E, CAMCLAY_GAMMA, P_REF)
 
     def check_param_values(self, params):
-        def val(k):
-            return np.asarray(params[k], dtype=float)
-
-        for k in ("M", "lam", "kappa", "p_ref"):
-            if not np.all(val(k) > 0):
-                raise ValueError(f"law {self.name!r}: parameter {k} = {params[k]} must be > 0")
-        if not np.all(val("kappa") < val("lam")):
+        super().check_param_values(params)
+        if not np.all(np.asarray(params["kappa"], dtype=float) < np.asarray(params["lam"], dtype=float)):
             raise ValueError(
                 f"law {self.name!r}: parameter kappa = {params['kappa']} must be < lam = {params['lam']}"
             )
-        if not np.all((val("nu_e") > -1.0) & (val("nu_e") < 0.5)):
-            raise ValueError(f"law {self.name!r}: parameter nu_e = {params['nu_e']} must be in (-1, 0.5)")
-        if not np.all(val("Gamma") > 1.0):
-            raise ValueError(f"law {self.name!r}: parameter Gamma = {params['Gamma']} must be > 1 (a specific volume)")
 
     # --- yield surface ------------------------------------------------------------------
     def yield_function(self, params, sigma, p_c):

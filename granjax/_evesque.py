@@ -37,10 +37,12 @@ from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
-import numpy as np
 
 from ._law import AbstractLaw, Zones
 from ._nu import AbstractNuLaw, Rowe
+from ._parameters import (
+    ALPHA, CSL_GAMMA, CSL_LAM, DELTA_INF, K_DELTA, K_U, NU_DPRIME, NU_PRIME, NU_U, P_REF, XI0, user_parameters,
+)
 from ._stiffness import AbstractStiffness, DensityStiffness, state_parameter
 
 
@@ -67,6 +69,14 @@ def anisotropic_N(nu, nu_prime, nu_dprime, alpha):
 EXTENSION_TILT = 1e-6
 
 
+def _component_parameters(component):
+    """A component's parameter records; a user component that only names its parameters
+    (overriding ``parameter_names``) gets the shipped records of those names."""
+    names = tuple(component.parameter_names())
+    records = tuple(component.parameters())
+    return records if tuple(p.name for p in records) == names else user_parameters(names)
+
+
 def _work_direction(sigma):
     return sigma / jnp.sqrt(jnp.sum(sigma**2))
 
@@ -76,45 +86,19 @@ class _EvesqueBase(AbstractLaw):
     stiffness: AbstractStiffness = DensityStiffness()
     unloading: bool = eqx.field(static=True, default=True)
 
-    _own: ClassVar[tuple[str, ...]] = ()
+    #: The law's own parameters (beside the nu-law's and the stiffness law's).
+    _own: ClassVar[tuple] = ()
 
-    def parameter_names(self):
-        names = list(self.nu_law.parameter_names()) + list(self.stiffness.parameter_names())
-        names += list(self._own)
+    def parameters(self):
+        own = list(_component_parameters(self.nu_law)) + list(_component_parameters(self.stiffness))
+        own += list(self._own)
         if self.unloading:
-            names += ["k_u", "nu_u"]
-        return tuple(dict.fromkeys(names))
-
-    def default_params(self):
-        d = dict(
-            M=2.0, E_ref=60_000.0, n=0.5, p_ref=100.0, Gamma=1.90, lam=0.03, k_p=4.0,
-            k_u=3.0, nu_u=0.2, beta_lo=1.0, beta_hi=1.0, alpha=1.0, nu_prime=0.25,
-            nu_dprime=0.25, delta_inf=0.5, xi0=0.005, k_delta=0.0, x_break=0.6, k_res=0.05,
-        )
-        return {k: d[k] for k in self.parameter_names() if k in d}
+            own += [K_U, NU_U]
+        return tuple(own)
 
     def check_param_values(self, params):
-        positive = ["M", "E_ref", "p_ref", "k_u", "Gamma", "beta_lo", "beta_hi"]
-        for k in positive:
-            if k in params and not float(jnp.min(jnp.asarray(params[k]))) > 0.0:
-                raise ValueError(f"law {self.name!r}: parameter {k} = {params[k]} must be > 0")
-        if "x_break" in params:
-            xb, M = np.asarray(params["x_break"], dtype=float), np.asarray(params["M"], dtype=float)
-            if not (np.all(xb < 1.0) and np.all(xb >= 1.0 / (1.0 + M))):
-                raise ValueError(
-                    f"law {self.name!r}: parameter x_break = {params['x_break']} must be in [1/(1+M), 1) "
-                    f"= [{float(np.min(1.0 / (1.0 + M))):.4g}, 1): the characteristic state s1/s3 = 1 + M must "
-                    "lie where Rowe's law holds")
-        if "k_res" in params and not (0.0 <= float(jnp.min(jnp.asarray(params["k_res"])))
-                                      and float(jnp.max(jnp.asarray(params["k_res"]))) < 1.0):
-            raise ValueError(f"law {self.name!r}: parameter k_res = {params['k_res']} must be in [0, 1)")
-        for k in ["lam", "k_p", "n"]:
-            if k in params and not float(jnp.min(jnp.asarray(params[k]))) >= 0.0:
-                raise ValueError(f"law {self.name!r}: parameter {k} = {params[k]} must be >= 0")
-        if "nu_u" in params:
-            nu_u = jnp.asarray(params["nu_u"])
-            if not (float(jnp.min(nu_u)) > -1.0 and float(jnp.max(nu_u)) < 0.5):
-                raise ValueError(f"law {self.name!r}: parameter nu_u = {params['nu_u']} must be in (-1, 0.5)")
+        super().check_param_values(params)
+        self.nu_law.check_values(self.name, params)
 
     def loading_matrix(self, params, sigma, v, x, nu):
         raise NotImplementedError
@@ -198,7 +182,7 @@ class EvesqueAnisotropic(_EvesqueBase):
     """
 
     name: ClassVar[str] = "evesque_anisotropic"
-    _own: ClassVar[tuple[str, ...]] = ("alpha", "nu_prime", "nu_dprime")
+    _own: ClassVar[tuple] = (ALPHA, NU_PRIME, NU_DPRIME)
 
     def loading_matrix(self, params, sigma, v, x, nu):
         return anisotropic_N(nu, params["nu_prime"], params["nu_dprime"], params["alpha"])
@@ -250,7 +234,12 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
     """
 
     name: ClassVar[str] = "evesque_induced"
-    _own: ClassVar[tuple[str, ...]] = ("delta_inf", "xi0", "k_delta", "Gamma", "lam", "p_ref")
+    _own: ClassVar[tuple] = (DELTA_INF, XI0, K_DELTA, CSL_GAMMA, CSL_LAM, P_REF)
+
+    def default_free(self):
+        """The anisotropy's own parameters: the law is fitted on top of a drained fit,
+        which does not see ``delta`` and fixes the others (``calibration/kfs_induced.toml``)."""
+        return tuple(p.name for p in (DELTA_INF, XI0, K_DELTA))
 
     def init_internal(self, params, sigma, v):
         return jnp.zeros((1,))
@@ -270,18 +259,6 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
 
     def extension_matrix(self, params, sigma, v, x, nu):
         return isotropic_N(nu)
-
-    def check_param_values(self, params):
-        super().check_param_values(params)
-        if not float(jnp.min(jnp.asarray(params["xi0"]))) > 0.0:
-            raise ValueError(f"law {self.name!r}: parameter xi0 = {params['xi0']} must be > 0")
-        if not float(jnp.min(jnp.asarray(params["k_delta"]))) >= 0.0:
-            raise ValueError(f"law {self.name!r}: parameter k_delta = {params['k_delta']} must be >= 0")
-        d = jnp.asarray(params["delta_inf"])
-        if not (float(jnp.min(d)) > -1.0 and float(jnp.max(d)) < 0.75):
-            raise ValueError(
-                f"law {self.name!r}: parameter delta_inf = {params['delta_inf']} must be in (-1, 0.75) "
-                "(at 3/4 and above the undrained singular point becomes a fold before the characteristic state)")
 
 
 def undrained_slope_anisotropic(nu, nu_prime, nu_dprime, alpha):

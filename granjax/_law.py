@@ -29,6 +29,7 @@ from typing import ClassVar
 import equinox as eqx
 import jax.numpy as jnp
 
+from . import _parameters
 from ._conventions import mean_stress
 
 
@@ -62,11 +63,28 @@ class AbstractLaw(eqx.Module):
     name: ClassVar[str] = "abstract"
 
     # --- parameters ---------------------------------------------------------------
+    def parameters(self) -> tuple:
+        """The law's :class:`~granjax._parameters.Parameter` records, in order (default:
+        none; a user law may instead override :meth:`parameter_names` and
+        :meth:`default_params`)."""
+        return ()
+
+    def parameter_table(self) -> dict:
+        """``{name: Parameter}``, the union of the components' tables."""
+        return _parameters.table(self.name, self.parameters())
+
     def parameter_names(self) -> tuple[str, ...]:
-        raise NotImplementedError
+        names = tuple(self.parameter_table())
+        if not names:
+            raise NotImplementedError(f"law {self.name!r}: define parameters() or parameter_names()")
+        return names
 
     def default_params(self) -> dict:
-        return {}
+        return {k: p.default for k, p in self.parameter_table().items() if p.default is not None}
+
+    def default_free(self) -> tuple[str, ...]:
+        """The parameters ``fit`` frees when given no free set (the table's ``free``)."""
+        return tuple(k for k, p in self.parameter_table().items() if p.free)
 
     def check_params(self, params) -> None:
         """Structural check at trace time: every needed parameter is present."""
@@ -82,7 +100,10 @@ class AbstractLaw(eqx.Module):
             )
 
     def check_param_values(self, params) -> None:
-        """Value checks on concrete parameters (called outside jit). Raise ValueError."""
+        """Value checks on concrete parameters (called outside jit): each parameter's
+        domain from the table; laws add their constraints between parameters. Raise
+        ValueError."""
+        _parameters.check_values(self.name, params, self.parameter_table())
 
     def check_state(self, params, sigma, v, x) -> None:
         """Value checks on a concrete initial state (called outside jit). Raise ValueError."""

@@ -17,16 +17,25 @@ from typing import Callable
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 
 from ._conventions import M_triaxial
+from ._parameters import BETA_HI, BETA_LO, ROWE_M, X_BREAK, user_parameters
 
 
 class AbstractNuLaw(eqx.Module):
     """``nu(params, sigma)``; ``characteristic_ratio(params)`` is ``s1/s3`` where ``nu = 1/2``."""
 
+    def parameters(self) -> tuple:
+        """The nu-law's :class:`~granjax._parameters.Parameter` records."""
+        return (ROWE_M,)
+
     def parameter_names(self) -> tuple[str, ...]:
-        return ("M",)
+        return tuple(p.name for p in self.parameters())
+
+    def check_values(self, law_name, params) -> None:
+        """Constraints between parameters (each one's own domain is the table's)."""
 
     def nu(self, params, sigma):
         raise NotImplementedError
@@ -70,8 +79,8 @@ class Dissipation(AbstractNuLaw):
     names: tuple = eqx.field(static=True, default=("M",))
     rtol: float = eqx.field(static=True, default=1e-13)
 
-    def parameter_names(self):
-        return self.names
+    def parameters(self):
+        return user_parameters(self.names)
 
     def dilatancy(self, params, sigma):
         s1, s3 = sigma[0], sigma[2]
@@ -109,8 +118,8 @@ class PowerNu(AbstractNuLaw):
     ``0.6 < s3/s1 < 1``).
     """
 
-    def parameter_names(self):
-        return ("M", "beta_lo", "beta_hi")
+    def parameters(self):
+        return (ROWE_M, BETA_LO, BETA_HI)
 
     def nu(self, params, sigma):
         xc = 1.0 / (1.0 + params["M"])
@@ -131,8 +140,16 @@ class BrokenRowe(AbstractNuLaw):
     ``K0 = (1 + sqrt(9 + 8M)) / (4 (1+M))`` lies below the break (0.5 at M = 2 for a
     break at 0.6), it is Rowe's whatever ``beta_hi`` (the paper's conclusion)."""
 
-    def parameter_names(self):
-        return ("M", "beta_hi", "x_break")
+    def parameters(self):
+        return (ROWE_M, BETA_HI, X_BREAK)
+
+    def check_values(self, law_name, params):
+        xb, M = np.asarray(params["x_break"], dtype=float), np.asarray(params["M"], dtype=float)
+        if not np.all(xb >= 1.0 / (1.0 + M)):
+            raise ValueError(
+                f"law {law_name!r}: parameter x_break = {params['x_break']} must be in [1/(1+M), 1) "
+                f"= [{float(np.min(1.0 / (1.0 + M))):.4g}, 1): the characteristic state s1/s3 = 1 + M must "
+                "lie where Rowe's law holds")
 
     def nu(self, params, sigma):
         x = sigma[2] / sigma[0]
@@ -154,8 +171,8 @@ class CallableNu(AbstractNuLaw):
     names: tuple = eqx.field(static=True, default=("M",))
     ratio: Callable | None = eqx.field(static=True, default=None)
 
-    def parameter_names(self):
-        return self.names
+    def parameters(self):
+        return user_parameters(self.names)
 
     def nu(self, params, sigma):
         return self.fn(params, sigma)

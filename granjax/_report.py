@@ -23,6 +23,12 @@ def _versions():
             "optax": optax.__version__, "numpy": np.__version__, "python": platform.python_version()}
 
 
+def describe_parameters(table):
+    from ._parameters import describe
+
+    return describe(table)
+
+
 def convergence(res):
     """Why the fit stopped and how well it converged (``fit.json``, the console)."""
     from ._calibrate import STOP_REASONS
@@ -44,6 +50,7 @@ def fit_summary(res, tests, validate=(), settings=None):
                                   if k in on_bound else {})) for k in free},
         "convergence": convergence(res),
         "fixed": {k: float(v) for k, v in res.params.items() if k not in free},
+        "parameter_table": describe_parameters(res.law.parameter_table()),
         "correlation": {"names": free, "matrix": np.asarray(res.correlation).tolist()},
         "loss": res.loss,
         "n_residuals": res.n_residuals,

@@ -14,11 +14,16 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ._conventions import mean_stress
+from ._parameters import CSL_GAMMA, CSL_LAM, E_REF, K_P, K_RES, N_EXP, P_REF, ROWE_M, user_parameters
 
 
 class AbstractStiffness(eqx.Module):
+    def parameters(self) -> tuple:
+        """The stiffness law's :class:`~granjax._parameters.Parameter` records."""
+        return ()
+
     def parameter_names(self) -> tuple[str, ...]:
-        raise NotImplementedError
+        return tuple(p.name for p in self.parameters())
 
     def stiffness(self, params, sigma, v):
         """Tangent stiffness ``E = 1/C0`` of the loading zone (kPa)."""
@@ -32,8 +37,8 @@ class AbstractStiffness(eqx.Module):
 class PowerStiffness(AbstractStiffness):
     """``E = E_ref (s3/p_ref)^n``: no peak, no density dependence (the paper's ideal law)."""
 
-    def parameter_names(self):
-        return ("E_ref", "n", "p_ref")
+    def parameters(self):
+        return (E_REF, N_EXP, P_REF)
 
     def reference(self, params, sigma, v):
         return params["E_ref"] * (sigma[2] / params["p_ref"]) ** params["n"]
@@ -73,8 +78,8 @@ class DensityStiffness(AbstractStiffness):
     leaves dense samples and every state below the knee unchanged.
     """
 
-    def parameter_names(self):
-        return ("E_ref", "n", "p_ref", "Gamma", "lam", "k_p", "M", "k_res")
+    def parameters(self):
+        return (E_REF, N_EXP, P_REF, CSL_GAMMA, CSL_LAM, K_P, ROWE_M, K_RES)
 
     def reference(self, params, sigma, v):
         return params["E_ref"] * (sigma[2] / params["p_ref"]) ** params["n"]
@@ -99,8 +104,8 @@ class CallableStiffness(AbstractStiffness):
     names: tuple = eqx.field(static=True, default=())
     ref: Callable | None = eqx.field(static=True, default=None)
 
-    def parameter_names(self):
-        return self.names
+    def parameters(self):
+        return user_parameters(self.names)
 
     def stiffness(self, params, sigma, v):
         return self.fn(params, sigma, v)

@@ -352,7 +352,7 @@ def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
     parameters held, two Levenberg-Marquardt steps on the anisotropy (forward-mode
     Jacobians through the characteristic switch) take the undrained loss below half the
     isotropic law's (delta_inf = 0, the same residual function)."""
-    from granjax._calibrate import BOUNDS, Space, levenberg_marquardt
+    from granjax._calibrate import Space, fit_bounds, levenberg_marquardt
 
     ex = _load(ROOT / "examples" / "induced_anisotropy.py")
     with warnings.catch_warnings():
@@ -366,7 +366,7 @@ def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
     names = ("delta_inf", "xi0", "k_delta")
     o = gj.Options(adjoint="forward")
 
-    space = Space(names, BOUNDS)  # gj.fit's bounded parameters: delta_inf stays below 3/4
+    space = Space(names, fit_bounds(law))  # gj.fit's bounded parameters: delta_inf stays below 3/4
 
     def r(th):
         return gj.residuals(law, dict(base, **space.to_phys(th)), groups, o)
