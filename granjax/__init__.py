@@ -99,6 +99,7 @@ from ._nu import (  # noqa: E402
     Dissipation as Dissipation,
     PowerNu as PowerNu,
     BrokenRowe as BrokenRowe,
+    StateRowe as StateRowe,
     Rowe as Rowe,
     RoweDissipation as RoweDissipation,
     SchofieldWroth as SchofieldWroth,

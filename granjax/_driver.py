@@ -71,8 +71,10 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
             u_ref = y[0][2]
         prev_drained = stage.drained
         already = stop_residual(stage, y, t, u_ref) >= 0.0
-        watch = stage.bifurcation == "characteristic"
-        label = "through" if stage.bifurcation == "through" else 0
+        # the paper's rule needs a fixed characteristic ratio; a law whose zero-dilatancy
+        # ratio moves with the state (StateRowe) continues through instead (branch 2)
+        watch = stage.bifurcation == "characteristic" and law.follows_characteristic_line()
+        label = "through" if stage.bifurcation is not None and not watch else 0
         # The first phase is always output (a zero-length one for a skipped stage).
         pcs, status, y_last, t_last = run_rows(
             law, params, stage, stage.S, stage.E, y, t, t, u_ref, alive & ~already, watch, label, k, options)

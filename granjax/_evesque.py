@@ -109,8 +109,8 @@ class _EvesqueBase(AbstractLaw):
 
     def zones(self, params, sigma, v, x):
         mirrored = sigma[::-1]
-        Nc = self.loading_matrix(params, sigma, v, x, self.nu(params, sigma))
-        Ne = self.extension_matrix(params, sigma, v, x, self.nu_extension(params, sigma))
+        Nc = self.loading_matrix(params, sigma, v, x, self.nu(params, sigma, v))
+        Ne = self.extension_matrix(params, sigma, v, x, self.nu_extension(params, sigma, v))
         Ec = self.stiffness.stiffness(params, sigma, v)
         Ee = self.stiffness.stiffness(params, mirrored, v)
         eye = jnp.eye(3)
@@ -144,16 +144,20 @@ class _EvesqueBase(AbstractLaw):
         return Zones(A=jnp.stack(A), B=jnp.stack(B), g_sig=jnp.zeros_like(g_eps), g_eps=g_eps,
                      active=jnp.stack(active), names=names, ids=ids)
 
-    def nu(self, params, sigma):
-        """``nu`` of the compression loading zone (the nu-law)."""
-        return self.nu_law.nu(params, sigma)
+    def nu(self, params, sigma, v=None):
+        """``nu`` of the compression loading zone (the nu-law; at specific volume ``v``
+        for a state-dependent one, else on its critical state line)."""
+        return self.nu_law.nu(params, sigma) if v is None else self.nu_law.nu_state(params, sigma, v)
 
-    def nu_extension(self, params, sigma):
+    def nu_extension(self, params, sigma, v=None):
         """``nu`` of the extension loading zone: ``1 / (4 nu(s3, s2, s1))``."""
-        return 0.25 / self.nu_law.nu(params, sigma[::-1])
+        return 0.25 / self.nu(params, sigma[::-1], v)
 
     def characteristic_ratio(self, params):
         return self.nu_law.characteristic_ratio(params)
+
+    def follows_characteristic_line(self):
+        return self.nu_law.fixed_characteristic
 
     domain_message: ClassVar[str] = "a principal stress reached zero (nu and C0 need s3 > 0, p > 0)"
 

@@ -204,7 +204,8 @@ def hvorslev_roscoe(law, params, s3=150.0, dense=(0.70, 0.80), loose=(0.90,), p_
         end = np.array([c["p"][-1], c["q"][-1], c["v"][-1]])
         psi_end = float(end[2] - critical_specific_volume(params, end[0]))
         dist = float(np.linalg.norm((end - cs) / np.array([scale, scale, 1.0])))
-        row = dict(label=label, kind=kind, side=side, p_end=float(end[0]), q_end=float(end[1]),
+        row = dict(label=label, kind=kind, side=side, p0=float(np.mean(state0.sigma)), e0=float(state0.v) - 1.0,
+                   p_end=float(end[0]), q_end=float(end[1]),
                    eta_end=float(end[1] / end[0]), psi_end=psi_end, distance=dist, reaches=dist < REACHED)
         if row["reaches"]:
             d = arrival_direction(c, cs, scale)
@@ -248,3 +249,14 @@ def hvorslev_roscoe(law, params, s3=150.0, dense=(0.70, 0.80), loose=(0.90,), p_
         true_triaxial=true_tx,
     )
     return summary, curves
+
+
+def drained_end(law, params, s3=150.0, e0=0.90, eps1=1.0):
+    """Where a drained test at ``s3`` from ``e0`` is at ``eps1``: ``psi``, ``eta`` there."""
+    from . import _stage as st
+    from ._driver import check, initial_state, simulate
+
+    prog = st.program(st.drained_triaxial(1e-3, f"eps1 >= {eps1}"))
+    c = check(simulate(law, params, prog, initial_state(p=s3, e=e0)), prog).columns()
+    return dict(psi=float(c["v"][-1] - critical_specific_volume(params, c["p"][-1])), eta=float(c["eta"][-1]),
+                s3=s3, e0=e0, eps1=eps1)

@@ -159,6 +159,13 @@ class AbstractLaw(eqx.Module):
         surface stays smooth and the event is located on an accurate interpolant."""
         return zones
 
+    def follows_characteristic_line(self) -> bool:
+        """Whether an undrained stage with ``branch = "characteristic"`` follows the paper's
+        rule (``ds1 - r* ds3 = 0`` past the singular point, ``r*`` the ratio reached); a law
+        whose zero-dilatancy ratio moves with the state returns False and its undrained
+        stages continue ``through`` (column ``branch`` = 2 past the singular point)."""
+        return True
+
     def characteristic_ratio(self, params):
         """``s1/s3`` of the characteristic state (``1 + M`` for Rowe), if the law has one."""
         del params

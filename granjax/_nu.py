@@ -13,7 +13,7 @@ implements the sign-consistent law ``nu = s1 / (2 (1+M) s3)`` (SPEC §2).
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -21,11 +21,16 @@ import numpy as np
 import optimistix as optx
 
 from ._conventions import M_triaxial
-from ._parameters import BETA_HI, BETA_LO, ROWE_M, X_BREAK, user_parameters
+from ._stiffness import state_parameter
+from ._parameters import BETA_HI, BETA_LO, CSL_GAMMA, CSL_LAM, M_D, P_REF, ROWE_M, X_BREAK, user_parameters
 
 
 class AbstractNuLaw(eqx.Module):
     """``nu(params, sigma)``; ``characteristic_ratio(params)`` is ``s1/s3`` where ``nu = 1/2``."""
+
+    #: Whether ``nu = 1/2`` at one stress ratio whatever the state (the undrained
+    #: characteristic rule follows that ratio; False: the rule does not apply).
+    fixed_characteristic: ClassVar[bool] = True
 
     def parameters(self) -> tuple:
         """The nu-law's :class:`~granjax._parameters.Parameter` records."""
@@ -39,6 +44,12 @@ class AbstractNuLaw(eqx.Module):
 
     def nu(self, params, sigma):
         raise NotImplementedError
+
+    def nu_state(self, params, sigma, v):
+        """``nu`` at a state of specific volume ``v`` (what the laws' zones call). The
+        shipped laws but :class:`StateRowe` depend on the stresses only."""
+        del v
+        return self.nu(params, sigma)
 
     def characteristic_ratio(self, params):
         return 1.0 + params["M"]
@@ -54,6 +65,47 @@ class Rowe(AbstractNuLaw):
 
     def nu(self, params, sigma):
         return sigma[0] / (2.0 * (1.0 + params["M"]) * sigma[2])
+
+
+class StateRowe(AbstractNuLaw):
+    """Rowe's law with a state-dependent zero-dilatancy ratio (after Li & Dafalias 2000):
+
+        nu = r / (2 r_d),   r = s1/s3,   r_d = 1 + M exp(m_d psi),
+        psi = v - Gamma + lam ln(p/p_ref)   (the critical state line of DensityStiffness).
+
+    On the critical state line (``psi = 0``) it is :class:`Rowe`. A dense sample
+    (``psi < 0``) stops contracting below ``1 + M`` (its phase transformation comes
+    before the characteristic ratio), a loose one (``psi > 0``) goes on contracting past
+    it, so that a loose drained sample reaches the critical state instead of stopping on
+    ``s1/s3 = 1 + M`` above the critical state line (``granjax paper``,
+    ``hvorslev_loose_side``). ``m_d = 0`` is Rowe.
+
+    What it changes (docs/physics.md): the dilatancy at the isotropic origin,
+    ``1 - 1/r_d(psi)``, depends on density (the paper's point v holds on the critical
+    state line only); the zero-dilatancy state is ``s1/s3 = r_d(psi)``, so the undrained
+    singular point of a sample at ``psi0`` is at ``r_d(psi0)``, and on the undrained path
+    past it the zero-dilatancy ratio moves with ``p``, so the paper's ``characteristic`` rule
+    (follow the fixed ratio reached) does not apply: undrained stages continue
+    ``through`` (``fixed_characteristic = False``; column ``branch`` = 2 past the point). What it keeps: the critical state ``s1/s3 = 1 + M`` at
+    ``psi = 0``, and every response of a state on the critical state line.
+
+    :meth:`nu` without a state is the value on the critical state line (Rowe's).
+    """
+
+    fixed_characteristic: ClassVar[bool] = False
+
+    def parameters(self):
+        return (ROWE_M, M_D, CSL_GAMMA, CSL_LAM, P_REF)
+
+    def zero_dilatancy_ratio(self, params, sigma, v):
+        """``r_d = 1 + M exp(m_d psi)``."""
+        return 1.0 + params["M"] * jnp.exp(params["m_d"] * state_parameter(params, sigma, v))
+
+    def nu(self, params, sigma):
+        return sigma[0] / (2.0 * (1.0 + params["M"]) * sigma[2])
+
+    def nu_state(self, params, sigma, v):
+        return sigma[0] / (2.0 * self.zero_dilatancy_ratio(params, sigma, v) * sigma[2])
 
 
 def rowe_dissipation(params, s1, s3, K):
@@ -197,6 +249,7 @@ __all__ = [
     "RoweDissipation",
     "PowerNu",
     "BrokenRowe",
+    "StateRowe",
     "CallableNu",
     "rowe_dissipation",
     "schofield_wroth_dissipation",

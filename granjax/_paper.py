@@ -23,7 +23,8 @@ from ._camclay import CamClay, oedometric_eta_limit
 from ._conventions import M_triaxial, rowe_M_from_phi
 from ._driver import Options, check, initial_state, response, simulate
 from ._evesque import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic
-from ._hvorslev import hvorslev_roscoe
+from ._hvorslev import drained_end, hvorslev_roscoe
+from ._nu import StateRowe
 from ._io import write_json
 from ._stiffness import PowerStiffness
 
@@ -180,18 +181,20 @@ def _eta_rowe(b, M):
     return 3.0 * M * np.sqrt(1.0 - b + b * b) / (3.0 + M * (1.0 + b))
 
 
-def _hvorslev_rows(rows, hr, M, M2):
+def _hvorslev_rows(rows, hr, law, P, M, M2):
     """The Hvorslev-Roscoe claims, from :func:`~granjax._hvorslev.hvorslev_roscoe`'s summary."""
+    cs = hr["critical_state"]
     dense = [p for p in hr["paths"] if p["kind"] == "drained" and p["side"] == "dense"]
     closed = hr["drained_arrival_closed_form"]["slope_pcs_dv_dp"]
     slopes = [p["arrival"][2] / p["arrival"][0] for p in dense]
     worst = max(slopes, key=lambda s: abs(s - closed))
+    e0s = ", ".join(f"{p['e0']:.2f}" for p in dense)
     test = "tests/test_hvorslev.py::"
     _row(rows, "hvorslev_drained_arrival", "dense drained paths reach the critical state along one direction, "
          "p_cs dv/dp of the arrival (every dense e0) against the slow eigenvector of the flow linearised there",
          "trajectories arriving at a critical state", closed, worst, 1e-2,
          [test + "test_dense_drained_paths_arrive_along_the_slow_eigenvector"], relative=True,
-         note=f"e0 = {', '.join(p['label'].split('= ')[1] for p in dense)} at s3 = {hr['critical_state']['s3']:g} kPa")
+         note=f"e0 = {e0s} at s3 = {cs['s3']:g} kPa")
     planes = {p["kind"]: p["plane_limit"] for p in hr["paths"] if p.get("plane_limit")}
     _row(rows, "hvorslev_one_plane", "drained, undrained and constant-p arrivals at one critical state lie in one "
          "plane: det of their unit directions in (p/p_cs, q/p_cs, v), integrated, against the closed forms",
@@ -205,13 +208,24 @@ def _hvorslev_rows(rows, hr, M, M2):
          "'uniquely defined' matrix of the paper's argument does not exist there.")
     loose = [p for p in hr["paths"] if p["side"] == "loose"]
     drained_loose = next(p for p in loose if p["kind"] == "drained")
+    no_res = drained_end(law, dict(P, k_res=0.0), s3=cs["s3"], e0=drained_loose["e0"], eps1=1.5)
     _row(rows, "hvorslev_loose_side", "loose drained paths end on the characteristic line, eta = M'' (and above "
          "the critical state line)", "loose paths arrive at the critical state from the other side", M2,
          drained_loose["eta_end"], 1e-6, [test + "test_loose_paths_stop_on_the_characteristic_line"],
          note="NOT REPRODUCED: loose paths stop on q = M'' p above the critical state line ("
          + ", ".join(f"{p['label']}: psi = {p['psi_end']:+.4f}" for p in loose) + "). Rowe's nu depends on the "
-         "stress ratio only, so contraction ends at s1/s3 = 1 + M whatever the density: the Roscoe (loose) half "
-         "of the surface needs a state-dependent dilatancy.")
+         "stress ratio only, so contraction ends at s1/s3 = 1 + M whatever the density, and the loose residual "
+         "stiffness k_res (which lets loose undrained samples reach the line) carries a drained sample there "
+         f"before psi = 0. With k_res = 0 the drained path tracks the knee below 1 + M and arrives (psi = "
+         f"{no_res['psi']:+.1e} at eps1 = {no_res['eps1']:g}), at the price of the undrained stall below the line.")
+    state_law = EvesqueIsotropic(nu_law=StateRowe())
+    end = drained_end(state_law, state_law.default_params(), s3=cs["s3"], e0=drained_loose["e0"])
+    _row(rows, "hvorslev_loose_state_rowe", "with the state-dependent zero-dilatancy ratio (nu-law state_rowe, "
+         f"m_d = {state_law.default_params()['m_d']:g}) the same loose drained sample reaches the critical state: psi "
+         f"at eps1 = {end['eps1']:g}", "loose paths arrive at the critical state", 0.0, end["psi"], 2e-3,
+         ["tests/test_state_dilatancy.py::test_loose_drained_sample_reaches_the_critical_state"],
+         note=f"granjax's option, not the paper's law: psi = {end['psi']:+.5f}, eta = {end['eta']:.4f} "
+         f"(Rowe: psi = {drained_loose['psi_end']:+.4f})")
     tt, ts = hr["true_triaxial"], hr["true_triaxial_state"]
     _row(rows, "hvorslev_true_triaxial", "three independent increments: at one (p, q, v) the plane depends on the "
          "Lode parameter b; critical q/p at b = 0.5 from the law's characteristic ratio against Rowe's "
@@ -481,7 +495,7 @@ def claims_and_figures(out: Path, log=print):
     lap("comparison")
     # --- Hvorslev-Roscoe: how trajectories arrive at one critical state -----------------
     hr, hr_curves = hvorslev_roscoe(law, P)
-    _hvorslev_rows(rows, hr, M, M2)
+    _hvorslev_rows(rows, hr, law, P, M, M2)
     figs["hvorslev_roscoe.png"] = _hvorslev_figure(plt, hr, hr_curves, P)
     lap("Hvorslev-Roscoe")
     return rows, comparison, hr, figs

@@ -124,6 +124,8 @@ BETA_HI = Parameter("beta_hi", 1.0, "exponent of nu between the isotropic and th
                     "(above x_break for broken_rowe; 1: Rowe)", **POSITIVE, bounds=(0.2, 5.0), free=True)
 X_BREAK = Parameter("x_break", 0.6, "s3/s1 above which broken_rowe leaves Rowe (0.6 for Hostun sand)",
                     domain=(0.0, 1.0), bounds=(0.2, 0.95))
+M_D = Parameter("m_d", 3.5, "state dependence of the zero-dilatancy ratio: r_d = 1 + M exp(m_d psi)",
+                **NON_NEGATIVE, bounds=(0.0, 20.0), free=True)
 
 # --- stiffness laws -----------------------------------------------------------------------
 E_REF = Parameter("E_ref", 60_000.0, "loading stiffness E = 1/C0 at s3 = p_ref", "kPa", **POSITIVE,
@@ -164,5 +166,5 @@ NU_E = Parameter("nu_e", 0.25, "elastic Poisson ratio", domain=(-1.0, 0.5), boun
 CAMCLAY_GAMMA = replace(CSL_GAMMA, default=2.0)
 
 #: The shipped parameters by name, for user components that name theirs (Rowe's M for "M").
-CATALOGUE = {p.name: p for p in (ROWE_M, BETA_LO, BETA_HI, X_BREAK, E_REF, N_EXP, P_REF, CSL_GAMMA, CSL_LAM, K_P,
+CATALOGUE = {p.name: p for p in (ROWE_M, BETA_LO, BETA_HI, X_BREAK, M_D, E_REF, N_EXP, P_REF, CSL_GAMMA, CSL_LAM, K_P,
                                  K_RES, K_U, NU_U, ALPHA, NU_PRIME, NU_DPRIME, DELTA_INF, XI0, K_DELTA, KAPPA, NU_E)}

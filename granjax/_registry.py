@@ -12,7 +12,7 @@ from ._errors import ConfigError
 from ._camclay import CamClay, ModifiedCamClay, OriginalCamClay
 from ._evesque import EvesqueAnisotropic, EvesqueInducedAnisotropy, EvesqueIsotropic
 from ._law import AbstractLaw
-from ._nu import AbstractNuLaw, BrokenRowe, CallableNu, PowerNu, Rowe, RoweDissipation, SchofieldWroth
+from ._nu import AbstractNuLaw, BrokenRowe, CallableNu, PowerNu, Rowe, RoweDissipation, SchofieldWroth, StateRowe
 from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, PowerStiffness
 
 LAWS = {
@@ -29,6 +29,7 @@ NU_LAWS = {
     "schofield_wroth": SchofieldWroth,
     "power": PowerNu,
     "broken_rowe": BrokenRowe,
+    "state_rowe": StateRowe,
 }
 STIFFNESS = {"density": DensityStiffness, "power": PowerStiffness}
 

@@ -51,4 +51,5 @@ def test_granjax_paper_command(tmp_path):
     hr = comp["hvorslev_roscoe"]  # the analysis itself is asserted in tests/test_hvorslev.py
     assert {(p["kind"], p["side"]) for p in hr["paths"]} >= {("drained", "dense"), ("drained", "loose"),
                                                               ("undrained", "dense"), ("undrained", "loose")}
-    assert {"hvorslev_drained_arrival", "hvorslev_one_plane", "hvorslev_loose_side", "hvorslev_true_triaxial"} <= ids
+    assert {"hvorslev_drained_arrival", "hvorslev_one_plane", "hvorslev_loose_side", "hvorslev_true_triaxial",
+            "hvorslev_loose_state_rowe"} <= ids
