@@ -169,10 +169,14 @@ def _pick(test: LabTest, n_points):
     return np.clip(np.searchsorted(ctrl, targets), 0, len(ctrl) - 1)
 
 
-def prepare(tests, n_points=40, weights=None, quantity_weights=None, law=None, params=None):
-    """Group tests (kind, segment count) and sample ``n_points`` per test."""
+def prepare(tests, n_points=40, weights=None, quantity_weights=None, law=None, params=None, kind_weights=None):
+    """Group tests (kind, segment count) and sample ``n_points`` per test. A residual's
+    weight is ``weights[test id] * quantity_weights[quantity] * kind_weights[kind]``
+    (each 1 where not given): ``kind_weights`` balance a joint fit of drained, undrained
+    and oedometric tests."""
     weights = weights or {}
     quantity_weights = quantity_weights or {}
+    kind_weights = kind_weights or {}
     groups = {}
     for t in tests:
         prog, n_seg = _program_for(t)
@@ -212,6 +216,7 @@ def prepare(tests, n_points=40, weights=None, quantity_weights=None, law=None, p
             scale = np.where(scale > 0, scale, 1.0)
             w[q] = jnp.asarray(
                 np.array([weights.get(t.id, 1.0) for t, _ in items]) * quantity_weights.get(q, 1.0)
+                * kind_weights.get(kind, 1.0)
                 / (scale * np.sqrt(n_points))
             )
         state0 = MaterialState(sigma=jnp.asarray(np.stack(sigmas)), eps=jnp.zeros((len(items), 3)),
@@ -483,7 +488,7 @@ def diagnose(space, theta, r, J_theta, J_phys):
 
 
 def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm", starts=1, seed=0,
-        max_iter=60, weights=None, quantity_weights=None, options=None, log=print, on_iter=None):
+        max_iter=60, weights=None, quantity_weights=None, options=None, log=print, on_iter=None, kind_weights=None):
     """Fit ``free`` parameters of ``law`` to ``tests``; returns a :class:`FitResult`.
 
     ``on_iter(start, params, loss, history)`` is called after every accepted step with the
@@ -505,7 +510,7 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
             raise ValueError(f"fit: start {k} = {base[k]} outside its bounds {b}")
     law.check_param_values(base)
     options = options or FIT_OPTIONS
-    groups = prepare(tests, n_points, weights, quantity_weights)
+    groups = prepare(tests, n_points, weights, quantity_weights, kind_weights=kind_weights)
     key_groups = jit_key(groups)
     base_leaves = as_leaves({k: jnp.asarray(v, dtype=float) for k, v in base.items()})
     options = as_leaves(options)
@@ -566,14 +571,14 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
 
 
 # --- scores and predictions -----------------------------------------------------------------
-def prediction(law, params, tests, n_points=40, weights=None, quantity_weights=None, options=None):
+def prediction(law, params, tests, n_points=40, weights=None, quantity_weights=None, options=None, kind_weights=None):
     """``law`` with ``params`` on ``tests``, nothing fitted, as a :class:`FitResult` with no
     free parameter (its loss on the same residuals as :func:`fit`): the comparison of a
     report when a law is predicted, not refitted."""
     t0 = time.perf_counter()
     params = {k: float(v) for k, v in dict(law.default_params(), **params).items() if k in law.parameter_names()}
     law.check_param_values(params)
-    groups = prepare(tests, n_points, weights, quantity_weights)
+    groups = prepare(tests, n_points, weights, quantity_weights, kind_weights=kind_weights)
     r = residuals(law, params, groups, options or FIT_OPTIONS)
     return FitResult(law=law, params=params, free=(), theta=jnp.zeros(0), loss=float(r @ r), se={},
                      correlation=np.zeros((0, 0)), starts=[], history=[], groups=groups,

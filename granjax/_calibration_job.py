@@ -9,6 +9,7 @@ Config schema (TOML; see ``docs/calibration.md``)::
     [fit.bounds]              # name = [lo, hi]
     [weights.quantity]        # q, epsv, p, e
     [weights.test]            # test id = weight
+    [weights.kind]            # drained, undrained, oedometric = weight (a joint fit)
     [[data]]                  # fitted: format = "kfs" (a file or a folder) or "csv"
     [[validate]]              # predicted with the fitted parameters and scored, never fitted
     [compare]
@@ -154,6 +155,7 @@ def parse_config(doc, base=Path("."), source="<dict>"):
     if fit_spec.get("method", "lm") not in ("lm", "adam"):
         raise ConfigError(f"fit.method = {fit_spec['method']!r}: use 'lm' or 'adam'")
     weights = doc.get("weights", {})
+    _check_weights(weights)
     if "data" not in doc or not doc["data"]:
         raise ConfigError(f"{source}: no [[data]] to fit")
     data = load_tests(doc["data"], base, "data")
@@ -177,6 +179,7 @@ def parse_config(doc, base=Path("."), source="<dict>"):
                 starts=int(fit_spec.get("starts", 1)), seed=int(fit_spec.get("seed", 0)),
                 n_points=int(fit_spec.get("n_points", 40)), max_iter=int(fit_spec.get("max_iter", 60)),
                 test_weights=dict(weights.get("test", {})), quantity_weights=dict(weights.get("quantity", {})),
+                kind_weights=dict(weights.get("kind", {})),
                 data=data, validate=validate, compare=compare, compare_free=compare_free, source=source,
                 title=doc.get("title", ""))
 
@@ -208,19 +211,41 @@ def _compare_fit(name, tests, cfg, log):
         if not cfg["compare_free"]:
             if log:
                 log(f"side-by-side prediction with {name} (nothing refitted)")
-            return prediction(law, start, tests, cfg["n_points"], cfg["test_weights"], cfg["quantity_weights"])
+            return prediction(law, start, tests, cfg["n_points"], cfg["test_weights"], cfg["quantity_weights"],
+                              kind_weights=cfg["kind_weights"])
         if log:
             log(f"side-by-side fit with {name} ({', '.join(cfg['compare_free'])} free):")
         return fit(law, tests, free=tuple(cfg["compare_free"]), start=start, n_points=cfg["n_points"], method="lm",
                    max_iter=min(cfg["max_iter"], 20), weights=cfg["test_weights"],
-                   quantity_weights=cfg["quantity_weights"], log=log)
+                   quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"], log=log)
     start = dict(law.default_params())
     if isinstance(law, CamClay):
         start = camclay_start(tests, start)
     if log:
         log(f"side-by-side fit with {name} (its own start, run to convergence):")
     return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=max(cfg["max_iter"], 60),
-               weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], log=log)
+               weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"],
+               log=log)
+
+
+WEIGHT_TABLES = {"test": None, "quantity": ("q", "epsv", "p", "e"), "kind": ("drained", "undrained", "oedometric")}
+
+
+def _check_weights(weights):
+    """``[weights.test|quantity|kind]``: tables of non-negative numbers with known keys."""
+    if not isinstance(weights, dict):
+        raise ConfigError(f"weights: expected a table, got {weights!r}")
+    for table, entries in weights.items():
+        if table not in WEIGHT_TABLES:
+            raise ConfigError(f"weights.{table}: unknown table (allowed: {', '.join(WEIGHT_TABLES)})")
+        if not isinstance(entries, dict):
+            raise ConfigError(f"weights.{table}: expected a table of weights, got {entries!r}")
+        allowed = WEIGHT_TABLES[table]
+        for k, w in entries.items():
+            if allowed is not None and k not in allowed:
+                raise ConfigError(f"weights.{table}.{k}: unknown key (allowed: {', '.join(allowed)})")
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (w >= 0) or w == float("inf"):
+                raise ConfigError(f"weights.{table}.{k} = {w!r}: expected a finite number >= 0")
 
 
 def comparison_start(main_law, params, law):
@@ -312,7 +337,7 @@ def run(cfg, out, log=print, resume=False):
     res = fit(cfg["law"], fitted, free=cfg["free"], start=start, bounds=cfg["bounds"],
               n_points=cfg["n_points"], method=cfg["method"], starts=1 if earlier else cfg["starts"],
               seed=cfg["seed"], max_iter=cfg["max_iter"], weights=cfg["test_weights"],
-              quantity_weights=cfg["quantity_weights"], log=log, on_iter=checkpoint)
+              quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"], log=log, on_iter=checkpoint)
     if earlier:
         res.history = earlier + res.history[1:]
     checkpoint(0, {k: float(v) for k, v in res.params.items()}, res.loss, res.history[len(earlier):], finished=True)
@@ -324,7 +349,7 @@ def run(cfg, out, log=print, resume=False):
             if log:
                 log(f"  comparison fit with {cfg['compare']} failed: {exc}")
     settings = {k: cfg[k] for k in ("free", "method", "starts", "seed", "n_points", "max_iter",
-                                    "test_weights", "quantity_weights", "source")}
+                                    "test_weights", "quantity_weights", "kind_weights", "source", "title")}
     settings["bounds"] = {k: list(v) for k, v in cfg["bounds"].items()}
     doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None)
     if log:
@@ -343,8 +368,7 @@ def run(cfg, out, log=print, resume=False):
                                                         for q, v in d.items() if q != "status"))
         if compare is not None:
             log(f"  {compare.law.name}: loss {compare.loss:.4e} (vs {res.loss:.4e}), stopped: {compare.stop_reason}")
-        log(f"report -> {out}/ (fit.json, fit.png, stress_dilatancy.png, residuals.png"
-            + (", validation.png" if cfg["validate"] else "") + ")")
+        log(f"report -> {out}/report.html (and fit.json, summary.csv, summary.png, the figures)")
     return res, doc
 
 

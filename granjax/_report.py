@@ -1,4 +1,4 @@
-"""Calibration report folder: ``fit.json`` and PNG plots (SPEC §6)."""
+"""Calibration report folder: ``fit.json``, the summary table, figures and ``report.html`` (SPEC §6)."""
 
 from __future__ import annotations
 
@@ -82,15 +82,21 @@ def _curves(law, params, tests):
     return [(t, by_id[id(t)]) for t in tests]
 
 
-def plot_fit(res, tests, path, title=None, compare=None):
+def plot_fit(res, tests, path, title=None, compare=None, curves=None):
     """Data (dots) vs model (lines): q-eps1, epsv-eps1, q-p, e-ln p (drained/undrained);
-    e-sig1 for oedometers. ``compare``: another FitResult drawn dashed."""
+    e-sig1 for oedometers. ``compare``: another FitResult drawn dashed. ``curves``: the
+    model curves ``{"main": {test id: columns}, "compare": ...}`` already computed (else
+    computed here)."""
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
     (a, b), (c, d) = axes
-    curves = _curves(res.law, res.params, tests)
-    other = _curves(compare.law, compare.params, tests) if compare is not None else [None] * len(tests)
-    for k, ((t, m), o) in enumerate(zip(curves, other)):
+    if curves is None:
+        curves = {"main": {t.id: m for t, m in _curves(res.law, res.params, tests)}}
+        if compare is not None:
+            curves["compare"] = {t.id: m for t, m in _curves(compare.law, compare.params, tests)}
+    pairs = [((t, curves["main"][t.id]), (t, curves["compare"][t.id]) if t.id in curves.get("compare", {}) else None)
+             for t in tests]
+    for k, ((t, m), o) in enumerate(pairs):
         col = f"C{k % 10}"
         x = t.data
         if t.kind == "oedometric":
@@ -127,48 +133,24 @@ def plot_fit(res, tests, path, title=None, compare=None):
     return path
 
 
-def plot_stress_dilatancy(res, tests, path):
-    """Rowe's plot: s1/s3 against 1 + K = 1 - depsv/deps1 (measured, by differences),
-    with the fitted law's line s1/s3 = (1+M)(1+K)."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 5))
-    kmax = 1.0
-    for k, t in enumerate(t for t in tests if t.kind == "drained"):
-        x = t.data
-        step = max(1, len(x["eps1"]) // 60)
-        e1, ev, q = x["eps1"][::step], x["epsv"][::step], x["q"][::step]
-        de1 = np.diff(e1)
-        ok = de1 > 1e-6
-        one_plus_K = 1.0 - np.diff(ev)[ok] / de1[ok]
-        ratio = 1.0 + 0.5 * (q[1:] + q[:-1])[ok] / t.p0
-        ax.plot(one_plus_K, ratio, ".", ms=3, color=f"C{k % 10}", label=t.id)
-        kmax = max(kmax, float(np.percentile(one_plus_K, 99)) if one_plus_K.size else 1.0)
-    M = res.params.get("M")
-    if M is not None and res.law.name.startswith("evesque"):
-        K = np.linspace(0.0, kmax, 50)
-        ax.plot(K, (1 + M) * K, "k-", label=f"Rowe, fitted M = {M:.3f}")
-    ax.set(xlabel="1 + K = 1 − dεv/dε1", ylabel="σ1/σ3", title="stress-dilatancy (Rowe) plot")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def plot_residuals(res, tests, path):
+def sampled_model(res):
+    """The fitted law at each fit group's sampled points, ``[(group, values)]``."""
     from ._calibrate import FIT_OPTIONS, group_model_jit
 
+    return [(g, group_model_jit(res.law, res.params, g, FIT_OPTIONS)[0]) for g in res.groups]
+
+
+def plot_residuals(sampled, path):
+    """Weighted residuals of the fit per test (``sampled``: :func:`sampled_model`)."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for g in res.groups:
-        vals, _ = group_model_jit(res.law, res.params, g, FIT_OPTIONS)
+    for g, vals in sampled:
         for i, t in enumerate(g.tests):
             for j, q in enumerate(COMPARED[g.kind][:2]):
                 r = (np.asarray(vals[q][i]) - np.asarray(g.data[q][i])) * float(g.weight[q][i]) * np.sqrt(g.x.shape[1])
                 axes[j].plot(np.asarray(g.x[i]) * (100 if g.kind != "oedometric" else 1), r, ".-", ms=2, lw=0.5,
                              label=t.id)
-                axes[j].set(ylabel=f"weighted residual of {q}", xlabel="control (ε1 [%] or σ1 [kPa])")
+                axes[j].set(ylabel=f"weighted residual of {q} [-]", xlabel="control (ε1 [%] or σ1 [kPa])")
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=6, ncol=2)
@@ -178,25 +160,74 @@ def plot_residuals(res, tests, path):
     return path
 
 
+CURVE_COLUMNS = ("eps1", "sig1", "sig3", "p", "q", "epsv", "e")
+
+
+def write_model_curves(path, doc, curves):
+    """``model_curves.csv``: every law's curve on every test (law, test, then the columns)."""
+    names = {"main": doc["law"], "compare": doc.get("comparison", {}).get("law")}
+    with Path(path).open("w") as fh:
+        fh.write("law,test," + ",".join(CURVE_COLUMNS) + "\n")
+        for role, by_test in curves.items():
+            for tid, c in by_test.items():
+                for i in range(len(c["eps1"])):
+                    fh.write(f"{names[role]},{tid}," + ",".join(repr(float(c[k][i])) for k in CURVE_COLUMNS) + "\n")
+    return path
+
+
+def write_rows_csv(path, rows):
+    from ._figures import columns_of
+
+    cols = columns_of(rows)
+    with Path(path).open("w") as fh:
+        fh.write(",".join(cols) + "\n")
+        for r in rows:
+            fh.write(",".join("" if r.get(c) is None else (f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c]))
+                              for c in cols) + "\n")
+    return path
+
+
 def write_report(out, res, tests, validate=(), settings=None, compare=None, log=print):
-    """Write ``fit.json`` and the plots into the folder ``out``."""
+    """Write the report folder ``out``: ``fit.json``, ``summary.csv``/``summary.png``,
+    ``model_curves.csv``, the figures and ``report.html``.
+
+    The models run once, in the first block (scores, curves, sampled residuals); every
+    file after it formats those results."""
+    from ._figures import plot_stress_dilatancy, plot_summary, plot_tests, summary_rows
+    from ._html import write_html
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    validate = list(validate)
+    everything = list(tests) + validate
+    roles = dict({t.id: "fitted" for t in tests}, **{t.id: "predicted" for t in validate})
+    # --- computed once -------------------------------------------------------------------
     doc = fit_summary(res, tests, validate, settings)
+    curves = {"main": {t.id: c for t, c in _curves(res.law, res.params, everything)}}
     if compare is not None:
         try:
             doc["comparison"] = fit_summary(compare, tests, validate, settings)
+            curves["compare"] = {t.id: c for t, c in _curves(compare.law, compare.params, everything)}
         except Exception as exc:  # noqa: BLE001 - the comparison must not lose the main report
             doc["comparison"] = {"law": compare.law.name, "error": str(exc)}
             compare = None
+    sampled = sampled_model(res)
+    # --- formatted -----------------------------------------------------------------------
     write_json(doc, out / "fit.json")
-    plot_fit(res, tests, out / "fit.png", compare=compare)
-    plot_stress_dilatancy(res, tests, out / "stress_dilatancy.png")
-    plot_residuals(res, tests, out / "residuals.png")
-    if validate:
-        plot_fit(res, list(validate), out / "validation.png",
-                 title=f"{res.law.name}: predictions (not fitted) against data", compare=compare)
+    write_model_curves(out / "model_curves.csv", doc, curves)
+    rows = summary_rows(doc, everything, roles)
+    write_rows_csv(out / "summary.csv", rows)
+    plot_summary(rows, out / "summary.png", title=f"R² per test: {doc['law']}"
+                 + (f" and {doc['comparison']['law']}" if compare is not None else ""))
+    plot_fit(res, tests, out / "fit.png", compare=compare, curves=curves)
+    figures = [p.name for p in plot_tests(doc, everything, roles, curves, out)]
+    M = res.params.get("M") if res.law.name.startswith("evesque") else None
+    if plot_stress_dilatancy(doc, everything, roles, curves, out / "stress_dilatancy.png", M=M):
+        figures.append("stress_dilatancy.png")
+    plot_residuals(sampled, out / "residuals.png")
+    files = ["fit.json", "summary.csv", "summary.png", "model_curves.csv", "fit.png", *figures, "residuals.png"]
+    write_html(out / "report.html", doc, rows, figures=["summary.png", "fit.png", *figures, "residuals.png"])
+    files.append("report.html")
     if log:
-        log(f"wrote {out}/ (fit.json, fit.png, stress_dilatancy.png, residuals.png"
-            + (", validation.png" if validate else "") + ")")
+        log(f"wrote {out}/ ({', '.join(files)})")
     return doc

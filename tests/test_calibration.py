@@ -134,6 +134,10 @@ def test_config_errors(tmp_path):
         ({**base, "data": [{"format": "xls", "path": "a"}]}, "format = 'xls'"),
         ({**base, "data": [{"format": "csv", "path": "a.csv"}]}, "needs kind"),
         ({**base, "extra": 1}, "unknown top-level"),
+        ({**base, "weights": {"kind": {"triaxial": 1.0}}}, "weights.kind.triaxial: unknown key"),
+        ({**base, "weights": {"kind": {"undrained": -1.0}}}, r"weights.kind.undrained = -1.0: expected a finite number >= 0"),
+        ({**base, "weights": {"quantity": {"q": "x"}}}, "weights.quantity.q = 'x'"),
+        ({**base, "weights": {"stage": {}}}, "weights.stage: unknown table"),
     ]:
         with pytest.raises(gj.ConfigError, match=msg):
             job.parse_config(doc, base=tmp_path)
@@ -162,6 +166,29 @@ def _synthetic(P, cases, noise=0.0, seed=1):
 
 TRUE = dict(gj.EvesqueIsotropic().default_params(), M=2.3, E_ref=25_000.0, n=0.8, Gamma=1.97, lam=0.032, k_p=3.3)
 CASES = [(50.0, 0.95), (200.0, 0.93), (100.0, 0.76), (200.0, 0.74)]
+
+
+@pytest.mark.slow
+def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights():
+    """Drained and undrained tests fitted together: a kind weight scales that kind's
+    residual weights (and nothing else), and the joint fit recovers the parameters."""
+    drained = _synthetic(TRUE, CASES[2:3])
+    law = gj.EvesqueIsotropic()
+    prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))
+    c = gj.check(gj.simulate(law, TRUE, prog, gj.initial_state(p=100.0, e=0.76), cal.FIT_OPTIONS)).columns()
+    und = LabTest(id="U", kind="undrained", data={"eps1": c["eps1"], "q": c["q"], "p": c["p"]}, p0=100.0, e0=0.76)
+    tests = drained + [und]
+    plain = {g.kind: g for g in cal.prepare(tests, 20)}
+    weighted = {g.kind: g for g in cal.prepare(tests, 20, kind_weights={"undrained": 0.25})}
+    for q in ("q", "p"):
+        np.testing.assert_allclose(weighted["undrained"].weight[q], 0.25 * plain["undrained"].weight[q], rtol=1e-15)
+    for q in ("q", "epsv"):
+        np.testing.assert_array_equal(weighted["drained"].weight[q], plain["drained"].weight[q])
+    res = cal.fit(law, tests, free=("M", "E_ref"), start=dict(TRUE, M=2.0, E_ref=20_000.0), n_points=20,
+                  kind_weights={"undrained": 0.5}, log=None)
+    assert {g.kind for g in res.groups} == {"drained", "undrained"}
+    assert res.params["M"] == pytest.approx(TRUE["M"], rel=1e-4)
+    assert res.params["E_ref"] == pytest.approx(TRUE["E_ref"], rel=1e-4)
 
 
 def test_fit_argument_errors():
@@ -212,8 +239,11 @@ def test_kfs_drained_calibration(kfs, tmp_path):
     fitdoc = json.loads((tmp_path / "fit.json").read_text())
     assert set(fitdoc["fit"]) == {t.id for t in cfg["data"]} and "validation" in fitdoc
     assert all(v["q"]["R2"] > 0.3 for v in fitdoc["fit"].values())
-    for name in ("fit.png", "stress_dilatancy.png", "residuals.png", "validation.png"):
+    for name in ("fit.png", "stress_dilatancy.png", "residuals.png", "tests_drained.png", "tests_undrained.png",
+                 "summary.png", "report.html"):
         assert (tmp_path / name).stat().st_size > 1000
+    summary = (tmp_path / "summary.csv").read_text()
+    assert "TMU" in summary and ",predicted," in summary
 
 
 # --- the command line ----------------------------------------------------------------------
@@ -240,6 +270,21 @@ def test_calibrate_files_on_the_command_line(tmp_path):
     assert set(doc["comparison"]["parameters"]) == {"M", "E_ref", "n", "Gamma", "lam", "k_p"}
     assert "error" not in doc["comparison"] and doc["comparison"]["loss"] > 0
     assert doc["parameters"]["M"]["value"] == pytest.approx(2.3, rel=0.02)
+    # the report formats what fit.json stores: the summary table has every test with the
+    # R² of both laws, the curves file both laws' curves, the page the table and figures
+    rows = (out / "summary.csv").read_text().splitlines()
+    assert rows[0] == "test,kind,role,R2 q [evesque],R2 epsv [evesque]"  # main and comparison share a name here
+    ids = [r.split(",")[0] for r in rows[1:]]
+    assert ids == [t.id for t in tests]
+    for r in rows[1:]:
+        tid, _, role, q = r.split(",")[:4]
+        assert role == "fitted" and float(q) == pytest.approx(doc["fit"][tid]["q"]["R2"], rel=1e-5)
+    curves = (out / "model_curves.csv").read_text().splitlines()
+    assert curves[0].startswith("law,test,eps1") and {c.split(",")[1] for c in curves[1:]} == set(ids)
+    page = (out / "report.html").read_text()
+    for name in ("summary.png", "fit.png", "tests_drained.png", "stress_dilatancy.png", "residuals.png"):
+        assert f"src='{name}'" in page and (out / name).stat().st_size > 1000
+    assert "stop reason" in page and "Comparison: evesque" in page and all(i in page for i in ids)
     assert main(["calibrate", str(f), "-o", str(out)]) == 2  # a CSV needs --kind
 
 

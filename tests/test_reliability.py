@@ -174,7 +174,7 @@ def test_calibration_checkpoints_and_resumes(tmp_path):
         tests.append(gj.LabTest(id=f"T{int(p0)}", kind="drained", p0=p0, e0=e0,
                                 data={k: np.asarray(c[k]) for k in ("eps1", "epsv", "q", "p")}))
     cfg = dict(law=law, params=dict(law.default_params()), free=("M",), bounds={}, method="lm", starts=1, seed=0,
-               n_points=20, max_iter=2, test_weights={}, quantity_weights={}, data=tests, validate=[],
+               n_points=20, max_iter=2, test_weights={}, quantity_weights={}, kind_weights={}, data=tests, validate=[],
                compare="none", compare_free=None, source="<test>", title="")
     res1, _ = job.run(cfg, tmp_path, log=None)
     prog1 = json.loads((tmp_path / "progress.json").read_text())

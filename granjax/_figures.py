@@ -1,0 +1,198 @@
+"""The calibration report's per-test figures and summary table (issue 15).
+
+Everything here formats what :func:`granjax._report.write_report` computed once: the
+scores of ``fit.json`` (``doc``) and the model curves of each law on each test
+(``curves[law_role][test_id]``, also written to ``model_curves.csv``). Nothing here runs a
+model.
+
+- :func:`plot_tests`: one small panel per test and compared quantity, grouped by kind
+  (``tests_<kind>.png``): data as markers, the fitted law as a line, the comparison law
+  dashed, R² of each law in the corner, fitted and predicted tests labelled;
+- :func:`plot_stress_dilatancy`: the stress-dilatancy plot per drained test;
+- :func:`summary_rows` / :func:`plot_summary`: test, kind, role and R² of each quantity
+  for each law, as rows (``summary.csv``) and as a table image (``summary.png``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._plot import pyplot
+
+#: What each kind of test is scored on, with the axis of the panel and its units.
+PANELS = {
+    "drained": (("q", "eps1", "q [kPa]"), ("epsv", "eps1", "εv [%] (compression +)")),
+    "undrained": (("q", "eps1", "q [kPa]"), ("p", "eps1", "p [kPa]")),
+    "oedometric": (("e", "sig1", "e [-]"),),
+}
+_X_LABEL = {"eps1": "ε1 [%]", "sig1": "σ1 [kPa]"}
+_PERCENT = {"eps1", "epsv"}
+
+
+def _scale(name, values):
+    return np.asarray(values) * (100.0 if name in _PERCENT else 1.0)
+
+
+def _r2(doc, role, test_id, q):
+    """R² of quantity ``q`` on a test from the stored scores (fit or validation)."""
+    for part in ("fit", "validation"):
+        d = (doc if role == "main" else doc.get("comparison", {})).get(part, {}).get(test_id)
+        if d and q in d:
+            return d[q]["R2"]
+    return None
+
+
+def _fmt(x):
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+def plot_tests(doc, tests, roles, curves, out):
+    """``tests_<kind>.png`` per kind present; returns the paths written."""
+    plt = pyplot()
+    laws = {"main": doc["law"], "compare": doc.get("comparison", {}).get("law")}
+    paths = []
+    for kind, panels in PANELS.items():
+        group = [t for t in tests if t.kind == kind]
+        if not group:
+            continue
+        ncols = 4 if len(panels) == 1 else 2 * min(3, len(group))
+        per_row = ncols // len(panels)
+        nrows = math.ceil(len(group) / per_row)
+        fig, axes = plt.subplots(nrows, ncols, figsize=(3.1 * ncols, 2.6 * nrows), squeeze=False)
+        for ax in axes.flat:
+            ax.set_visible(False)
+        for k, t in enumerate(group):
+            for j, (q, x, ylabel) in enumerate(panels):
+                ax = axes[k // per_row, (k % per_row) * len(panels) + j]
+                ax.set_visible(True)
+                if q in t.data:
+                    step = max(1, len(t.data[x]) // 80)
+                    ax.plot(_scale(x, t.data[x][::step]), _scale(q, t.data[q][::step]), "o", ms=2.2, mfc="none",
+                            color="0.35", label="data")
+                for role, style in (("main", "-"), ("compare", "--")):
+                    c = curves.get(role, {}).get(t.id)
+                    if c is not None:
+                        ax.plot(_scale(x, c[x]), _scale(q, c[q]), style, lw=1.3,
+                                color="C0" if role == "main" else "C3", label=laws[role])
+                text = "\n".join(f"{laws[r]}: R² {_fmt(_r2(doc, r, t.id, q))}" for r in ("main", "compare")
+                                 if laws[r] and (r == "main" or t.id in curves.get(r, {})))
+                ax.text(0.97, 0.04 if q != "epsv" else 0.96, text, transform=ax.transAxes, fontsize=6.5,
+                        ha="right", va="bottom" if q != "epsv" else "top",
+                        bbox=dict(boxstyle="round", fc="white", ec="0.8", alpha=0.85))
+                ax.set_title(f"{t.id} ({roles.get(t.id, 'fitted')}), p0 = {t.p0:.0f} kPa, e0 = {t.e0:.3f}",
+                             fontsize=7.5)
+                ax.set_xlabel(_X_LABEL[x], fontsize=7)
+                ax.set_ylabel(ylabel, fontsize=7)
+                if x == "sig1":
+                    ax.set_xscale("log")
+                ax.tick_params(labelsize=6.5)
+                ax.grid(alpha=0.3)
+        first = next(ax for ax in axes.flat if ax.get_visible())
+        first.legend(fontsize=6.5, loc="upper left")
+        fig.suptitle(f"{kind} tests: data (markers), {laws['main']} (line)"
+                     + (f", {laws['compare']} (dashed)" if laws["compare"] else ""), fontsize=10)
+        fig.tight_layout()
+        path = out / f"tests_{kind}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def dilatancy_points(eps1, epsv, q, p0, n=60):
+    """``(1 + K, s1/s3)`` by differences along a drained test at constant ``s3 = p0``:
+    ``1 + K = 1 - depsv/deps1``, ``s1/s3 = 1 + q/s3``."""
+    step = max(1, len(eps1) // n)
+    e1, ev, qq = np.asarray(eps1)[::step], np.asarray(epsv)[::step], np.asarray(q)[::step]
+    de1 = np.diff(e1)
+    ok = de1 > 1e-6
+    return 1.0 - np.diff(ev)[ok] / de1[ok], 1.0 + 0.5 * (qq[1:] + qq[:-1])[ok] / p0
+
+
+def plot_stress_dilatancy(doc, tests, roles, curves, path, M=None):
+    """Per drained test: data and model(s) in Rowe's plot, with the line ``(1+M)(1+K)``."""
+    plt = pyplot()
+    group = [t for t in tests if t.kind == "drained" and "epsv" in t.data]
+    if not group:
+        return None
+    ncols = min(4, len(group))
+    nrows = math.ceil(len(group) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.1 * ncols, 2.8 * nrows), squeeze=False)
+    for ax in axes.flat:
+        ax.set_visible(False)
+    laws = {"main": doc["law"], "compare": doc.get("comparison", {}).get("law")}
+    for k, t in enumerate(group):
+        ax = axes[k // ncols, k % ncols]
+        ax.set_visible(True)
+        K, r = dilatancy_points(t.data["eps1"], t.data["epsv"], t.data["q"], t.p0)
+        ax.plot(K, r, "o", ms=2.2, mfc="none", color="0.35", label="data")
+        kmax = float(np.percentile(K, 99)) if K.size else 1.0
+        for role, style in (("main", "-"), ("compare", "--")):
+            c = curves.get(role, {}).get(t.id)
+            if c is not None:
+                Km, rm = dilatancy_points(c["eps1"], c["epsv"], c["q"], t.p0, n=200)
+                ax.plot(Km, rm, style, lw=1.2, color="C0" if role == "main" else "C3", label=laws[role])
+        if M is not None:
+            KK = np.linspace(0.0, max(kmax, 1.0), 20)
+            ax.plot(KK, (1 + M) * KK, ":", color="k", lw=0.9, label=f"(1+M)(1+K), M = {M:.3f}")
+        ax.set_title(f"{t.id} ({roles.get(t.id, 'fitted')}), p0 = {t.p0:.0f} kPa, e0 = {t.e0:.3f}", fontsize=7.5)
+        ax.set_xlabel("1 + K = 1 − dεv/dε1 [-]", fontsize=7)
+        ax.set_ylabel("σ1/σ3 [-]", fontsize=7)
+        ax.tick_params(labelsize=6.5)
+        ax.grid(alpha=0.3)
+    next(ax for ax in axes.flat if ax.get_visible()).legend(fontsize=6, loc="lower right")
+    fig.suptitle("stress-dilatancy (Rowe) plot per drained test", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def summary_rows(doc, tests, roles):
+    """One row per test: id, kind, role, then ``R2 <quantity> [<law>]`` for each compared
+    quantity and each law (``None`` where a law was not scored)."""
+    laws = [("main", doc["law"])] + ([("compare", doc["comparison"]["law"])]
+                                     if "fit" in doc.get("comparison", {}) else [])
+    rows = []
+    for t in tests:
+        row = {"test": t.id, "kind": t.kind, "role": roles.get(t.id, "fitted")}
+        for q, _, _ in PANELS[t.kind]:
+            for role, name in laws:
+                row[f"R2 {q} [{name}]"] = _r2(doc, role, t.id, q)
+        rows.append(row)
+    return rows
+
+
+def columns_of(rows):
+    cols = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    return cols
+
+
+def plot_summary(rows, path, title=""):
+    """The summary table as an image (negative R² in red)."""
+    plt = pyplot()
+    cols = columns_of(rows)
+    cells = [[r.get(c) if c in ("test", "kind", "role") else _fmt(r.get(c)) for c in cols] for r in rows]
+    fig, ax = plt.subplots(figsize=(min(1.25 * len(cols) + 1.0, 16), 0.28 * len(rows) + 1.0))
+    ax.axis("off")
+    table = ax.table(cellText=cells, colLabels=cols, loc="center", cellLoc="center")
+    table.auto_set_font_size(False)
+    table.set_fontsize(7)
+    table.scale(1.0, 1.25)
+    for (i, j), cell in table.get_celld().items():
+        if i == 0:
+            cell.set_facecolor("0.9")
+        elif cols[j].startswith("R2"):
+            v = rows[i - 1].get(cols[j])
+            if v is not None and not math.isnan(v) and v < 0:
+                cell.get_text().set_color("C3")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,84 @@
+"""``report.html``: one page with the fit's parameters, convergence, the summary table and
+the figures, formatted from ``fit.json``'s document (nothing is computed here)."""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+
+
+def _num(x, fmt="{:.4g}"):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    return fmt.format(x) if isinstance(x, (int, float)) else html.escape(str(x))
+
+
+def _table(header, rows, negative_red=()):
+    out = ["<table><thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr></thead><tbody>"]
+    for r in rows:
+        cells = []
+        for h, v in zip(header, r):
+            cls = ' class="neg"' if h in negative_red and isinstance(v, float) and v < 0 else ""
+            cells.append(f"<td{cls}>{_num(v, '{:.3f}') if h in negative_red else _num(v)}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table>")
+    return "\n".join(out)
+
+
+def _parameters(doc):
+    meaning = {r["name"]: r for r in doc.get("parameter_table", [])}
+    rows = []
+    for k, v in doc["parameters"].items():
+        t = meaning.get(k, {})
+        flag = "on a bound: standard error meaningless" if v.get("on_bound") else ""
+        rows.append([k, v["value"], v["se"], t.get("unit", ""), str(t.get("bounds", "")), flag, t.get("meaning", "")])
+    for k, v in doc.get("fixed", {}).items():
+        t = meaning.get(k, {})
+        rows.append([k, v, None, t.get("unit", ""), "fixed", "", t.get("meaning", "")])
+    return _table(["parameter", "value", "standard error", "unit", "bounds", "note", "meaning"], rows)
+
+
+def _convergence(doc):
+    c = doc.get("convergence", {})
+    items = [("law", doc["law"]), ("loss", _num(doc.get("loss"), "{:.6e}")), ("stop reason", c.get("stop_reason")),
+             ("", c.get("message")), ("steps", c.get("iterations")), ("|Jᵀr|", _num(c.get("grad_norm"), "{:.2e}")),
+             ("cond(JᵀJ)", _num(c.get("cond_JtJ"), "{:.2e}")), ("residuals", doc.get("n_residuals")),
+             ("seconds", _num(doc.get("seconds"), "{:.1f}"))]
+    return "<ul>" + "".join(f"<li><b>{html.escape(str(k))}</b> {html.escape(str(v))}</li>" for k, v in items if v is not None) + "</ul>"
+
+
+def write_html(path, doc, rows, figures=()):
+    """Write the page; ``rows``: :func:`granjax._figures.summary_rows`; ``figures``: image
+    files beside it, shown in order."""
+    from ._figures import columns_of
+
+    cols = columns_of(rows)
+    r2 = [c for c in cols if c.startswith("R2")]
+    comp = doc.get("comparison")
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'>",
+        f"<title>granjax calibration: {html.escape(doc['law'])}</title>",
+        "<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}"
+        "table{border-collapse:collapse;font-size:13px;margin:0.5em 0}"
+        "th,td{border:1px solid #ccc;padding:2px 6px;text-align:right}th{background:#eee}"
+        "td.neg{color:#c00}img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}</style></head><body>",
+        f"<h1>{html.escape(doc.get('settings', {}).get('title') or 'granjax calibration')}</h1>",
+        f"<p>law <b>{html.escape(doc['law'])}</b>, granjax {html.escape(str(doc.get('versions', {}).get('granjax')))}; "
+        f"source {html.escape(str(doc.get('settings', {}).get('source', '')))}</p>",
+        "<h2>Convergence</h2>", _convergence(doc),
+        "<h2>Parameters</h2>", _parameters(doc),
+    ]
+    if comp and "fit" in comp:
+        parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2>", _convergence(comp), _parameters(comp)]
+    elif comp:
+        parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2><p>failed: {html.escape(comp.get('error', ''))}</p>"]
+    parts += ["<h2>R² per test</h2><p>fitted tests were fitted; predicted ones were not. "
+              "Also in <a href='summary.csv'>summary.csv</a>; model curves in "
+              "<a href='model_curves.csv'>model_curves.csv</a>, everything in <a href='fit.json'>fit.json</a>.</p>",
+              _table(cols, [[r.get(c) for c in cols] for r in rows], negative_red=r2)]
+    parts += ["<h2>Figures</h2>"] + [f"<h3>{html.escape(f)}</h3><img src='{html.escape(f)}' alt='{html.escape(f)}'>"
+                                     for f in figures]
+    parts.append("</body></html>")
+    Path(path).write_text("\n".join(parts), encoding="utf-8")
+    return path
