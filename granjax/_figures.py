@@ -44,6 +44,14 @@ def _r2(doc, role, test_id, q):
     return None
 
 
+def law_labels(doc):
+    """``{"main": name, "compare": name}``; a comparison of the same law (refitted from its
+    own start) is labelled ``name (comparison)``."""
+    main = doc["law"]
+    other = doc.get("comparison", {}).get("law")
+    return {"main": main, "compare": f"{other} (comparison)" if other == main else other}
+
+
 def _fmt(x):
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
 
@@ -51,7 +59,7 @@ def _fmt(x):
 def plot_tests(doc, tests, roles, curves, out):
     """``tests_<kind>.png`` per kind present; returns the paths written."""
     plt = pyplot()
-    laws = {"main": doc["law"], "compare": doc.get("comparison", {}).get("law")}
+    laws = law_labels(doc)
     paths = []
     for kind, panels in PANELS.items():
         group = [t for t in tests if t.kind == kind]
@@ -122,7 +130,7 @@ def plot_stress_dilatancy(doc, tests, roles, curves, path, M=None):
     fig, axes = plt.subplots(nrows, ncols, figsize=(3.1 * ncols, 2.8 * nrows), squeeze=False)
     for ax in axes.flat:
         ax.set_visible(False)
-    laws = {"main": doc["law"], "compare": doc.get("comparison", {}).get("law")}
+    laws = law_labels(doc)
     for k, t in enumerate(group):
         ax = axes[k // ncols, k % ncols]
         ax.set_visible(True)
@@ -153,8 +161,8 @@ def plot_stress_dilatancy(doc, tests, roles, curves, path, M=None):
 def summary_rows(doc, tests, roles):
     """One row per test: id, kind, role, then ``R2 <quantity> [<law>]`` for each compared
     quantity and each law (``None`` where a law was not scored)."""
-    laws = [("main", doc["law"])] + ([("compare", doc["comparison"]["law"])]
-                                     if "fit" in doc.get("comparison", {}) else [])
+    names = law_labels(doc)
+    laws = [("main", names["main"])] + ([("compare", names["compare"])] if "fit" in doc.get("comparison", {}) else [])
     rows = []
     for t in tests:
         row = {"test": t.id, "kind": t.kind, "role": roles.get(t.id, "fitted")}

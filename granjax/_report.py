@@ -165,7 +165,9 @@ CURVE_COLUMNS = ("eps1", "sig1", "sig3", "p", "q", "epsv", "e")
 
 def write_model_curves(path, doc, curves):
     """``model_curves.csv``: every law's curve on every test (law, test, then the columns)."""
-    names = {"main": doc["law"], "compare": doc.get("comparison", {}).get("law")}
+    from ._figures import law_labels
+
+    names = law_labels(doc)
     with Path(path).open("w") as fh:
         fh.write("law,test," + ",".join(CURVE_COLUMNS) + "\n")
         for role, by_test in curves.items():

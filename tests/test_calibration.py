@@ -273,14 +273,17 @@ def test_calibrate_files_on_the_command_line(tmp_path):
     # the report formats what fit.json stores: the summary table has every test with the
     # R² of both laws, the curves file both laws' curves, the page the table and figures
     rows = (out / "summary.csv").read_text().splitlines()
-    assert rows[0] == "test,kind,role,R2 q [evesque],R2 epsv [evesque]"  # main and comparison share a name here
+    assert rows[0] == ("test,kind,role,R2 q [evesque],R2 q [evesque (comparison)],R2 epsv [evesque],"
+                       "R2 epsv [evesque (comparison)]")
     ids = [r.split(",")[0] for r in rows[1:]]
     assert ids == [t.id for t in tests]
     for r in rows[1:]:
-        tid, _, role, q = r.split(",")[:4]
+        tid, _, role, q, q_compare = r.split(",")[:5]
         assert role == "fitted" and float(q) == pytest.approx(doc["fit"][tid]["q"]["R2"], rel=1e-5)
+        assert float(q_compare) == pytest.approx(doc["comparison"]["fit"][tid]["q"]["R2"], rel=1e-5)
     curves = (out / "model_curves.csv").read_text().splitlines()
     assert curves[0].startswith("law,test,eps1") and {c.split(",")[1] for c in curves[1:]} == set(ids)
+    assert {c.split(",")[0] for c in curves[1:]} == {"evesque", "evesque (comparison)"}
     page = (out / "report.html").read_text()
     for name in ("summary.png", "fit.png", "tests_drained.png", "stress_dilatancy.png", "residuals.png"):
         assert f"src='{name}'" in page and (out / name).stat().st_size > 1000
