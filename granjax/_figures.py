@@ -89,8 +89,8 @@ def plot_tests(doc, tests, roles, curves, out):
                 ax.text(0.97, 0.04 if q != "epsv" else 0.96, text, transform=ax.transAxes, fontsize=6.5,
                         ha="right", va="bottom" if q != "epsv" else "top",
                         bbox=dict(boxstyle="round", fc="white", ec="0.8", alpha=0.85))
-                ax.set_title(f"{t.id} ({roles.get(t.id, 'fitted')}), p0 = {t.p0:.0f} kPa, e0 = {t.e0:.3f}",
-                             fontsize=7.5)
+                start = f"e0 = {t.e0:.3f}" if kind == "oedometric" else f"p0 = {t.p0:.0f} kPa, e0 = {t.e0:.3f}"
+                ax.set_title(f"{t.id} ({roles.get(t.id, 'fitted')}), {start}", fontsize=7.5)
                 ax.set_xlabel(_X_LABEL[x], fontsize=7)
                 ax.set_ylabel(ylabel, fontsize=7)
                 if x == "sig1":
