@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._calibrate import fit, prediction
+from ._calibrate import COMPARED, fit, prediction
 from ._parameters import same_meaning
 from ._data import E_RANGE, KINDS, DataWarning, check_e_range, read_csv_tests, read_kfs, read_kfs_dir, read_meta
 from ._errors import ConfigError
@@ -228,7 +228,8 @@ def _compare_fit(name, tests, cfg, log):
                log=log)
 
 
-WEIGHT_TABLES = {"test": None, "quantity": ("q", "epsv", "p", "e"), "kind": ("drained", "undrained", "oedometric")}
+WEIGHT_TABLES = {"test": None, "quantity": tuple(dict.fromkeys(q for qs in COMPARED.values() for q in qs)),
+                 "kind": tuple(COMPARED)}
 
 
 def _check_weights(weights):

@@ -19,14 +19,14 @@ import math
 
 import numpy as np
 
+from ._calibrate import COMPARED
 from ._plot import pyplot
 
-#: What each kind of test is scored on, with the axis of the panel and its units.
-PANELS = {
-    "drained": (("q", "eps1", "q [kPa]"), ("epsv", "eps1", "εv [%] (compression +)")),
-    "undrained": (("q", "eps1", "q [kPa]"), ("p", "eps1", "p [kPa]")),
-    "oedometric": (("e", "sig1", "e [-]"),),
-}
+#: The axis label of each compared quantity, and the control each kind is plotted against.
+_Y_LABEL = {"q": "q [kPa]", "p": "p [kPa]", "epsv": "εv [%] (compression +)", "e": "e [-]"}
+_CONTROL = {"drained": "eps1", "undrained": "eps1", "oedometric": "sig1"}
+#: The panels of each kind: what it is scored on (``_calibrate.COMPARED``) against its control.
+PANELS = {kind: tuple((q, _CONTROL[kind], _Y_LABEL[q]) for q in qs) for kind, qs in COMPARED.items()}
 _X_LABEL = {"eps1": "ε1 [%]", "sig1": "σ1 [kPa]"}
 _PERCENT = {"eps1", "epsv"}
 

@@ -64,7 +64,6 @@ def incremental_plane(law, params, sigma, v, x=None, scale=1.0, zone=0, axisymme
     A, B = np.asarray(z.A[zone]), np.asarray(z.B[zone])
     Pm = _AXISYMMETRIC if axisymmetric else np.eye(3)
     K = np.hstack([A @ Pm, B @ Pm])
-    n_free = 2 * Pm.shape[1]
     _, s, vt = np.linalg.svd(K)
     rank = int(np.sum(s > 1e-12 * max(s[0], 1.0)))
     null = vt[rank:].T                                        # (n_free, n_free - rank)
@@ -73,7 +72,6 @@ def incremental_plane(law, params, sigma, v, x=None, scale=1.0, zone=0, axisymme
     trace = np.ones(3) @ Pm
     zero = np.zeros(Pm.shape[1])
     L = np.array([np.r_[grad_p / scale, zero], np.r_[grad_q / scale, zero], np.r_[zero, -float(v) * trace]])
-    assert L.shape[1] == n_free
     image = L @ null
     u, sv, _ = np.linalg.svd(image)
     normal = u[:, -1]
@@ -126,8 +124,7 @@ def drained_arrival_rowe(params, s3):
     """
     M, lam, k_p = float(params["M"]), float(params["lam"]), float(params["k_p"])
     rc = 1.0 + M
-    p_cs = s3 * (rc + 2.0) / 3.0
-    v_cs = float(critical_specific_volume(params, p_cs))
+    p_cs, _, v_cs = _cs_point(params, s3)
     E_s = float(params["E_ref"]) * (s3 / float(params["p_ref"])) ** float(params["n"])
     a = E_s / (M * s3)
     b = lam * E_s / (3.0 * p_cs * M)

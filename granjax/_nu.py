@@ -67,7 +67,7 @@ class Rowe(AbstractNuLaw):
         return sigma[0] / (2.0 * (1.0 + params["M"]) * sigma[2])
 
 
-class StateRowe(AbstractNuLaw):
+class StateRowe(Rowe):
     """Rowe's law with a state-dependent zero-dilatancy ratio (after Li & Dafalias 2000):
 
         nu = r / (2 r_d),   r = s1/s3,   r_d = 1 + M exp(m_d psi),
@@ -89,7 +89,7 @@ class StateRowe(AbstractNuLaw):
     ``through`` (``fixed_characteristic = False``; column ``branch`` = 2 past the point). What it keeps: the critical state ``s1/s3 = 1 + M`` at
     ``psi = 0``, and every response of a state on the critical state line.
 
-    :meth:`nu` without a state is the value on the critical state line (Rowe's).
+    :meth:`nu` without a state is Rowe's, the value on the critical state line.
     """
 
     fixed_characteristic: ClassVar[bool] = False
@@ -100,9 +100,6 @@ class StateRowe(AbstractNuLaw):
     def zero_dilatancy_ratio(self, params, sigma, v):
         """``r_d = 1 + M exp(m_d psi)``."""
         return 1.0 + params["M"] * jnp.exp(params["m_d"] * state_parameter(params, sigma, v))
-
-    def nu(self, params, sigma):
-        return sigma[0] / (2.0 * (1.0 + params["M"]) * sigma[2])
 
     def nu_state(self, params, sigma, v):
         return sigma[0] / (2.0 * self.zero_dilatancy_ratio(params, sigma, v) * sigma[2])

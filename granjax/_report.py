@@ -9,6 +9,7 @@ import numpy as np
 
 from ._calibrate import COMPARED, scores
 from ._io import write_json
+from ._parameters import describe
 from ._plot import pyplot
 
 
@@ -21,12 +22,6 @@ def _versions():
 
     return {"granjax": __version__, "jax": jax.__version__, "diffrax": diffrax.__version__,
             "optax": optax.__version__, "numpy": np.__version__, "python": platform.python_version()}
-
-
-def describe_parameters(table):
-    from ._parameters import describe
-
-    return describe(table)
 
 
 def convergence(res):
@@ -50,7 +45,7 @@ def fit_summary(res, tests, validate=(), settings=None):
                                   if k in on_bound else {})) for k in free},
         "convergence": convergence(res),
         "fixed": {k: float(v) for k, v in res.params.items() if k not in free},
-        "parameter_table": describe_parameters(res.law.parameter_table()),
+        "parameter_table": describe(res.law.parameter_table()),
         "correlation": {"names": free, "matrix": np.asarray(res.correlation).tolist()},
         "loss": res.loss,
         "n_residuals": res.n_residuals,
@@ -82,18 +77,14 @@ def _curves(law, params, tests):
     return [(t, by_id[id(t)]) for t in tests]
 
 
-def plot_fit(res, tests, path, title=None, compare=None, curves=None):
+def plot_fit(res, tests, path, curves, title=None, compare=None):
     """Data (dots) vs model (lines): q-eps1, epsv-eps1, q-p, e-ln p (drained/undrained);
-    e-sig1 for oedometers. ``compare``: another FitResult drawn dashed. ``curves``: the
-    model curves ``{"main": {test id: columns}, "compare": ...}`` already computed (else
-    computed here)."""
+    e-sig1 for oedometers. ``curves``: the model curves ``{"main": {test id: columns},
+    "compare": ...}`` computed by :func:`write_report`; ``compare``: the FitResult drawn
+    dashed."""
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
     (a, b), (c, d) = axes
-    if curves is None:
-        curves = {"main": {t.id: m for t, m in _curves(res.law, res.params, tests)}}
-        if compare is not None:
-            curves["compare"] = {t.id: m for t, m in _curves(compare.law, compare.params, tests)}
     pairs = [((t, curves["main"][t.id]), (t, curves["compare"][t.id]) if t.id in curves.get("compare", {}) else None)
              for t in tests]
     for k, ((t, m), o) in enumerate(pairs):
@@ -221,7 +212,7 @@ def write_report(out, res, tests, validate=(), settings=None, compare=None, log=
     write_rows_csv(out / "summary.csv", rows)
     plot_summary(rows, out / "summary.png", title=f"R² per test: {doc['law']}"
                  + (f" and {doc['comparison']['law']}" if compare is not None else ""))
-    plot_fit(res, tests, out / "fit.png", compare=compare, curves=curves)
+    plot_fit(res, tests, out / "fit.png", curves, compare=compare)
     figures = [p.name for p in plot_tests(doc, everything, roles, curves, out)]
     M = res.params.get("M") if res.law.name.startswith("evesque") else None
     if plot_stress_dilatancy(doc, everything, roles, curves, out / "stress_dilatancy.png", M=M):

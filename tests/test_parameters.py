@@ -95,9 +95,7 @@ def test_user_components_get_the_shipped_records_of_their_names():
 
 
 def test_fit_json_carries_the_table():
-    from granjax._report import describe_parameters
-
-    rows = describe_parameters(gj.EvesqueIsotropic().parameter_table())
+    rows = prm.describe(gj.EvesqueIsotropic().parameter_table())
     m = next(r for r in rows if r["name"] == "M")
     assert m["default"] == 2.0 and m["bounds"] == [0.3, 6.0] and m["free"] and m["admissible"] == "> 0"
     assert np.isfinite([r["default"] for r in rows]).all()
