@@ -75,23 +75,18 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
         # ratio moves with the state (StateRowe) continues through instead (branch 2)
         watch = stage.bifurcation == "characteristic" and law.follows_characteristic_line()
         label = "through" if stage.bifurcation is not None and not watch else 0
-        # The first phase is always output (a zero-length one for a skipped stage).
-        pcs, status, y_last, t_last = run_rows(
-            law, params, stage, stage.S, stage.E, y, t, t, u_ref, alive & ~already, watch, label, k, options)
-        pcs[0]["valid"] = jnp.full_like(pcs[0]["valid"], alive)
-        pieces += pcs
-        status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED)
-        if watch:
-            # The paper's rule: leave the vertical, follow s1/s3 = r* reached.
-            bif = alive & (status == err._BIFURCATED)
-            r_star = y_last[0][0] / y_last[0][2]
-            S2, E2 = characteristic_rows(stage.S, stage.E, stage.bif_row, r_star)
-            pcs, status2, y_last2, t_last2 = run_rows(
-                law, params, stage, S2, E2, y_last, t_last, t, u_ref, bif, False, 1, k, options)
+        go = alive & ~already
+        if not watch:
+            # The first phase is always output (a zero-length one for a skipped stage).
+            pcs, status, y_last, t_last = run_rows(
+                law, params, stage, stage.S, stage.E, y, t, t, u_ref, go, False, False, label, k, options,
+                valid0=alive)
             pieces += pcs
-            status = jnp.where(bif, status2, status)
-            y_last = jax.tree_util.tree_map(lambda a, b_: jnp.where(bif, a, b_), y_last2, y_last)
-            t_last = jnp.where(bif, t_last2, t_last)
+            status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED)
+        else:
+            pcs, status, y_last, t_last = _characteristic_stage(
+                law, params, stage, y, t, u_ref, alive, already, go, k, options)
+            pieces += pcs
         statuses.append(status)
         t_ends.append(t_last)
         alive = alive & (status == err.OK)
@@ -99,6 +94,30 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
     cat = {key: jnp.concatenate([pc[key] for pc in pieces]) for key in pieces[0] if key != "x"}
     xs = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *[pc["x"] for pc in pieces])
     return Trajectory(**cat, x=xs, status=jnp.stack(statuses), t_end=jnp.stack(t_ends))
+
+
+def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k, options):
+    """A stage under the paper's rule, as two row sets of one structure (one ``lax.scan``,
+    one compiled diffeqsolve): its own rows with the bifurcation watched, then, from the
+    bifurcation, the rows with ``ds1 - r* ds3 = 0`` (``r* = s1/s3`` reached, branch 1)."""
+    t_stage0 = t
+
+    def rowset(carry, j):
+        S, E, y, t, go, status, valid0 = carry
+        first = j == 0
+        pcs, st, y_last, t_last = run_rows(
+            law, params, stage, S, E, y, t, t_stage0, u_ref, go, first, True, j, k, options, valid0=valid0)
+        status = jnp.where(first, jnp.where(alive, jnp.where(already, err.ALREADY_MET, st), err.SKIPPED),
+                           jnp.where(go, st, status)).astype(jnp.int32)
+        bif = first & alive & (status == err._BIFURCATED)
+        S2, E2 = characteristic_rows(stage.S, stage.E, stage.bif_row, y_last[0][0] / y_last[0][2])
+        return (S2, E2, y_last, t_last, bif, status, bif), pcs
+
+    init = (stage.S, stage.E, y, jnp.asarray(t, dtype=float), go, jnp.asarray(err.SKIPPED, dtype=jnp.int32),
+            alive)
+    (_, _, y_last, t_last, _, status, _), stacked = jax.lax.scan(rowset, init, jnp.arange(2))
+    pieces = [jax.tree_util.tree_map(lambda a, j=j: a[j], pc) for j in range(2) for pc in stacked]
+    return pieces, status, y_last, t_last
 
 
 #: ``_simulate`` counting its traces (``eqx.debug.get_num_traces``: the tests assert what

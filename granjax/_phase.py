@@ -47,13 +47,17 @@ class Phase(eqx.Module):
     t_stage0: jnp.ndarray
     u_ref: jnp.ndarray
     watch_switch: jnp.ndarray
+    watch_bif: jnp.ndarray
 
 
-def make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_switch, reference=True) -> Phase:
-    """``reference``: give each zone its reference sign (needed where the determinant's
+def make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_switch, watch_bif=False,
+               reference=True) -> Phase:
+    """``watch_bif`` (a boolean leaf): the bifurcation event is live in this phase.
+    ``reference``: give each zone its reference sign (needed where the determinant's
     sign is read: the bifurcation watch and the ``through`` branch labels)."""
     red = phase_reduction(law, params, S, E, y[0], y[2], y[3], reference=reference)
-    return Phase(red=red, stage=stage, t_stage0=t_stage0, u_ref=u_ref, watch_switch=watch_switch)
+    return Phase(red=red, stage=stage, t_stage0=t_stage0, u_ref=u_ref, watch_switch=watch_switch,
+                 watch_bif=jnp.asarray(watch_bif))
 
 
 def phase_response(law, params, phase: Phase, t, y):
@@ -87,7 +91,8 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         return law.domain(params, sigma, v, x)
 
     def bif_fn(t, y, args, **kw):
-        return phase_response(law, params, args, t, y)[4]
+        # a constant (never a sign change) where the phase does not watch
+        return jnp.where(args.watch_bif, phase_response(law, params, args, t, y)[4], 1.0)
 
     def no_zone_fn(t, y, args, **kw):
         return phase_response(law, params, args, t, y)[3] == 0
@@ -172,7 +177,7 @@ def points(law, params, phase: Phase, grid, ys, stage_index, branch, valid):
     zone, n_adm, q, eta, epsq, u, det = jax.vmap(one)(grid, ys)
     n = grid.shape[0]
     u = u if not phase.stage.drained else jnp.zeros_like(u)
-    if branch == "through":
+    if isinstance(branch, str):  # "through"
         branch_col = jnp.where(jnp.sign(det) * jnp.sign(det[0]) < 0, 2, 0)
     else:
         branch_col = jnp.full((n,), branch)
@@ -183,24 +188,42 @@ def points(law, params, phase: Phase, grid, ys, stage_index, branch, valid):
     )
 
 
-def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, branch, stage_index,
-             options):
+def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif_event, branch, stage_index,
+             options, valid0=None):
     """Run one set of rows from ``(y, t)``: a phase, then up to ``law.max_switches``
     further phases, each started where the previous one met a law switch.
 
+    The phases share one program structure, so they are one ``lax.scan`` (one compiled
+    diffeqsolve, whatever ``max_switches``). ``watch_bif`` (boolean leaf) arms the
+    bifurcation event, which is traced when ``bif_event`` (static) is set; ``branch``
+    is ``"through"`` or the branch label (an integer leaf); ``valid0`` is the first
+    phase's ``valid`` flag (default ``go``).
+
     Returns the output pieces, the status, the final state and time."""
-    pieces = []
-    status = jnp.asarray(err.SKIPPED)
-    for _ in range(1 + law.max_switches):
+    go = jnp.asarray(go)
+    valid0 = go if valid0 is None else jnp.asarray(valid0)
+
+    def one(carry, _):
+        y, t, go, status, first = carry
         watch_sw = (law.switch(params, y[0], y[2], y[3]) < -law.switch_tol) if law.max_switches else jnp.asarray(False)
-        phase = make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_sw,
-                           reference=watch_bif or branch == "through")
+        phase = make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_sw, watch_bif,
+                           reference=bif_event or isinstance(branch, str))
         t1 = jnp.where(go, t_stage0 + stage.t_max, t)
-        grid, ys, y_last, t_last, st_j = solve_phase(law, params, phase, y, t, t1, watch_bif, options)
-        pieces.append(points(law, params, phase, grid, ys, stage_index, branch, go))
-        status = jnp.where(go, st_j, status)
+        grid, ys, y_last, t_last, st_j = solve_phase(law, params, phase, y, t, t1, bif_event, options)
+        piece = points(law, params, phase, grid, ys, stage_index, branch, jnp.where(first, valid0, go))
+        status = jnp.where(go, st_j, status).astype(status.dtype)
         y = jax.tree_util.tree_map(lambda a, b_: jnp.where(go, a, b_), y_last, y)
         t = jnp.where(go, t_last, t)
         go = go & (st_j == err._SWITCHED)
-    status = jnp.where(status == err._SWITCHED, err.MAX_SWITCHES, status)
+        return (y, t, go, status, jnp.asarray(False)), piece
+
+    init = (y, jnp.asarray(t, dtype=float), go, jnp.asarray(err.SKIPPED, dtype=jnp.int32), jnp.asarray(True))
+    n = 1 + law.max_switches
+    if n == 1:
+        (y, t, _, status, _), piece = one(init, None)
+        pieces = [piece]
+    else:
+        (y, t, _, status, _), stacked = jax.lax.scan(one, init, None, length=n)
+        pieces = [jax.tree_util.tree_map(lambda a, i=i: a[i], stacked) for i in range(n)]
+    status = jnp.where(status == err._SWITCHED, err.MAX_SWITCHES, status).astype(jnp.int32)
     return pieces, status, y, t
