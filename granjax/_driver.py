@@ -55,6 +55,39 @@ from ._state import MaterialState as MaterialState, Options as Options, as_leave
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
 
 
+def _run_stage(law, params, stage, k, y, t, alive, u_ref, options):
+    """One stage from ``(y, t)``; ``k`` is its index (an integer, or a leaf in a group).
+    Returns its output pieces, status, final state and time."""
+    already = stop_residual(stage, y, t, u_ref) >= 0.0
+    # the paper's rule needs a fixed characteristic ratio; a law whose zero-dilatancy
+    # ratio moves with the state (StateRowe) continues through instead (branch 2)
+    watch = stage.bifurcation == "characteristic" and law.follows_characteristic_line()
+    go = alive & ~already
+    if watch:
+        return _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k, options)
+    label = "through" if stage.bifurcation is not None else 0
+    # The first phase is always output (a zero-length one for a skipped stage).
+    pieces, status, y_last, t_last = run_rows(
+        law, params, stage, stage.S, stage.E, y, t, t, u_ref, go, False, False, label, k, options, valid0=alive)
+    status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED).astype(jnp.int32)
+    return pieces, status, y_last, t_last
+
+
+def stage_groups(stages):
+    """Runs of consecutive stages of one structure (the same static fields and leaf
+    shapes): ``[(first index, [stages])]``. A run of several is one ``lax.scan``, so a
+    cyclic program or a multi-stage oedometer compiles one stage per run."""
+    groups = []
+    for k, stage in enumerate(stages):
+        leaves, treedef = jax.tree_util.tree_flatten(stage)
+        key = (treedef, tuple(jnp.shape(a) for a in leaves))
+        if groups and groups[-1][0] == key:
+            groups[-1][2].append(stage)
+        else:
+            groups.append((key, k, [stage]))
+    return [(k, run) for _, k, run in groups]
+
+
 def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState, options: Options):
     law.check_params(params)
     program = program.structural()
@@ -66,31 +99,34 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
     u_ref = sigma0[2]
     prev_drained = True
     pieces, statuses, t_ends = [], [], []
-    for k, stage in enumerate(program.stages):
-        if stage.drained or prev_drained:  # a run of undrained stages keeps its reference
-            u_ref = y[0][2]
-        prev_drained = stage.drained
-        already = stop_residual(stage, y, t, u_ref) >= 0.0
-        # the paper's rule needs a fixed characteristic ratio; a law whose zero-dilatancy
-        # ratio moves with the state (StateRowe) continues through instead (branch 2)
-        watch = stage.bifurcation == "characteristic" and law.follows_characteristic_line()
-        label = "through" if stage.bifurcation is not None and not watch else 0
-        go = alive & ~already
-        if not watch:
-            # The first phase is always output (a zero-length one for a skipped stage).
-            pcs, status, y_last, t_last = run_rows(
-                law, params, stage, stage.S, stage.E, y, t, t, u_ref, go, False, False, label, k, options,
-                valid0=alive)
+    for k0, run in stage_groups(program.stages):
+        # the reference of the excess pore pressure: reset at every drained stage and at
+        # the first of a run of undrained stages (which then keeps it)
+        reset_first = run[0].drained or prev_drained
+        prev_drained = run[0].drained
+        if len(run) == 1:
+            u_ref = jnp.where(reset_first, y[0][2], u_ref)
+            pcs, status, y, t = _run_stage(law, params, run[0], k0, y, t, alive, u_ref, options)
             pieces += pcs
-            status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED)
-        else:
-            pcs, status, y_last, t_last = _characteristic_stage(
-                law, params, stage, y, t, u_ref, alive, already, go, k, options)
-            pieces += pcs
-        statuses.append(status)
-        t_ends.append(t_last)
-        alive = alive & (status == err.OK)
-        y, t = y_last, t_last
+            statuses.append(status)
+            t_ends.append(t)
+            alive = alive & (status == err.OK)
+            continue
+
+        def body(carry, xs, reset_first=reset_first, drained=run[0].drained):
+            y, t, alive, u_ref = carry
+            stage, j = xs
+            u_ref = jnp.where(jnp.where(j == 0, reset_first, drained), y[0][2], u_ref)
+            pcs, status, y, t = _run_stage(law, params, stage, k0 + j, y, t, alive, u_ref, options)
+            return (y, t, alive & (status == err.OK), u_ref), (pcs, status, t)
+
+        stacked = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(b) for b in a]), *run)
+        (y, t, alive, u_ref), (pcs, status, t_end) = jax.lax.scan(
+            body, (y, t, alive, jnp.asarray(u_ref, dtype=float)), (stacked, jnp.arange(len(run))))
+        for i in range(len(run)):
+            pieces += [jax.tree_util.tree_map(lambda a, i=i: a[i], pc) for pc in pcs]
+            statuses.append(status[i])
+            t_ends.append(t_end[i])
     cat = {key: jnp.concatenate([pc[key] for pc in pieces]) for key in pieces[0] if key != "x"}
     xs = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *[pc["x"] for pc in pieces])
     return Trajectory(**cat, x=xs, status=jnp.stack(statuses), t_end=jnp.stack(t_ends))
