@@ -175,8 +175,9 @@ def main(argv=None):
         ("jacfwd (6 params) / forward", f"{t_j * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_j / t_f:.2f}"),
         ("first simulate (compile)", f"{compile_s:.1f} s", "", ""),
         ("granjax simulate CLI, cold (empty cache)", f"{res['simulate_cli_cold_s']:.1f} s", "", ""),
-        ("granjax simulate CLI, warm (exported program)", f"{res['simulate_cli_warm_s']:.1f} s", "", ""),
-        ("  + GRANJAX_COMPILATION_CACHE=1", f"{res['simulate_cli_warm_with_compilation_cache_s']:.1f} s", "", ""),
+        ("granjax simulate CLI, warm (caches filled)", f"{res['simulate_cli_warm_s']:.1f} s", "", ""),
+        ("  exported program only (GRANJAX_COMPILATION_CACHE=0)",
+         f"{res['simulate_cli_warm_exported_only_s']:.1f} s", "", ""),
         ("granjax (demo calibration), cold", f"{res['demo_calibration_cold_s']:.1f} s", "", ""),
         ("granjax (demo calibration), warm", f"{res['demo_calibration_warm_s']:.1f} s", "", ""),
     ]
@@ -212,10 +213,12 @@ def cli_benchmark():
         sim = [sys.executable, "-m", "granjax", "simulate", str(root / "examples" / "drained_triaxial.toml"),
                "-o", str(Path(tmp) / "out.csv")]
         out["simulate_cli_cold_s"] = _timed(sim, env, tmp)
-        out["simulate_cli_warm_s"] = _timed(sim, env, tmp)  # exported program read back
-        cached = dict(env, GRANJAX_CACHE_DIR=str(Path(tmp) / "cache2"), GRANJAX_COMPILATION_CACHE="1")
-        _timed(sim, cached, tmp)
-        out["simulate_cli_warm_with_compilation_cache_s"] = _timed(sim, cached, tmp)
+        # warm: the exported program and the compilation cache read back (the default)
+        out["simulate_cli_warm_s"] = _timed(sim, env, tmp)
+        out["simulate_cli_warm_with_compilation_cache_s"] = out["simulate_cli_warm_s"]  # the earlier key
+        exported = dict(env, GRANJAX_CACHE_DIR=str(Path(tmp) / "cache2"), GRANJAX_COMPILATION_CACHE="0")
+        _timed(sim, exported, tmp)
+        out["simulate_cli_warm_exported_only_s"] = _timed(sim, exported, tmp)
         demo = [sys.executable, "-m", "granjax", "-o", str(Path(tmp) / "demo")]
         out["demo_calibration_cold_s"] = _timed(demo, env, tmp)
         out["demo_calibration_warm_s"] = _timed(demo, env, tmp)

@@ -10,17 +10,20 @@ jax and jaxlib versions (a new JAX never reads an old entry):
 ``GRANJAX_CACHE_DIR=off`` disables it. The library never turns it on by itself (a host
 program owns its JAX configuration); call :func:`enable_compilation_cache` to.
 
-**Opt-in for now (``GRANJAX_COMPILATION_CACHE=1``).** With jax/jaxlib 0.10.2 on CPU,
-XLA aborts the process (``Fatal Python error: Aborted``, no exception to catch) inside
-``executable.serialize()`` when JAX writes some entries: reproduced in this session
-under ``python -X faulthandler`` while ``granjax paper`` wrote the program of its
-``Options(max_steps=20_000)`` run (``jax/_src/compilation_cache.py``,
-``put_executable_and_time``). The likely cause, measured later: XLA:CPU maps ~900
-memory regions per compiled driver program, and that process had compiled enough
-programs to reach ``vm.max_map_count`` (65530); the write was the allocation that
-failed. Until that is settled the command line only turns
-the compilation cache on when asked; the exported programs of :mod:`granjax._aot`
-(StableHLO, serialized by ``jax.export``, not by XLA) are kept by default.
+**On by default since 2026-12-14** (``GRANJAX_COMPILATION_CACHE=0`` turns it off).
+With jax/jaxlib 0.10.2 on CPU, XLA once aborted the process (``Fatal Python error:
+Aborted``, no exception to catch) inside ``executable.serialize()`` while ``granjax paper``
+wrote an entry (``jax/_src/compilation_cache.py``, ``put_executable_and_time``). The cause,
+measured later: XLA:CPU maps ~900 memory regions per compiled driver program, and that
+process had compiled enough programs to reach ``vm.max_map_count`` (65530); the write was
+the allocation that failed, and a compile would have failed the same way.
+:func:`release_if_near_map_limit` frees the in-memory executables before that (the tests
+call it after every test, ``granjax paper`` between its parts), and since the driver
+compiles one diffeqsolve per run of stages a process compiles far fewer, smaller
+programs. ``granjax paper`` under ``python -X faulthandler`` with the cache on ran
+cold (filling it) and warm (reading it, 62 s instead of about 160 s) with no abort.
+The exported programs of :mod:`granjax._aot` (StableHLO, serialized by ``jax.export``)
+sit in the same folder.
 
 **Parallel writers.** JAX writes an entry with a plain ``write_bytes`` and reads it
 with no lock unless the cache has a size limit; then both go through a file lock
@@ -57,15 +60,15 @@ def cache_dir(root: str | os.PathLike | None = None) -> Path | None:
 
 
 def enable_compilation_cache(root: str | os.PathLike | None = None) -> Path | None:
-    """Turn on JAX's persistent compilation cache in :func:`cache_dir` of ``root``, when
-    ``GRANJAX_COMPILATION_CACHE=1`` (see above).
+    """Turn on JAX's persistent compilation cache in :func:`cache_dir` of ``root``, unless
+    ``GRANJAX_COMPILATION_CACHE=0`` (see above).
 
     Returns the folder, or ``None`` when disabled or when the folder cannot be created
     (then everything still works, compiled afresh)."""
     import jax
 
     folder = cache_dir(root)
-    if folder is None or os.environ.get("GRANJAX_COMPILATION_CACHE", "0").strip().lower() not in ("1", "on", "true"):
+    if folder is None or os.environ.get("GRANJAX_COMPILATION_CACHE", "1").strip().lower() in ("0", "off", "false", "no"):
         return None
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -78,3 +81,35 @@ def enable_compilation_cache(root: str | os.PathLike | None = None) -> Path | No
     jax.config.update("jax_compilation_cache_max_size", max_bytes)
     _ENABLED[:] = [str(folder)]
     return folder
+
+
+def _n_maps() -> int:
+    try:
+        with open("/proc/self/maps") as fh:
+            return sum(1 for _ in fh)
+    except OSError:
+        return 0
+
+
+def _max_maps() -> int:
+    try:
+        return int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return 65530
+
+
+def release_if_near_map_limit(fraction: float = 0.5) -> bool:
+    """Free JAX's in-memory compiled programs when this process holds more than
+    ``fraction`` of the kernel's memory-map limit (XLA:CPU maps ~900 regions per
+    compiled driver program and unmaps them only when the executable is freed; at the
+    limit XLA aborts the process). Returns whether it freed them. Linux only; elsewhere
+    a no-op."""
+    if _n_maps() <= fraction * _max_maps():
+        return False
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+    return True

@@ -27,11 +27,15 @@ degenerate). The column ``branch`` records 0 (before), 1 (on the characteristic 
 or 2 (past the bifurcation on the ``through`` branch).
 
 **What is compiled.** The jit key is the program's structure only: the law (its
-class and configuration), the number of stages, each stage's row structure
-(bifurcation rule, drainage, ``q`` kind, time table or not) and the saving layout
-(``n_save``, ``max_steps``, adjoint). Rows, rates, stop quantities, operators and
-values, tolerances and parameters are leaves: ``drained_triaxial`` and
+class and configuration), each run of consecutive stages of one row structure
+(bifurcation rule, drainage, ``q`` kind, time table or not) with its length, and the
+saving layout (``n_save``, ``max_steps``, adjoint). Rows, rates, stop quantities,
+operators and values, tolerances and parameters are leaves: ``drained_triaxial`` and
 ``drained_extension``, ``eps1 >= 0.2`` and ``q >= 300`` share one compilation.
+A run of stages is one ``lax.scan`` over the stacked stages, the phases of one set of
+rows (a law's switches) are one ``lax.scan``, and so are the two row sets of the
+paper's rule: each run compiles a single diffeqsolve, however many stages, switches
+and branches it holds (:func:`stage_groups`).
 
 **Adjoints.** ``Options(adjoint="reverse")`` (default) uses diffrax's
 ``RecursiveCheckpointAdjoint`` (``jax.grad``, ``jax.vjp``); ``adjoint="forward"`` uses

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _stage as st
+from ._cache import release_if_near_map_limit
 from ._camclay import CamClay, oedometric_eta_limit
 from ._conventions import M_triaxial, rowe_M_from_phi
 from ._driver import Options, check, initial_state, response, simulate
@@ -278,6 +279,7 @@ def claims_and_figures(out: Path, log=print):
 
     def lap(what):
         log(f"  [{time.perf_counter() - t_start:6.1f} s] {what}")
+        release_if_near_map_limit()  # many programs in one process (granjax/_cache.py)
 
     rows, comparison, figs = [], [], {}
     law = EvesqueIsotropic()

@@ -8,10 +8,14 @@ jax.config.update("jax_enable_x64", True)
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# The command line run by the tests (in process or in a subprocess) keeps its exported
-# programs here, not in the user's cache. (JAX's persistent compilation cache stays off:
-# XLA can abort while writing an entry, see granjax/_cache.py.)
+# The tests and the command line they run (in process or in a subprocess) keep their
+# compiled and exported programs here, not in the user's cache: the xdist workers and the
+# subprocesses share what one of them compiled (granjax/_cache.py).
 os.environ.setdefault("GRANJAX_CACHE_DIR", str(ROOT / ".pytest_cache" / "granjax-cache"))
+
+from granjax._cache import enable_compilation_cache, release_if_near_map_limit  # noqa: E402
+
+enable_compilation_cache()
 
 
 def kfs_dir() -> Path:
@@ -49,29 +53,10 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 # --- memory maps: XLA:CPU maps ~900 regions per compiled driver program and unmaps them
-# only when the executable is freed. A worker that compiles ~70 programs reaches Linux's
-# default vm.max_map_count (65530) and XLA aborts the process (seen in compile and in
-# cache writes). Free the compiled programs when a worker gets near the limit.
-def _n_maps():
-    try:
-        with open("/proc/self/maps") as fh:
-            return sum(1 for _ in fh)
-    except OSError:
-        return 0
-
-
-def _max_maps():
-    try:
-        return int(Path("/proc/sys/vm/max_map_count").read_text())
-    except (OSError, ValueError):
-        return 65530
-
-
+# only when the executable is freed; a worker that compiles ~70 programs would reach
+# Linux's default vm.max_map_count (65530) and XLA abort the process. Free the compiled
+# programs when a worker gets near the limit (they come back from the disk cache).
 @pytest.fixture(autouse=True)
 def _bounded_memory_maps():
     yield
-    if _n_maps() > 0.5 * _max_maps():
-        import gc
-
-        jax.clear_caches()
-        gc.collect()
+    release_if_near_map_limit()

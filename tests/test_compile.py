@@ -60,3 +60,50 @@ def test_quantities_of_one_label_with_other_functions_do_not_share_a_compiled_sw
 def _run_M(M):
     return gj.simulate(LAW, dict(P, M=jnp.asarray(M)), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.02")), S0,
                        gj.Options(rtol=1e-6, atol=1e-8))
+
+
+def _diffeqsolves(law, params, prog, state0):
+    """How many diffeqsolves the driver traces for ``prog`` (each is compiled)."""
+    import jax
+
+    from granjax._driver import _simulate
+    from granjax._state import as_leaves
+
+    p, s, o = as_leaves((params, state0, gj.Options()))
+    return str(jax.make_jaxpr(lambda p_, s_: _simulate(law, p_, prog.structural(), s_, o))(p, s)).count(
+        "name=diffeqsolve")
+
+
+CYCLE = [gj.drained_triaxial(1e-3, "q >= 150"), gj.drained_triaxial(-1e-3, "q <= 20"),
+         gj.drained_triaxial(1e-3, "q >= 200"), gj.drained_extension(1e-3, "q <= 0")]
+
+
+def test_a_run_of_stages_switches_and_branches_trace_one_diffeqsolve():
+    """A run of stages of one structure, a law's switches and the paper's two row sets are
+    each one lax.scan: one diffeqsolve per run (the driver traced one per phase before)."""
+    assert _diffeqsolves(LAW, P, gj.program(CYCLE), S0) == 1
+    assert _diffeqsolves(LAW, P, gj.program(gj.undrained(1e-3, "eps1 >= 0.05")), S0) == 1
+    mcc = gj.ModifiedCamClay()
+    Pc = mcc.default_params()
+    und = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))  # two row sets x (1 + max_switches) phases
+    assert _diffeqsolves(mcc, Pc, und, mcc.initial_state(Pc, p=100.0)) == 1
+    # rows are leaves: isotropic consolidation and the drained cycle are one run; an
+    # undrained stage (another drainage and bifurcation rule) starts a second
+    assert _diffeqsolves(LAW, P, gj.program(gj.isotropic(1.0, "p >= 150"), *CYCLE), S0) == 1
+    two = gj.program(gj.isotropic(1.0, "p >= 150"), *CYCLE, gj.undrained(1e-3, "eps1 >= 0.1"))
+    assert _diffeqsolves(LAW, P, two, S0) == 2
+
+
+def test_a_run_of_stages_equals_the_stages_run_one_by_one():
+    opts = gj.Options(rtol=1e-8, atol=1e-10)
+    whole = gj.check(gj.simulate(LAW, P, gj.program(CYCLE), S0, opts))
+    state = S0
+    for k, stage in enumerate(CYCLE):
+        tr = gj.check(gj.simulate(LAW, P, gj.program(stage), state, opts))
+        ends = whole.t_end
+        mine = np.asarray(whole.stage) == k
+        for col in ("sigma", "eps", "v"):
+            np.testing.assert_allclose(np.asarray(getattr(whole, col))[mine], np.asarray(getattr(tr, col)),
+                                       rtol=1e-12, atol=1e-12, err_msg=f"stage {k} {col}")
+        assert int(whole.status[k]) == 0 and float(ends[k]) > 0
+        state = gj.MaterialState(sigma=tr.sigma[-1], eps=tr.eps[-1], v=tr.v[-1], x=tr.x[-1])
