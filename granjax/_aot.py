@@ -74,6 +74,75 @@ def _key(static, treedef, leaves) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
+#: The folder :func:`call_exported` keeps programs in, once :func:`enable_exports` is
+#: called (the command line does; the library by itself writes nothing).
+_EXPORTS: list = []
+
+
+def enable_exports(folder=None) -> Path | None:
+    """Let :func:`call_exported` keep exported programs in ``folder`` (default: the
+    compilation cache's folder; ``None`` when that is disabled)."""
+    from ._cache import cache_dir
+
+    folder = cache_dir() if folder is None else Path(folder)
+    _EXPORTS[:] = [] if folder is None else [folder]
+    return folder
+
+
+def call_exported(name, fn, args, unflatten=None, folder=None):
+    """``fn(*args)`` from the exported program of its structure, kept in ``folder``
+    (default: the one :func:`enable_exports` set; none: a plain call). Arrays in ``args``
+    are the program's inputs; everything else keys it (see the module's docstring).
+    ``fn``'s output must be made of tuples, lists and dicts of arrays, or ``unflatten``
+    must rebuild it from its list of leaves."""
+    folder = (_EXPORTS[0] if _EXPORTS else None) if folder is None else Path(folder)
+    if folder is None or not _own_classes_only(args):
+        return fn(*args)
+    dyn, static = eqx.partition(args, eqx.is_array)
+    leaves, treedef = jax.tree_util.tree_flatten(dyn)
+    path = Path(folder) / f"export-{name}-{_key(static, treedef, leaves)}.bin"
+    exported = None
+    if path.exists():
+        try:
+            exported = jax.export.deserialize(bytearray(path.read_bytes()))
+        except Exception:  # a damaged or foreign entry: export afresh
+            exported = None
+    if exported is None:
+        def flat(*xs):
+            out = fn(*eqx.combine(jax.tree_util.tree_unflatten(treedef, list(xs)), static))
+            return out if unflatten is None else tuple(jax.tree_util.tree_leaves(out))
+
+        specs = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
+        jitted = jax.jit(flat)
+        # LAPACK custom calls carry no cross-version guarantee; the key pins jax and
+        # jaxlib, so the entry is only ever read by the versions that wrote it.
+        try:
+            try:
+                exported = jax.export.export(jitted, disabled_checks=_checks(_LAPACK))(*specs)
+            except ValueError:  # another custom call: find them all (one more lowering)
+                targets = set(re.findall(r"custom_call @(\w+)", jitted.lower(*specs).as_text()))
+                exported = jax.export.export(jitted, disabled_checks=_checks(targets))(*specs)
+        except Exception:  # a program jax.export cannot hold: run it the ordinary way
+            return fn(*args)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".tmp{id(exported)}")
+            tmp.write_bytes(exported.serialize())
+            tmp.replace(path)  # atomic: a parallel reader sees the whole entry or none
+        except OSError:
+            pass
+    out = exported.call(*leaves)
+    return out if unflatten is None else unflatten(list(out))
+
+
+def trajectory_unflatten(x0):
+    """Rebuild a :class:`Trajectory` (batched or not) from its leaves: its structure is
+    that of the internal variables ``x0`` (any one state's)."""
+    like = Trajectory(**{f.name: 0 for f in dataclasses.fields(Trajectory) if f.name != "x"}, x=x0)
+    structure = jax.tree_util.tree_structure(like)
+    return lambda leaves: jax.tree_util.tree_unflatten(structure, leaves)
+
+
 def simulate_exported(law, params, program, state0, options: Options | None = None, folder=None) -> Trajectory:
     """:func:`granjax.simulate`, from an exported program kept in ``folder`` when one
     with the same structure exists (written there otherwise). ``folder=None``: the
@@ -89,41 +158,6 @@ def simulate_exported(law, params, program, state0, options: Options | None = No
     params, state0, options = as_leaves((params, state0, options))
     params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
     program = program.structural()
-    dyn, static = eqx.partition((law, params, program, state0, options), eqx.is_array)
-    leaves, treedef = jax.tree_util.tree_flatten(dyn)
-    path = Path(folder) / f"export-{_key(static, treedef, leaves)}.bin"
-    exported = None
-    if path.exists():
-        try:
-            exported = jax.export.deserialize(bytearray(path.read_bytes()))
-        except Exception:  # a damaged or foreign entry: export afresh
-            exported = None
-    if exported is None:
-        def flat(*xs):
-            args = eqx.combine(jax.tree_util.tree_unflatten(treedef, list(xs)), static)
-            return tuple(jax.tree_util.tree_leaves(_simulate(*args)))
-
-        specs = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
-        fn = jax.jit(flat)
-        # LAPACK custom calls carry no cross-version guarantee; the key pins jax and
-        # jaxlib, so the entry is only ever read by the versions that wrote it.
-        try:
-            try:
-                exported = jax.export.export(fn, disabled_checks=_checks(_LAPACK))(*specs)
-            except ValueError:  # another custom call: find them all (one more lowering)
-                targets = set(re.findall(r"custom_call @(\w+)", fn.lower(*specs).as_text()))
-                exported = jax.export.export(fn, disabled_checks=_checks(targets))(*specs)
-        except Exception:  # a program jax.export cannot hold: run it the ordinary way
-            return simulate(law, params, program, state0, options)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".tmp{id(exported)}")
-            tmp.write_bytes(exported.serialize())
-            tmp.replace(path)  # atomic: a parallel reader sees the whole entry or none
-        except OSError:
-            pass
-    out = exported.call(*leaves)
-    sigma0 = state0.sigma
-    x0 = law.init_internal(params, sigma0, state0.v) if state0.x is None else state0.x
-    like = Trajectory(**{f.name: 0 for f in dataclasses.fields(Trajectory) if f.name != "x"}, x=x0)
-    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), list(out))
+    x0 = law.init_internal(params, state0.sigma, state0.v) if state0.x is None else state0.x
+    return call_exported("simulate", _simulate, (law, params, program, state0, options),
+                         trajectory_unflatten(x0), folder)

@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _stage as st
+from ._aot import call_exported, trajectory_unflatten
 from ._data import LabTest
 from ._errors import Status
 from ._driver import MaterialState, Options, simulate
@@ -289,9 +290,13 @@ _group_trajectories = eqx.filter_jit(group_trajectories)
 
 
 def group_trajectories_jit(law, params, g: _Prepared, options):
-    """:func:`group_trajectories` under one ``filter_jit`` (reused by scores, plots, reports)."""
+    """:func:`group_trajectories` under one ``filter_jit`` (reused by scores, plots,
+    reports), from an exported program where the command line enabled them
+    (:func:`granjax._aot.call_exported`)."""
     params, options = as_leaves(({k: jnp.asarray(v, dtype=float) for k, v in params.items()}, options))
-    return _group_trajectories(law, params, jit_key([g])[0], options)
+    x0 = law.init_internal(params, g.state0.sigma[0], g.state0.v[0])
+    return call_exported("group_trajectories", _group_trajectories, (law, params, jit_key([g])[0], options),
+                         trajectory_unflatten(x0))
 
 
 def group_model_jit(law, params, g: _Prepared, options):
@@ -515,6 +520,9 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     base_leaves = as_leaves({k: jnp.asarray(v, dtype=float) for k, v in base.items()})
     options = as_leaves(options)
 
+    # (not exported: the forward-mode program holds a host callback, optimistix's
+    # implicit_jvp checks its linear solve at run time, which jax.export cannot serialize
+    # and the compilation cache does not keep)
     def r_and_J(th):
         return _residuals_and_jacobian(law, base_leaves, space, key_groups, options, th)
 

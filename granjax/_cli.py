@@ -175,9 +175,11 @@ def main(argv=None) -> int:
     import matplotlib
 
     matplotlib.use("Agg")  # the command line draws files only
+    from ._aot import enable_exports
     from ._cache import enable_compilation_cache
 
     enable_compilation_cache()  # compiled programs persist between runs (GRANJAX_CACHE_DIR)
+    enable_exports()  # and so do the traced programs of fits and reports (granjax/_aot.py)
     try:
         return func(args)
     except ConfigError as exc:

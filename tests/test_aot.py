@@ -48,3 +48,29 @@ def test_cache_folder_is_keyed_by_versions_and_can_be_turned_off(monkeypatch, tm
     assert cache_dir().parent == tmp_path and jax.__version__ in cache_dir().name
     monkeypatch.setenv("GRANJAX_CACHE_DIR", "off")
     assert cache_dir() is None
+
+
+def test_a_fit_groups_trajectories_from_an_exported_program(tmp_path):
+    """The report's and the scores' batched trajectories (granjax._calibrate) come from
+    an exported program where the command line enabled exports: the same numbers, and a
+    second call of that structure traces nothing."""
+    from granjax import _aot
+    from granjax._calibrate import FIT_OPTIONS, group_trajectories_jit, prepare
+    from granjax._calibration_job import demo_dir
+
+    tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
+    (g,) = prepare(tests)
+    ref = group_trajectories_jit(LAW, P, g, FIT_OPTIONS)
+    try:
+        _aot.enable_exports(tmp_path)
+        first = group_trajectories_jit(LAW, P, g, FIT_OPTIONS)
+        (entry,) = tmp_path.glob("export-group_trajectories-*.bin")
+        n0 = num_traces()
+        again = group_trajectories_jit(LAW, dict(P, M=2.1), g, FIT_OPTIONS)
+        assert num_traces() == n0 and entry.exists()
+    finally:
+        _aot._EXPORTS.clear()
+    np.testing.assert_allclose(np.asarray(first.q), np.asarray(ref.q), rtol=1e-12, atol=1e-9)
+    assert np.all(np.asarray(first.status) == 0)
+    plain = group_trajectories_jit(LAW, dict(P, M=2.1), g, FIT_OPTIONS)
+    np.testing.assert_allclose(np.asarray(again.q), np.asarray(plain.q), rtol=1e-12, atol=1e-9)
