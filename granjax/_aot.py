@@ -5,7 +5,12 @@ JAX's tracing: a warm ``granjax simulate`` would still spend seconds tracing dif
 :func:`simulate_exported` therefore also keeps the *exported* program (StableHLO, via
 ``jax.export``) of each program structure on disk, next to the compilation cache; a
 later run with the same structure deserializes it and calls it, tracing nothing (its
-compilation then comes from the compilation cache).
+compilation then comes from the compilation cache). :func:`call_exported` does the same
+for any function of granjax's own classes; the command line turns it on
+(:func:`enable_exports`) for the batched trajectories of a fit's scores and report. A
+forward-mode residual Jacobian is not exported: optimistix's ``implicit_jvp`` (the event
+time's derivative) checks its linear solve with a host callback, which ``jax.export``
+cannot serialize (and which keeps that program out of the compilation cache too).
 
 The key is everything static: the law (its class and configuration), the structural
 program (:meth:`granjax.Program.structural`), the static options, the shapes and dtypes
