@@ -53,7 +53,7 @@ import numpy as np
 from . import _errors as err
 from ._law import AbstractLaw
 from ._mixed import increments as increments, response as response
-from ._phase import characteristic_rows, run_rows, stop_residual
+from ._phase import characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
 from ._state import MaterialState as MaterialState, Options as Options, as_leaves, initial_state as initial_state
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
@@ -108,14 +108,6 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
         # the first of a run of undrained stages (which then keeps it)
         reset_first = run[0].drained or prev_drained
         prev_drained = run[0].drained
-        if len(run) == 1:
-            u_ref = jnp.where(reset_first, y[0][2], u_ref)
-            pcs, status, y, t = _run_stage(law, params, run[0], k0, y, t, alive, u_ref, options)
-            pieces += pcs
-            statuses.append(status)
-            t_ends.append(t)
-            alive = alive & (status == err.OK)
-            continue
 
         def body(carry, xs, reset_first=reset_first, drained=run[0].drained):
             y, t, alive, u_ref = carry
@@ -125,12 +117,12 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
             return (y, t, alive & (status == err.OK), u_ref), (pcs, status, t)
 
         stacked = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(b) for b in a]), *run)
-        (y, t, alive, u_ref), (pcs, status, t_end) = jax.lax.scan(
-            body, (y, t, alive, jnp.asarray(u_ref, dtype=float)), (stacked, jnp.arange(len(run))))
-        for i in range(len(run)):
-            pieces += [jax.tree_util.tree_map(lambda a, i=i: a[i], pc) for pc in pcs]
-            statuses.append(status[i])
-            t_ends.append(t_end[i])
+        (y, t, alive, u_ref), outs = scan_outputs(
+            body, (y, t, alive, jnp.asarray(u_ref, dtype=float)), (stacked, jnp.arange(len(run))), len(run))
+        for pcs, status, t_end in outs:
+            pieces += pcs
+            statuses.append(status)
+            t_ends.append(t_end)
     cat = {key: jnp.concatenate([pc[key] for pc in pieces]) for key in pieces[0] if key != "x"}
     xs = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *[pc["x"] for pc in pieces])
     return Trajectory(**cat, x=xs, status=jnp.stack(statuses), t_end=jnp.stack(t_ends))
@@ -155,9 +147,8 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
 
     init = (stage.S, stage.E, y, jnp.asarray(t, dtype=float), go, jnp.asarray(err.SKIPPED, dtype=jnp.int32),
             alive)
-    (_, _, y_last, t_last, _, status, _), stacked = jax.lax.scan(rowset, init, jnp.arange(2))
-    pieces = [jax.tree_util.tree_map(lambda a, j=j: a[j], pc) for j in range(2) for pc in stacked]
-    return pieces, status, y_last, t_last
+    (_, _, y_last, t_last, _, status, _), outs = scan_outputs(rowset, init, jnp.arange(2), 2)
+    return [pc for pcs in outs for pc in pcs], status, y_last, t_last
 
 
 #: ``_simulate`` counting its traces (``eqx.debug.get_num_traces``: the tests assert what

@@ -188,6 +188,17 @@ def points(law, params, phase: Phase, grid, ys, stage_index, branch, valid):
     )
 
 
+def scan_outputs(body, init, xs, length):
+    """``lax.scan(body, init, xs)`` returning the final carry and the list of each
+    step's output (unstacked, in order). A scan of length one is a plain call, so a
+    single stage or phase compiles exactly as it would without the scan."""
+    if length == 1:
+        carry, out = body(init, jax.tree_util.tree_map(lambda a: a[0], xs))
+        return carry, [out]
+    carry, stacked = jax.lax.scan(body, init, xs, length=length)
+    return carry, [jax.tree_util.tree_map(lambda a, i=i: a[i], stacked) for i in range(length)]
+
+
 def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif_event, branch, stage_index,
              options, valid0=None):
     """Run one set of rows from ``(y, t)``: a phase, then up to ``law.max_switches``
@@ -218,12 +229,6 @@ def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif
         return (y, t, go, status, jnp.asarray(False)), piece
 
     init = (y, jnp.asarray(t, dtype=float), go, jnp.asarray(err.SKIPPED, dtype=jnp.int32), jnp.asarray(True))
-    n = 1 + law.max_switches
-    if n == 1:
-        (y, t, _, status, _), piece = one(init, None)
-        pieces = [piece]
-    else:
-        (y, t, _, status, _), stacked = jax.lax.scan(one, init, None, length=n)
-        pieces = [jax.tree_util.tree_map(lambda a, i=i: a[i], stacked) for i in range(n)]
+    (y, t, _, status, _), pieces = scan_outputs(one, init, None, 1 + law.max_switches)
     status = jnp.where(status == err._SWITCHED, err.MAX_SWITCHES, status).astype(jnp.int32)
     return pieces, status, y, t
