@@ -353,7 +353,7 @@ STOP_REASONS = {
     "ftol": "the relative loss change fell below ftol",
     "xtol": "the step fell below xtol (relative to |theta|)",
     "gtol": "the gradient norm |J^T r| fell below gtol |r|^2",
-    "no_improvement": "no damped step lowered the loss (a local minimum to round-off)",
+    "no_improvement": "no damped step lowered the loss, down to steps below xtol (a local minimum to round-off)",
     "max_iter": "the iteration cap was reached before convergence (the fit is not converged)",
     "non_finite": "the loss or its gradient became non-finite",
     "prediction": "nothing fitted (a prediction with given parameters)",
@@ -386,8 +386,13 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
             break
         D = jnp.diag(jnp.maximum(jnp.diag(A), 1e-12))
         improved = False
-        for _ in range(12):
+        # Raise the damping until a step lowers the loss or the step is negligible: only
+        # then is there no descent left (a fixed number of tries from a small lambda stops
+        # short, with the step still nearly Gauss-Newton's: issue 15's Cam-clay fit).
+        while True:
             step = -jnp.linalg.solve(A + lam * D, g)
+            if float(jnp.linalg.norm(step)) < xtol * (1.0 + float(jnp.linalg.norm(theta))):
+                break
             theta_new = theta + step
             r_new, J_new = r_and_J(theta_new)
             n_eval += 1
@@ -492,6 +497,31 @@ def diagnose(space, theta, r, J_theta, J_phys):
             "cond_JtJ": cond, "on_bound": on_bound}
 
 
+def standard_errors(J, ssr, held):
+    """Standard errors and correlations of the parameters from the Jacobian ``J`` of the
+    residuals in physical parameters at the optimum (``ssr``: their sum of squares).
+
+    A parameter on a bound (``held``) has no meaningful standard error (NaN): its column
+    (where the bounded map saturates, ``dphi/dtheta -> 0``, it is not even finite) is left
+    out, and the others' errors are those with it held at its value."""
+    m, k = J.shape
+    keep = np.array([not h for h in held], dtype=bool) & np.all(np.isfinite(J), axis=0)
+    se, corr = np.full(k, np.nan), np.full((k, k), np.nan)
+    idx = np.flatnonzero(keep)
+    if idx.size:
+        Jk = J[:, idx]
+        s2 = ssr / max(m - idx.size, 1)
+        try:
+            cov = s2 * np.linalg.inv(Jk.T @ Jk)
+        except np.linalg.LinAlgError:
+            return se, corr
+        sk = np.sqrt(np.clip(np.diag(cov), 0, None))
+        se[idx] = sk
+        with np.errstate(all="ignore"):
+            corr[np.ix_(idx, idx)] = cov / np.outer(sk, sk)
+    return se, corr
+
+
 def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm", starts=1, seed=0,
         max_iter=60, weights=None, quantity_weights=None, options=None, log=print, on_iter=None, kind_weights=None):
     """Fit ``free`` parameters of ``law`` to ``tests``; returns a :class:`FitResult`.
@@ -562,15 +592,8 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     J = np.asarray(J_theta) / np.where(dphi != 0, dphi, np.nan)[None, :]
     m, k = J.shape
     ssr = float(np.sum(np.asarray(r_opt) ** 2))
-    s2 = ssr / max(m - k, 1)
-    try:
-        cov = s2 * np.linalg.inv(J.T @ J)
-        se = np.sqrt(np.clip(np.diag(cov), 0, None))
-        corr = cov / np.outer(se, se)
-    except np.linalg.LinAlgError:
-        se = np.full(k, np.nan)
-        corr = np.full((k, k), np.nan)
     diagnostics = diagnose(space, best["theta"], r_opt, J_theta, J)
+    se, corr = standard_errors(J, ssr, [name in diagnostics["on_bound"] for name in free])
     return FitResult(law=law, params=params, free=free, theta=best["theta"], loss=ssr,
                      se={name: float(se[i]) for i, name in enumerate(free)}, correlation=corr,
                      starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],

@@ -162,6 +162,23 @@ def test_levenberg_marquardt_reports_why_it_stopped():
     assert reason == "gtol"  # already stationary: no step taken
 
 
+def test_levenberg_marquardt_damps_until_a_step_descends():
+    """A Gauss-Newton step that overshoots by far, with a small damping: LM must raise the
+    damping until it descends, not stop on ``no_improvement`` far from the minimum (the
+    fixed twelve tries of lambda x 4 from 1e-12 stopped here at theta = 0.1, |g| = 0.03,
+    as they stopped issue 15's Cam-clay fit at a relative gradient of 6 %)."""
+    import jax.numpy as jnp
+
+    from granjax._calibrate import levenberg_marquardt
+
+    def r_and_J(th):  # r = theta^3 - 1: the Gauss-Newton step from 0.1 is +33
+        return jnp.array([th[0] ** 3 - 1.0]), jnp.array([[3.0 * th[0] ** 2]])
+
+    th, loss, hist, _, reason = levenberg_marquardt(r_and_J, jnp.array([0.1]), lam0=1e-12, max_iter=200)
+    assert float(th[0]) == pytest.approx(1.0, abs=1e-6) and loss < 1e-12
+    assert reason != "max_iter" and len(hist) < 30
+
+
 def test_calibration_checkpoints_and_resumes(tmp_path):
     """Each accepted step is written to progress.json; --resume continues from it, and a
     checkpoint of another calibration is refused."""
@@ -185,3 +202,24 @@ def test_calibration_checkpoints_and_resumes(tmp_path):
     assert doc["convergence"]["converged"] and doc["convergence"]["stop_reason"] != "max_iter"
     with pytest.raises(ConfigError, match="belongs to another calibration"):
         job.run(dict(cfg, free=("M", "E_ref")), tmp_path, log=None, resume=True)
+
+
+def test_standard_errors_hold_a_parameter_on_its_bound():
+    """A parameter on its bound has no standard error (NaN), and the others' are those of
+    the fit with it held: before, the saturated bounded map (dphi/dtheta = 0) put a
+    non-finite column into J and every standard error came out NaN (issue 15's
+    hyperbolic fit with n on its bound 1)."""
+    from granjax._calibrate import standard_errors
+
+    rng = np.random.default_rng(3)
+    J = rng.standard_normal((50, 3))
+    ssr = 2.5
+    held = J.copy()
+    held[:, 1] = np.nan  # r / (dphi/dtheta) with dphi/dtheta = 0
+    se, corr = standard_errors(held, ssr, [False, True, False])
+    Jk = J[:, [0, 2]]
+    cov = ssr / (50 - 2) * np.linalg.inv(Jk.T @ Jk)
+    np.testing.assert_allclose(se[[0, 2]], np.sqrt(np.diag(cov)), rtol=1e-12)
+    assert np.isnan(se[1]) and np.isnan(corr[1]).all() and corr[0, 0] == pytest.approx(1.0)
+    se_all, _ = standard_errors(J, ssr, [False] * 3)  # nothing held: the full inverse
+    np.testing.assert_allclose(se_all, np.sqrt(np.diag(ssr / 47 * np.linalg.inv(J.T @ J))), rtol=1e-12)
