@@ -127,6 +127,7 @@ from ._stiffness import (  # noqa: E402
     AbstractStiffness as AbstractStiffness,
     CallableStiffness as CallableStiffness,
     DensityStiffness as DensityStiffness,
+    HyperbolicStiffness as HyperbolicStiffness,
     PowerStiffness as PowerStiffness,
     state_parameter as state_parameter,
 )

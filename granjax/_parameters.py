@@ -141,6 +141,13 @@ K_P = Parameter("k_p", 4.0, "density dependence of the peak ratio: r_p = 1 + M e
 K_RES = Parameter("k_res", 0.05, "loose residual stiffness past the knee, a fraction of the characteristic "
                   "state's form", domain=(0.0, 1.0), closed=(True, False), bounds=(0.0, 0.9))
 
+A_E = Parameter("a_E", 2.0, "exponent of the stiffness's decay to the peak: E ~ y |y|^(a_E - 1), "
+                "y = (r_p - r)/(r_p - 1) (1: the density law; 2: Duncan-Chang's hyperbola)",
+                domain=(1.0, INF), closed=(True, False), bounds=(1.0, 4.0), free=True,
+                why="below 1 the tangent stiffness has an infinite slope at the peak")
+K_E = Parameter("k_E", 0.0, "void ratio dependence of the stiffness: E ~ exp(-k_E (v - Gamma))",
+                bounds=(-10.0, 30.0), free=True)
+
 # --- the Evesque laws' own ------------------------------------------------------------------
 K_U = Parameter("k_u", 3.0, "unloading stiffness over the loading scale E_ref (s/p_ref)^n", **POSITIVE,
                 bounds=(1.0, 20.0))
@@ -167,4 +174,4 @@ CAMCLAY_GAMMA = replace(CSL_GAMMA, default=2.0)
 
 #: The shipped parameters by name, for user components that name theirs (Rowe's M for "M").
 CATALOGUE = {p.name: p for p in (ROWE_M, BETA_LO, BETA_HI, X_BREAK, M_D, E_REF, N_EXP, P_REF, CSL_GAMMA, CSL_LAM, K_P,
-                                 K_RES, K_U, NU_U, ALPHA, NU_PRIME, NU_DPRIME, DELTA_INF, XI0, K_DELTA, KAPPA, NU_E)}
+                                 K_RES, A_E, K_E, K_U, NU_U, ALPHA, NU_PRIME, NU_DPRIME, DELTA_INF, XI0, K_DELTA, KAPPA, NU_E)}

@@ -13,7 +13,7 @@ from ._camclay import CamClay, ModifiedCamClay, OriginalCamClay
 from ._evesque import EvesqueAnisotropic, EvesqueInducedAnisotropy, EvesqueIsotropic
 from ._law import AbstractLaw
 from ._nu import AbstractNuLaw, BrokenRowe, CallableNu, PowerNu, Rowe, RoweDissipation, SchofieldWroth, StateRowe
-from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, PowerStiffness
+from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, HyperbolicStiffness, PowerStiffness
 
 LAWS = {
     "evesque": EvesqueIsotropic,
@@ -31,7 +31,7 @@ NU_LAWS = {
     "broken_rowe": BrokenRowe,
     "state_rowe": StateRowe,
 }
-STIFFNESS = {"density": DensityStiffness, "power": PowerStiffness}
+STIFFNESS = {"density": DensityStiffness, "hyperbolic": HyperbolicStiffness, "power": PowerStiffness}
 
 
 def register_law(name, factory):

@@ -14,7 +14,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ._conventions import mean_stress
-from ._parameters import CSL_GAMMA, CSL_LAM, E_REF, K_P, K_RES, N_EXP, P_REF, ROWE_M, user_parameters
+from ._parameters import A_E, CSL_GAMMA, CSL_LAM, E_REF, K_E, K_P, K_RES, N_EXP, P_REF, ROWE_M, user_parameters
 
 
 class AbstractStiffness(eqx.Module):
@@ -88,13 +88,59 @@ class DensityStiffness(AbstractStiffness):
         psi = state_parameter(params, sigma, v)
         return 1.0 + params["M"] * jnp.exp(-params["k_p"] * psi)
 
+    def shape(self, params, y):
+        """The stiffness's fraction of its scale at ``y = (r_p - r)/(r_p - 1)`` (1 at the
+        isotropic state, 0 at the peak): ``y``."""
+        return y
+
     def stiffness(self, params, sigma, v):
         rp = self.peak_ratio(params, sigma, v)
         r = sigma[0] / sigma[2]
-        shape = (rp - r) / (rp - 1.0)
+        shape = self.shape(params, (rp - r) / (rp - 1.0))
         residual = params["k_res"] * (1.0 + params["M"] - r) / params["M"]
         loose = rp < 1.0 + params["M"]
         return self.reference(params, sigma, v) * jnp.where(loose, jnp.maximum(shape, residual), shape)
+
+
+def signed_power(y, a):
+    """``y |y|^(a - 1)`` for ``a >= 1``, with finite derivatives in ``y`` and ``a`` at
+    ``y = 0`` (where ``|y|^(a-1)`` would give ``0 * log 0`` in the derivative in ``a``)."""
+    return y * jnp.exp((a - 1.0) * jnp.log(jnp.maximum(jnp.abs(y), 1e-300)))
+
+
+class HyperbolicStiffness(DensityStiffness):
+    """The density law with a curved approach to the peak and a void ratio dependence
+    (issue 15; docs/physics.md):
+
+        E = E_ref (s3/p_ref)^n exp(-k_E (v - Gamma)) y |y|^(a_E - 1),
+        y = (r_p - r)/(r_p - 1),   r_p = 1 + M exp(-k_p psi),
+
+    with :class:`DensityStiffness`'s loose residual ``k_res`` (scaled alike).
+
+    ``a_E = 2`` is Duncan & Chang's tangent stiffness ``E_i (1 - q/q_f)^2`` (Kondner's
+    hyperbola ``q = eps1 / (1/E_i + eps1/q_f)`` when ``r_p`` is fixed): the stiffness falls
+    fast at first and the peak is approached slowly, where the linear form (``a_E = 1``)
+    approaches it exponentially, too stiff in the middle of a test and too round at its
+    end. ``k_E > 0`` makes denser samples stiffer at the same pressure (as Hardin's void
+    ratio function does for the small-strain modulus); it is written in ``v - Gamma``, not
+    in ``psi``, so that it does not change the pressure exponent ``n``. The scale
+    (:meth:`reference`, also the unloading zone's) carries it.
+
+    What it changes: only ``C0``, so the loading zone's direction of strain, ``nu``, is the
+    nu-law's, and with it the characteristic state (``nu = 1/2`` at ``r = 1 + M``), the
+    undrained singular point and its rule, and the oedometric asymptote ``K0``. The peak
+    (``E = 0`` at ``r = r_p``) and the critical state (``psi = 0, r = 1 + M``) are where
+    they were. ``a_E = 1, k_E = 0`` is :class:`DensityStiffness`.
+    """
+
+    def parameters(self):
+        return super().parameters() + (A_E, K_E)
+
+    def reference(self, params, sigma, v):
+        return super().reference(params, sigma, v) * jnp.exp(-params["k_E"] * (v - params["Gamma"]))
+
+    def shape(self, params, y):
+        return signed_power(y, params["a_E"])
 
 
 class CallableStiffness(AbstractStiffness):

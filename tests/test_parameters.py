@@ -14,7 +14,7 @@ from granjax._registry import make_law
 
 LAWS = [make_law(n) for n in ("evesque", "evesque_anisotropic", "evesque_induced", "mcc", "occ")]
 LAWS += [make_law("evesque", nu=nu) for nu in ("power", "broken_rowe", "schofield_wroth")]
-LAWS += [make_law("evesque", stiffness="power")]
+LAWS += [make_law("evesque", stiffness="power"), make_law("evesque", stiffness="hyperbolic")]
 
 
 @pytest.mark.parametrize("law", LAWS, ids=lambda law: f"{law.name}-{type(law.nu_law).__name__ if hasattr(law, 'nu_law') else ''}")
@@ -39,7 +39,7 @@ def test_table_gives_names_defaults_bounds_and_free_set(law):
     Space(free, bounds)                                      # a fit can be set up from it
 
 
-@pytest.mark.parametrize("law", LAWS[:5], ids=lambda law: law.name)
+@pytest.mark.parametrize("law", LAWS[:5] + LAWS[-1:], ids=lambda law: f"{law.name}-{type(getattr(law, 'stiffness', None)).__name__}")
 def test_every_domain_is_checked_with_the_name_and_the_value(law):
     """A value just outside each parameter's domain is refused, naming it and the value."""
     for k, p in law.parameter_table().items():
