@@ -6,6 +6,16 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
+# The suite compiles about a hundred driver programs (seconds each) and runs most of them
+# for milliseconds, so its own process builds them without XLA's optimisation passes
+# (about 20 % less compile time for the suite; the same programs, so the same results to
+# round-off). Subprocesses (`granjax paper`, the wheel install) keep the passes: they run
+# long enough that unoptimised programs cost more than they save (the paper command took
+# 175 s instead of 68 s). Benchmarks and users' runs keep them; GRANJAX_TEST_XLA_OPT=1
+# runs the suite with them.
+if os.environ.get("GRANJAX_TEST_XLA_OPT", "0") != "1":
+    jax.config.update("jax_disable_most_optimizations", True)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # The tests and the command line they run (in process or in a subprocess) keep their

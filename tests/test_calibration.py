@@ -246,6 +246,25 @@ def test_kfs_drained_calibration(kfs, tmp_path):
     assert "TMU" in summary and ",predicted," in summary
 
 
+@pytest.mark.slow
+def test_kfs_hyperbolic_stiffness_fits_the_drained_tests(kfs):
+    """Issue 15's stiffness option on the real sand (calibration/kfs_hyperbolic.toml): the
+    16 drained tests fitted from the recipe's start, converged and inside the bounds, to
+    a median R^2(q) the density law does not reach (0.86 with kfs.toml: README there)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DataWarning)
+        cfg = job.load_config(job.CALIBRATION_DIR / "kfs_hyperbolic.toml")
+    res = cal.fit(cfg["law"], cfg["data"], free=cfg["free"], start=cfg["params"], n_points=cfg["n_points"],
+                  quantity_weights=cfg["quantity_weights"], log=None)
+    assert res.stop_reason in ("ftol", "xtol", "gtol") and not res.diagnostics["on_bound"]
+    assert res.params["a_E"] > 1.1 and res.params["k_E"] > 1.0  # a curved approach, denser is stiffer
+    sc = cal.scores(cfg["law"], res.params, cfg["data"], cfg["n_points"])
+    assert np.median([d["q"]["R2"] for d in sc.values()]) > 0.93
+    assert np.median([d["epsv"]["R2"] for d in sc.values()]) > 0.8
+    assert min(d["q"]["R2"] for d in sc.values()) > 0.85
+    assert all(np.isfinite(v) for v in res.se.values())
+
+
 # --- the command line ----------------------------------------------------------------------
 
 @pytest.mark.slow
