@@ -8,6 +8,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -303,4 +304,9 @@ def test_two_host_sweep_equals_one_process(tmp_path):
 
     s, x = case()
     q, _ = sw.evaluate(s, x, chunk=3)
-    assert np.array_equal(q, q0)
+    if jax.config.read("jax_disable_most_optimizations"):
+        # this process compiles without XLA's passes (tests/conftest.py), the two hosts with
+        # them: the same programs, equal to round-off (bitwise with GRANJAX_TEST_XLA_OPT=1)
+        np.testing.assert_allclose(q, q0, rtol=1e-12, atol=1e-14)
+    else:
+        assert np.array_equal(q, q0)
