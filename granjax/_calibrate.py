@@ -388,10 +388,12 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
         improved = False
         # Raise the damping until a step lowers the loss or the step is negligible: only
         # then is there no descent left (a fixed number of tries from a small lambda stops
-        # short, with the step still nearly Gauss-Newton's: issue 15's Cam-clay fit).
+        # short, with the step still nearly Gauss-Newton's: issue 15's Cam-clay fit). A
+        # non-finite step (a NaN in J) ends it too: no damping makes it finite.
         while True:
             step = -jnp.linalg.solve(A + lam * D, g)
-            if float(jnp.linalg.norm(step)) < xtol * (1.0 + float(jnp.linalg.norm(theta))):
+            size = float(jnp.linalg.norm(step))
+            if not np.isfinite(size) or size < xtol * (1.0 + float(jnp.linalg.norm(theta))):
                 break
             theta_new = theta + step
             r_new, J_new = r_and_J(theta_new)
@@ -590,7 +592,7 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     r_opt, J_theta = r_and_J(best["theta"])
     dphi = np.asarray(jax.jvp(space.to_phys_vector, (best["theta"],), (jnp.ones_like(best["theta"]),))[1])
     J = np.asarray(J_theta) / np.where(dphi != 0, dphi, np.nan)[None, :]
-    m, k = J.shape
+    m = J.shape[0]
     ssr = float(np.sum(np.asarray(r_opt) ** 2))
     diagnostics = diagnose(space, best["theta"], r_opt, J_theta, J)
     se, corr = standard_errors(J, ssr, [name in diagnostics["on_bound"] for name in free])

@@ -10,9 +10,10 @@ jax.config.update("jax_enable_x64", True)
 # for milliseconds, so its own process builds them without XLA's optimisation passes
 # (about 20 % less compile time for the suite; the same programs, so the same results to
 # round-off). Subprocesses (`granjax paper`, the wheel install) keep the passes: they run
-# long enough that unoptimised programs cost more than they save (the paper command took
-# 175 s instead of 68 s). Benchmarks and users' runs keep them; GRANJAX_TEST_XLA_OPT=1
-# runs the suite with them.
+# long programs, and without the passes they were no faster (`granjax paper` 175 s,
+# against 165-173 s with them; 68 s when it shared the in-process tests' cached programs,
+# which the setting, part of the cache key, no longer allows). Benchmarks and users' runs
+# keep them; GRANJAX_TEST_XLA_OPT=1 runs the suite with them.
 if os.environ.get("GRANJAX_TEST_XLA_OPT", "0") != "1":
     jax.config.update("jax_disable_most_optimizations", True)
 

@@ -178,6 +178,12 @@ def test_levenberg_marquardt_damps_until_a_step_descends():
     assert float(th[0]) == pytest.approx(1.0, abs=1e-6) and loss < 1e-12
     assert reason != "max_iter" and len(hist) < 30
 
+    def nan_J(th):  # a NaN in the Jacobian: no damping gives a finite step, LM stops
+        return jnp.array([th[0] ** 3 - 1.0]), jnp.array([[jnp.nan]])
+
+    _, _, _, _, reason = levenberg_marquardt(nan_J, jnp.array([0.1]), lam0=1e-12)
+    assert reason == "no_improvement"
+
 
 def test_calibration_checkpoints_and_resumes(tmp_path):
     """Each accepted step is written to progress.json; --resume continues from it, and a
