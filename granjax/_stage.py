@@ -76,8 +76,13 @@ class Stop(eqx.Module):
         return self
 
     def residual_of(self, quantities):
-        """Residual from the vector of every quantity (``QUANTITIES`` order)."""
-        return self.sign * (quantities[self.index] - self.value)
+        """Residual from the vector of every quantity (``QUANTITIES`` order).
+
+        The quantity is picked by a mask, not by indexing: under ``vmap`` over the
+        initial state, ``quantities[index]`` became a gather that sent XLA's algebraic
+        simplifier into a circular loop (a dozen error lines per compile of a sweep)."""
+        pick = jnp.arange(quantities.shape[0]) == self.index
+        return self.sign * (jnp.sum(jnp.where(pick, quantities, 0.0)) - self.value)
 
 
 def parse_condition(text) -> Condition:

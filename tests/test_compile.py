@@ -107,3 +107,34 @@ def test_a_run_of_stages_equals_the_stages_run_one_by_one():
                                        rtol=1e-12, atol=1e-12, err_msg=f"stage {k} {col}")
         assert int(whole.status[k]) == 0 and float(ends[k]) > 0
         state = gj.MaterialState(sigma=tr.sigma[-1], eps=tr.eps[-1], v=tr.v[-1], x=tr.x[-1])
+
+
+_VMAPPED_OVER_E = """
+import jax, jax.numpy as jnp
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_enable_compilation_cache", False)  # compile here, whatever the cache holds
+import granjax as gj
+law = gj.EvesqueIsotropic(); P = law.default_params()
+prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))
+opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=11, max_steps=64)
+f = jax.jit(jax.vmap(lambda e: gj.simulate(law, P, prog, gj.initial_state(p=100.0, e=e), opts).q[-1]))
+print(f(jnp.linspace(0.6, 0.8, 4)))
+"""
+
+
+def test_a_sweep_over_the_initial_state_compiles_without_xla_error_lines():
+    """A batch over the initial void ratio (what ``granjax sweep`` runs on ``initial.e``)
+    made XLA's algebraic simplifier report a circular simplification loop, a dozen lines
+    per compile: the stop condition read its quantity with a gather from the batched
+    vector of quantities. Compiled with XLA's passes (a subprocess: the suite's own
+    process compiles without them)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    r = subprocess.run([sys.executable, "-c", _VMAPPED_OVER_E], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    q = np.array(r.stdout.strip().strip("[]").split(), dtype=float)
+    assert q.shape == (4,) and np.all(np.isfinite(q)) and np.all(q > 0)
+    assert "algebraic_simplifier" not in r.stderr and "circular" not in r.stderr, r.stderr[-2000:]
