@@ -7,7 +7,10 @@ Conventions (one, everywhere): compression positive, principal components
 
 import jax as _jax
 
+from ._xla import prefer_classic_cpu_emitters as _prefer_classic_cpu_emitters
+
 _jax.config.update("jax_enable_x64", True)
+_prefer_classic_cpu_emitters()  # XLA:CPU compiles the driver's programs faster (granjax/_xla.py)
 
 from . import _config as _config  # noqa: E402,F401
 from . import _errors as results  # noqa: E402

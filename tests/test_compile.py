@@ -138,3 +138,36 @@ def test_a_sweep_over_the_initial_state_compiles_without_xla_error_lines():
     q = np.array(r.stdout.strip().strip("[]").split(), dtype=float)
     assert q.shape == (4,) and np.all(np.isfinite(q)) and np.all(q > 0)
     assert "algebraic_simplifier" not in r.stderr and "circular" not in r.stderr, r.stderr[-2000:]
+
+
+def test_classic_cpu_emitters_are_preferred_only_where_safe():
+    from granjax._xla import FLAG, prefer_classic_cpu_emitters as prefer
+
+    env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    assert prefer(env, "0.10.2", started=False)
+    assert env["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=2 {FLAG}"  # appended, the rest kept
+    assert not prefer(env, "0.10.2", started=False) and env["XLA_FLAGS"].count(FLAG) == 1  # once
+    for version in ("0.9.2", "0.11.0", "1.0.0"):  # untested jaxlibs: XLA aborts on an unknown flag
+        assert not prefer({}, version, started=False)
+    assert not prefer({}, "0.10.2", started=True)  # the backend read XLA_FLAGS already
+    assert not prefer({"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}, "0.10.2", started=False)
+    assert not prefer({"GRANJAX_XLA_DEFAULTS": "0"}, "0.10.2", started=False)
+    empty = {}
+    assert prefer(empty, "0.10.0rc1", started=False) and empty["XLA_FLAGS"] == FLAG
+
+
+def test_importing_granjax_sets_the_flag_before_the_backend_starts():
+    import os
+    import subprocess
+    import sys
+
+    import jaxlib
+
+    from granjax._xla import FLAG, TESTED, _version
+
+    code = "import os, granjax, jax.numpy as jnp; print(float(jnp.ones(3).sum())); print(os.environ.get('XLA_FLAGS', ''))"
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "GRANJAX_XLA_DEFAULTS")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    total, flags = (out.splitlines() + [""])[:2]
+    assert float(total) == 3.0
+    assert (FLAG in flags) == (TESTED[0] <= _version(jaxlib.__version__)[:2] < TESTED[1])
