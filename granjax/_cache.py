@@ -31,6 +31,17 @@ with no lock unless the cache has a size limit; then both go through a file lock
 entries. The limit (2 GiB by default, ``GRANJAX_CACHE_MAX_BYTES``) evicts the least
 recently used entries.
 
+**Eviction, amortised.** JAX's size-limited cache evicts on every write by listing
+the whole folder and reading every entry's access time: a write costs O(entries), and a
+process that compiles N programs pays O(N^2). Measured (jaxlib 0.10.2): 800 tiny
+compiles took 22.3 s without the cache and 36.9 s writing into a size-limited one
+(+18 ms a write), 21.8 s into an unlimited one; the suite writes about 1 800 entries.
+:func:`enable_compilation_cache` therefore makes the scan run only when this process's
+running total (the folder's size when it first wrote, plus what it has written since)
+passes the limit. Writes keep JAX's file lock. What other processes write meanwhile is
+not counted, so the folder can pass the limit by that much until a process starts
+afresh and measures it again.
+
 **What is cached.** Every compilation (no minimum compile time). Programs with host
 callbacks are never cached by JAX; granjax's driver inserts none (diffrax runs with
 ``throw=False``; failures are status codes).
@@ -79,8 +90,52 @@ def enable_compilation_cache(root: str | os.PathLike | None = None) -> Path | No
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     jax.config.update("jax_compilation_cache_max_size", max_bytes)
+    amortise_eviction()
     _ENABLED[:] = [str(folder)]
     return folder
+
+
+def _entries_size(path: Path) -> int:
+    total = 0
+    for entry in Path(path).glob("*-cache"):
+        try:
+            total += entry.stat().st_size
+        except OSError:  # evicted by another process meanwhile
+            pass
+    return total
+
+
+def amortise_eviction() -> bool:
+    """Make JAX's size-limited compilation cache scan its folder only when this
+    process's running total passes the limit (module docstring), not on every write.
+    Returns whether it is in place (``False`` where this JAX has no such cache)."""
+    try:
+        from jax._src import lru_cache
+    except ImportError:  # pragma: no cover - a JAX without it: nothing to amortise
+        return False
+    cls = getattr(lru_cache, "LRUCache", None)
+    full = getattr(cls, "_evict_if_needed", None)
+    if full is None:  # pragma: no cover
+        return False
+    if getattr(full, "_granjax_amortised", False):
+        return True
+    tally: dict[str, list[int]] = {}  # folder -> [size when first seen, written since]
+
+    def evict_if_needed(self, *, additional_size: int = 0) -> None:
+        if not getattr(self, "eviction_enabled", False):
+            return
+        entry = tally.get(str(self.path))
+        if entry is None:
+            entry = tally[str(self.path)] = [_entries_size(self.path), 0]
+        entry[1] += additional_size
+        if entry[0] + entry[1] > self.max_size:
+            full(self, additional_size=additional_size)
+            entry[0], entry[1] = _entries_size(self.path), additional_size  # the write that follows
+
+    evict_if_needed._granjax_amortised = True
+    evict_if_needed._granjax_full = full
+    cls._evict_if_needed = evict_if_needed
+    return True
 
 
 def _n_maps() -> int:

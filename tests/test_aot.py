@@ -74,3 +74,32 @@ def test_a_fit_groups_trajectories_from_an_exported_program(tmp_path):
     assert np.all(np.asarray(first.status) == 0)
     plain = group_trajectories_jit(LAW, dict(P, M=2.1), g, FIT_OPTIONS)
     np.testing.assert_allclose(np.asarray(again.q), np.asarray(plain.q), rtol=1e-12, atol=1e-9)
+
+
+def test_the_size_limited_cache_scans_its_folder_only_near_the_limit(tmp_path, monkeypatch):
+    """JAX's size-limited cache listed the whole folder on every write (O(entries) a
+    write, O(N^2) for a process that compiles N programs). With the eviction amortised
+    it lists it once, then again only when this process's running total passes the
+    limit, and the limit still holds: the least recently used entries go."""
+    import time
+
+    from jax._src import lru_cache
+
+    from granjax._cache import amortise_eviction
+
+    assert amortise_eviction()
+    cache = lru_cache.LRUCache(str(tmp_path), max_size=10_000)
+    listings = []
+    real_glob = type(cache.path).glob
+    monkeypatch.setattr(type(cache.path), "glob", lambda self, pat: listings.append(pat) or real_glob(self, pat))
+    for i in range(8):  # 8 kB of 10 kB: one listing (the first write measures the folder)
+        cache.put(f"k{i}", bytes(1000))
+    assert len(listings) == 1
+    time.sleep(0.01)
+    assert cache.get("k0") is not None  # k0 becomes the most recently used
+    for i in range(8, 12):  # past the limit: the full eviction runs
+        cache.put(f"k{i}", bytes(1000))
+    assert len(listings) > 1
+    kept = {p.name.removesuffix("-cache") for p in real_glob(cache.path, "*-cache")}
+    assert sum((tmp_path / f"{k}-cache").stat().st_size for k in kept) <= 10_000
+    assert "k0" in kept and "k11" in kept and "k1" not in kept  # least recently used evicted first
