@@ -9,11 +9,11 @@ jax.config.update("jax_enable_x64", True)
 # The suite compiles about a hundred driver programs (seconds each) and runs most of them
 # for milliseconds, so its own process builds them without XLA's optimisation passes
 # (about 20 % less compile time for the suite; the same programs, so the same results to
-# round-off). Subprocesses (`granjax paper`, the wheel install) keep the passes: they run
-# long programs, and without the passes they were no faster (`granjax paper` 175 s,
-# against 165-173 s with them; 68 s when it shared the in-process tests' cached programs,
-# which the setting, part of the cache key, no longer allows). Benchmarks and users' runs
-# keep them; GRANJAX_TEST_XLA_OPT=1 runs the suite with them.
+# round-off). Subprocesses keep the passes unless a test hands the setting on: the wheel
+# install's demo does (JAX_DISABLE_MOST_OPTIMIZATIONS=1), so that it and the in-process
+# demo test share their cache entries (the setting is part of the cache key): 48-54 s
+# alone, 30 s after the in-process demo. Benchmarks and users' runs keep the passes;
+# GRANJAX_TEST_XLA_OPT=1 runs the suite with them.
 if os.environ.get("GRANJAX_TEST_XLA_OPT", "0") != "1":
     jax.config.update("jax_disable_most_optimizations", True)
 

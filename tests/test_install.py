@@ -12,6 +12,7 @@ import sys
 import sysconfig
 from pathlib import Path
 
+import jax
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,6 +42,8 @@ def test_wheel_install_runs_the_demo_and_writes_only_its_output(tmp_path):
     # below): the wheel's programs are the checkout's, so the demo reads what the in-process
     # demo test compiled, or leaves it for that test
     env = dict(os.environ)
+    if jax.config.read("jax_disable_most_optimizations"):  # compile as this process does: share its cache entries
+        env["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
     env.pop("MPLBACKEND", None)
     env.pop("PYTHONPATH", None)
     where = subprocess.run([str(py), "-c", "import granjax, matplotlib; matplotlib.use('svg'); "
