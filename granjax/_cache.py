@@ -55,6 +55,12 @@ from pathlib import Path
 _ENABLED: list[str] = []
 
 
+def switched_off(value: str | None) -> bool:
+    """Whether an on/off environment setting (``GRANJAX_COMPILATION_CACHE``,
+    ``GRANJAX_XLA_DEFAULTS``) says off: ``0``, ``off``, ``false`` or ``no``."""
+    return value is not None and value.strip().lower() in ("0", "off", "false", "no")
+
+
 def cache_dir(root: str | os.PathLike | None = None) -> Path | None:
     """The cache folder this JAX would use under ``root`` (default: the environment's,
     see above), or ``None`` when disabled."""
@@ -79,7 +85,7 @@ def enable_compilation_cache(root: str | os.PathLike | None = None) -> Path | No
     import jax
 
     folder = cache_dir(root)
-    if folder is None or os.environ.get("GRANJAX_COMPILATION_CACHE", "1").strip().lower() in ("0", "off", "false", "no"):
+    if folder is None or switched_off(os.environ.get("GRANJAX_COMPILATION_CACHE")):
         return None
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -133,7 +139,6 @@ def amortise_eviction() -> bool:
             entry[0], entry[1] = _entries_size(self.path), additional_size  # the write that follows
 
     evict_if_needed._granjax_amortised = True
-    evict_if_needed._granjax_full = full
     cls._evict_if_needed = evict_if_needed
     return True
 

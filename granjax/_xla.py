@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import os
 
+from ._cache import switched_off
+
 FLAG = "--xla_cpu_use_fusion_emitters=false"
 #: jaxlib versions ``[low, high)`` on which the flag exists and was measured
 TESTED = ((0, 10), (0, 11))
@@ -56,7 +58,7 @@ def prefer_classic_cpu_emitters(environ=None, jaxlib_version: str | None = None,
     docstring); returns whether it did. ``environ``, ``jaxlib_version`` and ``started``
     default to this process's."""
     environ = os.environ if environ is None else environ
-    if environ.get("GRANJAX_XLA_DEFAULTS", "1").strip().lower() in ("0", "off", "false", "no"):
+    if switched_off(environ.get("GRANJAX_XLA_DEFAULTS")):
         return False
     flags = environ.get("XLA_FLAGS", "")
     if "xla_cpu_use_fusion_emitters" in flags:
