@@ -3,7 +3,9 @@
 A phase integrates ``y = (sigma, eps, v, x)`` with diffrax (Tsit5, PID step control)
 under one reduced set of control rows (:mod:`granjax._mixed`), until the stage's stop
 condition, leaving the law's domain, losing every zone, the undrained bifurcation (if
-watched) or a law switch (if watched). Points are saved uniformly in time from the
+watched) or a law switch (if watched). The loss of every zone is read from a marker
+integrated beside ``y`` (its rate is 1 where no zone is admissible), so no event re-solves
+the zones at each step; the step-size control ignores the marker. Points are saved uniformly in time from the
 dense output (no per-step buffer besides diffrax's interpolation coefficients).
 """
 
@@ -68,14 +70,22 @@ def phase_response(law, params, phase: Phase, t, y):
 
 
 def _rhs(law, params):
-    def f(t, y, phase):
+    """The right-hand side of ``(y, lost)``: ``y``'s rates, and ``lost``'s rate, 1 where
+    no zone admits the increment (0 elsewhere)."""
+    def f(t, y_lost, phase):
+        y, _ = y_lost
         sigma, eps, v, x = y
-        dsig, deps, zone, _, _ = phase_response(law, params, phase, t, y)
+        dsig, deps, zone, n_adm, _ = phase_response(law, params, phase, t, y)
         dv = -v * jnp.sum(deps)
         dx = law.internal_rate(params, sigma, v, x, dsig, deps, zone)
-        return dsig, deps, dv, dx
+        return (dsig, deps, dv, dx), jnp.where(n_adm == 0, 1.0, 0.0)
 
     return f
+
+
+def _physical_norm(error):
+    """diffrax's RMS norm over ``y`` alone: the ``lost`` marker never steers the steps."""
+    return optx.rms_norm(error[0])
 
 
 def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
@@ -84,21 +94,25 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     stage = phase.stage
 
     def stop_fn(t, y, args, **kw):
-        return stop_residual(stage, y, t, args.u_ref)
+        return stop_residual(stage, y[0], t, args.u_ref)
 
     def domain_fn(t, y, args, **kw):
-        sigma, _, v, x = y
+        sigma, _, v, x = y[0]
         return law.domain(params, sigma, v, x)
 
     def bif_fn(t, y, args, **kw):
         # a constant (never a sign change) where the phase does not watch
-        return jnp.where(args.watch_bif, phase_response(law, params, args, t, y)[4], 1.0)
+        return jnp.where(args.watch_bif, phase_response(law, params, args, t, y[0])[4], 1.0)
 
     def no_zone_fn(t, y, args, **kw):
-        return phase_response(law, params, args, t, y)[3] == 0
+        # No zone solve here: the right-hand side integrates a marker ``lost`` whose rate
+        # is 1 wherever no zone is admissible: it is nonzero after a step one of whose
+        # stages (the step's end among them, c6 = 1 in Tsit5) lost every zone. A phase
+        # whose first state has no zone starts with the marker set (and stops there).
+        return y[1] != 0.0
 
     def switch_fn(t, y, args, **kw):
-        sigma, _, v, x = y
+        sigma, _, v, x = y[0]
         return jnp.where(args.watch_switch, law.switch(params, sigma, v, x), -1.0)
 
     switching = law.max_switches > 0
@@ -117,11 +131,11 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         t0,
         t1,
         None,
-        y0,
+        (y0, jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0)),
         args=phase,
         saveat=dfx.SaveAt(t1=True, dense=True),
         stepsize_controller=dfx.PIDController(
-            rtol=options.rtol, atol=options.atol,
+            rtol=options.rtol, atol=options.atol, norm=_physical_norm,
             jump_ts=None if stage.table_t is None else phase.t_stage0 + stage.table_t,
         ),
         event=dfx.Event(cond, root_finder=root),
@@ -132,10 +146,10 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     t_last = sol.ts[-1]
     t_last = jnp.maximum(jnp.where(jnp.isfinite(t_last), t_last, t0), t0)
     grid = t0 + (t_last - t0) * jnp.linspace(0.0, 1.0, options.n_save)
-    ys = jax.vmap(sol.evaluate)(grid)
+    ys = jax.vmap(lambda t: sol.evaluate(t)[0])(grid)
     # The first point is the initial state itself (exact chaining between stages), the
     # last the solver's final state.
-    y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys)
+    y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys[0])
     ys = jax.tree_util.tree_map(lambda a, b0, b1: a.at[0].set(b0).at[-1].set(b1), ys, y0, y_end)
     mask = list(sol.event_mask)
     stop_hit = mask.pop(0)

@@ -112,6 +112,20 @@ def test_stress_control_past_the_peak_fails_with_state_and_partial_trajectory():
     assert cols["q"][-1] > 300  # it got up to the peak (about 380 kPa)
 
 
+def test_a_stage_that_starts_without_an_admissible_zone_stops_where_it_starts():
+    """The loss of every zone is read from a marker integrated beside the state; a stage
+    whose first state already has no zone must stop there, not take a step on the
+    least-inadmissible zone's increments."""
+    stage = gj.drained_triaxial(1.0, "q >= 2000", control="stress")
+    sigma = jnp.array([550.0, 100.0, 100.0])  # beyond the characteristic ratio
+    assert int(gj.response(LAW, P, stage, sigma, 1.7)[3]) == 0
+    tr = gj.simulate(LAW, P, gj.program(stage), gj.initial_state(sigma=sigma, v=1.7))
+    assert int(tr.status[0]) == gj.Status.NO_ZONE
+    cols = tr.columns()
+    np.testing.assert_array_equal(cols["t"], 0.0)
+    np.testing.assert_allclose(cols["q"], 450.0, rtol=0, atol=1e-12)
+
+
 def test_condition_already_met_and_skipped_stages():
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.01"), gj.isotropic(1.0, "p >= 50"),
                       gj.drained_triaxial(1e-3, "eps1 >= 0.02"))
