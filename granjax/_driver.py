@@ -51,11 +51,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _errors as err
+from ._dispatch import leaf_jit
 from ._law import AbstractLaw
 from ._mixed import increments as increments, response as response
 from ._phase import characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
-from ._state import MaterialState as MaterialState, Options as Options, as_leaves, initial_state as initial_state
+from ._state import MaterialState as MaterialState, Options as Options, initial_state as initial_state
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
 
 
@@ -154,7 +155,7 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
 #: ``_simulate`` counting its traces (``eqx.debug.get_num_traces``: the tests assert what
 #: compiles once).
 _simulate_counted = eqx.debug.assert_max_traces(_simulate, max_traces=None)
-_simulate_jit = eqx.filter_jit(_simulate_counted)
+_simulate_jit = leaf_jit(_simulate_counted)
 
 
 def num_traces() -> int:
@@ -185,8 +186,9 @@ def validate(law, params, program, state0):
     v = float(np.asarray(state0.v))
     if not np.isfinite(v) or v <= 1.0:
         raise ValueError(f"initial: v = {v} (e = {v - 1:g}); the specific volume must be > 1")
-    x0 = law.init_internal(params, jnp.asarray(sigma), jnp.asarray(v)) if state0.x is None else state0.x
-    law.check_state(params, sigma, v, x0)
+    if type(law).check_state is not AbstractLaw.check_state:  # the law checks its state
+        x0 = law.init_internal(params, jnp.asarray(sigma), jnp.asarray(v)) if state0.x is None else state0.x
+        law.check_state(params, sigma, v, x0)
     for i, st in enumerate(program.stages):
         if _is_concrete(st):
             rows = np.concatenate([np.asarray(st.S), np.asarray(st.E)], axis=1)
@@ -202,7 +204,8 @@ def validate(law, params, program, state0):
 def simulate(law, params, program, state0, options: Options | None = None) -> Trajectory:
     """Integrate ``program`` from ``state0`` with ``law`` and ``params``.
 
-    Pure and jitted (``eqx.filter_jit``): composes with ``jax.vmap`` (over params,
+    Pure and jitted (:func:`granjax._dispatch.leaf_jit`: arrays and numbers are
+    inputs, the rest keys the compilation): composes with ``jax.vmap`` (over params,
     initial states, program values), ``jax.grad`` (``adjoint="reverse"``) and
     ``jax.jacfwd`` (``Options(adjoint="forward")``). A second call with new values of
     the same shapes does not recompile. Failures are per-stage ``status`` codes; call
@@ -210,9 +213,8 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     """
     options = Options() if options is None else options
     validate(law, params, program, state0)
-    # Python numbers would be static under filter_jit: make every number an array leaf;
-    # names and stop quantities leave the jit key (Program.structural).
-    params, state0, options = as_leaves((params, state0, options))
+    # numbers are inputs of the compiled program (leaf_jit); names and stop quantities
+    # leave the jit key (Program.structural)
     return _simulate_jit(law, params, program.structural(), state0, options)
 
 

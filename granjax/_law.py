@@ -31,6 +31,7 @@ import jax.numpy as jnp
 
 from . import _parameters
 from ._conventions import mean_stress
+from ._dispatch import per_instance
 
 
 class Zones(eqx.Module):
@@ -70,8 +71,9 @@ class AbstractLaw(eqx.Module):
         return ()
 
     def parameter_table(self) -> dict:
-        """``{name: Parameter}``, the union of the components' tables."""
-        return _parameters.table(self.name, self.parameters())
+        """``{name: Parameter}``, the union of the components' tables (built once per law
+        object: a law cannot change after construction)."""
+        return dict(_table(self))
 
     def parameter_names(self) -> tuple[str, ...]:
         names = tuple(self.parameter_table())
@@ -170,3 +172,8 @@ class AbstractLaw(eqx.Module):
         """``s1/s3`` of the characteristic state (``1 + M`` for Rowe), if the law has one."""
         del params
         return None
+
+
+@per_instance
+def _table(law: AbstractLaw) -> dict:
+    return _parameters.table(law.name, law.parameters())

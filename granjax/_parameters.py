@@ -63,8 +63,12 @@ class Parameter:
         return f"in {'[' if self.closed[0] else '('}{lo:g}, {hi:g}{']' if self.closed[1] else ')'}"
 
     def admits(self, value) -> bool:
-        v = np.asarray(value, dtype=float)
         lo, hi = self.domain
+        if isinstance(value, (int, float)):  # the common case, without NumPy's overhead
+            v = float(value)
+            return math.isfinite(v) and (v >= lo if self.closed[0] else v > lo) and (
+                v <= hi if self.closed[1] else v < hi)
+        v = np.asarray(value, dtype=float)
         above = v >= lo if self.closed[0] else v > lo
         below = v <= hi if self.closed[1] else v < hi
         return bool(np.all(np.isfinite(v) & above & below))

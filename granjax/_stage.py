@@ -22,6 +22,8 @@ import re
 import equinox as eqx
 import jax.numpy as jnp
 
+from ._dispatch import per_instance
+
 QUANTITIES = (
     "t", "eps1", "eps2", "eps3", "sig1", "sig2", "sig3", "p", "q", "eta", "r",
     "epsv", "epsq", "v", "e", "u_excess",
@@ -347,8 +349,10 @@ class Program(eqx.Module):
     def __len__(self):
         return len(self.stages)
 
+    @per_instance
     def structural(self) -> "Program":
-        """The program with every stage in :func:`structural` form (the jit key)."""
+        """The program with every stage in :func:`structural` form (the jit key; built
+        once per program object)."""
         return Program(stages=tuple(structural(s) for s in self.stages))
 
 

@@ -171,3 +171,43 @@ def test_importing_granjax_sets_the_flag_before_the_backend_starts():
     total, flags = (out.splitlines() + [""])[:2]
     assert float(total) == 3.0
     assert (FLAG in flags) == (TESTED[0] <= _version(jaxlib.__version__)[:2] < TESTED[1])
+
+
+def test_leaf_jit_takes_numbers_as_inputs_and_keys_on_everything_else():
+    """The driver's dispatch (granjax._dispatch.leaf_jit): a Python number, a NumPy
+    scalar and a jax array of one shape are one input; a string or another structure is a
+    new program."""
+    import equinox as eqx
+
+    from granjax._dispatch import leaf_jit
+
+    class Box(eqx.Module):
+        a: object
+        tag: str = eqx.field(static=True, default="x")
+
+    traces = []
+
+    def f(box, scale):
+        traces.append(None)
+        return box.a * scale if box.tag == "x" else -box.a * scale
+
+    g = leaf_jit(f)
+    assert float(g(Box(2.0), 3)) == 6.0
+    assert float(g(Box(np.float64(5.0)), jnp.asarray(2.0, dtype=float))) == 10.0
+    assert float(g(Box(jnp.asarray(1.5, dtype=float)), 4.0)) == 6.0
+    assert len(traces) == 1
+    assert float(g(Box(2.0, tag="y"), 3.0)) == -6.0  # a static field: a new program
+    assert float(g(Box(2.0), (3.0,)[0])) == 6.0 and len(traces) == 2
+    g(Box(np.ones(2)), 1.0)  # a new shape: jax's own retrace
+    assert len(traces) == 3
+    h = leaf_jit(lambda name, x: x + len(name))  # a non-numeric leaf keys the program
+    assert float(h("ab", 1.0)) == 3.0 and float(h("abc", 1.0)) == 4.0
+
+
+def test_a_laws_parameter_table_is_built_once_and_handed_out_as_a_copy():
+    law = gj.EvesqueIsotropic()
+    t1 = law.parameter_table()
+    t1.pop("M")
+    assert "M" in law.parameter_table() and "M" in gj.EvesqueIsotropic().parameter_table()
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.02"))
+    assert prog.structural() is prog.structural()

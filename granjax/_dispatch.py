@@ -1,0 +1,94 @@
+"""Calling the driver from Python at the cost of its compiled program.
+
+Every eager :func:`granjax.simulate` call used to spend 2-3 ms in Python before the
+compiled program ran (under 1 ms for a drained path): ``eqx.filter_jit``'s partition of
+every argument, Python numbers turned into device arrays one eager op at a time, the
+law's parameter table rebuilt at each check. This module holds the two cures:
+
+* :func:`leaf_jit`: a jit whose key is the arguments' pytree structure and their
+  non-numeric leaves (strings, callables: what changes the program), while arrays **and
+  Python numbers** are its inputs. It is what ``eqx.filter_jit`` over arguments passed
+  through :func:`granjax._state.as_leaves` computed, in one flatten and one dictionary
+  lookup.
+* :func:`per_instance`: memoise a method of an immutable object (an ``eqx.Module``) on
+  the object's identity (a law's parameter table, a program's structural form).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections import OrderedDict
+
+import jax
+import numpy as np
+
+#: how many compiled structures one :func:`leaf_jit` keeps (each holds jax's own cache)
+MAX_STRUCTURES = 256
+
+
+def _is_input(a) -> bool:
+    """Arrays (jax, NumPy: numeric) and Python numbers are inputs; the rest keys."""
+    if isinstance(a, jax.Array):
+        return True
+    if isinstance(a, (np.ndarray, np.generic)):
+        return a.dtype.kind in "biufc"
+    return isinstance(a, (int, float)) and not isinstance(a, bool)
+
+
+def _as_input(a):
+    # a Python number is a float64 scalar, the type granjax._state.as_leaves gives it:
+    # 2, 2.0, np.float64(2) and jnp.asarray(2.0) are one input to one compiled program
+    return np.float64(a) if isinstance(a, (int, float)) else a
+
+
+def leaf_jit(fn):
+    """``jax.jit(fn)`` over arbitrary pytrees: arrays and Python numbers (as float64) are
+    traced inputs; every other leaf, with the pytree structure (an ``eqx.Module``'s
+    static fields included), keys the compilation and is passed through unchanged. A
+    new value never recompiles; a new structure or a new static leaf does."""
+    compiled: OrderedDict = OrderedDict()
+
+    def build(treedef, where, static):
+        def flat(*inputs):
+            it_in, it_st = iter(inputs), iter(static)
+            leaves = [next(it_in) if w else next(it_st) for w in where]
+            return fn(*jax.tree_util.tree_unflatten(treedef, leaves))
+
+        return jax.jit(flat)
+
+    @functools.wraps(fn)
+    def call(*args):
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        where = tuple(_is_input(a) for a in leaves)
+        static = tuple(a for a, w in zip(leaves, where) if not w)
+        key = (treedef, where, static)
+        jitted = compiled.get(key)
+        if jitted is None:
+            jitted = compiled[key] = build(treedef, where, static)
+            if len(compiled) > MAX_STRUCTURES:
+                compiled.popitem(last=False)
+        else:
+            compiled.move_to_end(key)
+        return jitted(*(_as_input(a) for a, w in zip(leaves, where) if w))
+
+    return call
+
+
+def per_instance(method):
+    """Memoise ``method(self)`` on ``self``'s identity. For immutable objects only (an
+    ``eqx.Module`` cannot change after construction); the cache holds its objects, so an
+    identity is never reused while cached. Keeps the last :data:`MAX_STRUCTURES`."""
+    memo: OrderedDict = OrderedDict()
+
+    @functools.wraps(method)
+    def wrapper(self):
+        hit = memo.get(id(self))
+        if hit is not None and hit[0] is self:
+            return hit[1]
+        value = method(self)
+        memo[id(self)] = (self, value)
+        if len(memo) > MAX_STRUCTURES:
+            memo.popitem(last=False)
+        return value
+
+    return wrapper
