@@ -31,7 +31,7 @@ from pathlib import Path
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
+import numpy as np
 
 from ._driver import _simulate, validate
 from ._state import Options, as_leaves
@@ -161,8 +161,9 @@ def simulate_exported(law, params, program, state0, options: Options | None = No
         return simulate(law, params, program, state0, options)
     validate(law, params, program, state0)
     params, state0, options = as_leaves((params, state0, options))
-    params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
+    params = {k: np.asarray(v, dtype=float) for k, v in params.items()}
     program = program.structural()
-    x0 = law.init_internal(params, state0.sigma, state0.v) if state0.x is None else state0.x
+    # the internal variables' structure only (no eager op runs)
+    x0 = jax.eval_shape(law.init_internal, params, state0.sigma, state0.v) if state0.x is None else state0.x
     return call_exported("simulate", _simulate, (law, params, program, state0, options),
                          trajectory_unflatten(x0), folder)

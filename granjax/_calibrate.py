@@ -293,8 +293,8 @@ def group_trajectories_jit(law, params, g: _Prepared, options):
     """:func:`group_trajectories` under one ``filter_jit`` (reused by scores, plots,
     reports), from an exported program where the command line enabled them
     (:func:`granjax._aot.call_exported`)."""
-    params, options = as_leaves(({k: jnp.asarray(v, dtype=float) for k, v in params.items()}, options))
-    x0 = law.init_internal(params, g.state0.sigma[0], g.state0.v[0])
+    params, options = as_leaves(({k: np.asarray(v, dtype=float) for k, v in params.items()}, options))
+    x0 = jax.eval_shape(law.init_internal, params, g.state0.sigma[0], g.state0.v[0])  # its structure
     return call_exported("group_trajectories", _group_trajectories, (law, params, jit_key([g])[0], options),
                          trajectory_unflatten(x0))
 

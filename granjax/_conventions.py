@@ -22,13 +22,19 @@ Everything inside the package uses these definitions and nothing else.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 ONES = (1.0, 1.0, 1.0)
 
 
+def _xp(a):
+    """NumPy for NumPy arrays (a trajectory's host columns: no eager jax op), else jax."""
+    return np if isinstance(a, np.ndarray) else jnp
+
+
 def mean_stress(sigma):
     """``p = (s1 + s2 + s3) / 3``."""
-    return jnp.sum(sigma, axis=-1) / 3.0
+    return _xp(sigma).sum(sigma, axis=-1) / 3.0
 
 
 def safe_sqrt(x):
@@ -59,7 +65,7 @@ def deviator(sigma, kind: str = "axisymmetric"):
 
 def volumetric_strain(eps):
     """``epsv = e1 + e2 + e3``."""
-    return jnp.sum(eps, axis=-1)
+    return _xp(eps).sum(eps, axis=-1)
 
 
 def deviatoric_strain(eps, kind: str = "axisymmetric"):

@@ -23,7 +23,7 @@ def plot_trajectories(items, path, title=None, lines=()):
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 8))
     (a, b), (c, d) = axes
-    pmax = 1.0
+    pmax, p_all = 1.0, []
     for label, cols, style in items:
         style = dict(style or {})
         a.plot(cols["eps1"] * 100, cols["q"], label=label, **style)
@@ -31,12 +31,17 @@ def plot_trajectories(items, path, title=None, lines=()):
         c.plot(cols["p"], cols["q"], **style)
         d.plot(cols["p"], cols["e"], **style)
         pmax = max(pmax, float(np.max(cols["p"])))
+        p_all.append(np.asarray(cols["p"], dtype=float))
     for slope, label in lines:
         ps = np.array([0.0, pmax])
         c.plot(ps, slope * ps, color="0.5", lw=0.8, ls=":", label=label)
     a.set(xlabel="axial strain ε1 [%]", ylabel="q [kPa]")
     b.set(xlabel="axial strain ε1 [%]", ylabel="volumetric strain εv [%] (compression +)")
     c.set(xlabel="p [kPa]", ylabel="q [kPa]")
+    ps = np.concatenate(p_all) if p_all else np.zeros(0)
+    ps = ps[np.isfinite(ps) & (ps > 0)]
+    if ps.size and ps.max() <= ps.min() * (1 + 1e-9):  # a constant-p path: a decade around p
+        d.set_xlim(ps.min() / 10 ** 0.5, ps.max() * 10 ** 0.5)
     d.set(xlabel="p [kPa]", ylabel="void ratio e", xscale="log")
     for ax in axes.flat:
         ax.grid(alpha=0.3)

@@ -20,7 +20,9 @@ from __future__ import annotations
 import re
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._dispatch import per_instance
 
@@ -61,8 +63,8 @@ class Condition(eqx.Module):
 
     def leaves(self) -> "Stop":
         """The same condition with quantity and operator as array leaves."""
-        return Stop(index=jnp.asarray(QUANTITIES.index(self.quantity)),
-                    sign=jnp.asarray(1.0 if self.op == ">=" else -1.0), value=self.value)
+        return Stop(index=np.asarray(QUANTITIES.index(self.quantity)),
+                    sign=np.asarray(1.0 if self.op == ">=" else -1.0), value=self.value)
 
 
 class Stop(eqx.Module):
@@ -101,7 +103,7 @@ def parse_condition(text) -> Condition:
         num = float(value)
     except ValueError as exc:  # pragma: no cover - the regex admits few bad numbers
         raise ValueError(f"until: {value!r} in {text!r} is not a number") from exc
-    return Condition(quantity=quantity, op=op, value=jnp.asarray(num))
+    return Condition(quantity=quantity, op=op, value=np.asarray(num))
 
 
 class Stage(eqx.Module):
@@ -168,16 +170,32 @@ _ROW_SIG = {  # helpers for readable presets
 _ZERO = (0.0, 0.0, 0.0)
 
 
+def _traced(x) -> bool:
+    return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(x))
+
+
+def _f64(x):
+    """A float64 array: NumPy for concrete values (building a stage runs no jax op; a
+    process's first eager jax op of each kind is an XLA compile), jax for traced ones."""
+    return jnp.asarray(x, dtype=float) if _traced(x) else np.asarray(x, dtype=float)
+
+
+def _xp(*xs):
+    """The array module of ``xs``: jax where any is traced, NumPy otherwise."""
+    return jnp if _traced(xs) else np
+
+
 def _default_t_max(rate):
-    rate = jnp.abs(jnp.asarray(rate, dtype=float))
-    return 1.0e6 / jnp.where(rate > 0, rate, 1.0)
+    rate = abs(_f64(rate))
+    return 1.0e6 / _xp(rate).where(rate > 0, rate, 1.0)
 
 
 def _assemble(name, S, E, rate_row, rate, until, t_max, labels, **kw):
     """A preset stage: rows ``S, E``, the driving ``rate`` on row ``rate_row``."""
-    b = jnp.zeros(3).at[rate_row].set(jnp.asarray(rate, dtype=float))
-    t_max = _default_t_max(rate) if t_max is None else jnp.asarray(t_max, dtype=float)
-    return Stage(S=jnp.asarray(S, dtype=float), E=jnp.asarray(E, dtype=float), b=b,
+    rate = _f64(rate)
+    b = _xp(rate).where(np.arange(3) == rate_row, rate, 0.0)
+    t_max = _default_t_max(rate) if t_max is None else _f64(t_max)
+    return Stage(S=_f64(S), E=_f64(E), b=b,
                  until=parse_condition(until), t_max=t_max, name=name, row_labels=labels, **kw)
 
 
@@ -216,7 +234,7 @@ def _drained(name, sign, rate, until, control, t_max):
         # deps1 = (+/-) rate | ds1 = (+/-) rate
     ]
     labels = ("ds2 = 0", "ds3 = 0", f"deps1 = {drive}" if control == "strain" else f"ds1 = {drive}")
-    return _make(name, rows, 2, sign * jnp.asarray(rate, dtype=float), until, t_max, labels)
+    return _make(name, rows, 2, sign * _f64(rate), until, t_max, labels)
 
 
 def drained_triaxial(rate, until, control="strain", t_max=None):
@@ -277,25 +295,26 @@ def oedometric(rate, until, control="stress", t_max=None):
 
 def proportional(k, rate, until, t_max=None):
     """Proportional stress path ``dq/dp = k``, driven by ``dp = rate``."""
-    k = jnp.asarray(k, dtype=float)
-    S = jnp.stack([
-        jnp.array([0.0, 1.0, -1.0]),                               # ds2 - ds3 = 0
-        jnp.array([1.0, 0.0, -1.0]) - k * jnp.full(3, 1.0 / 3.0),  # dq - k dp = 0
-        jnp.full(3, 1.0 / 3.0),                                    # dp = rate
+    k = _f64(k)
+    S = _xp(k).stack([
+        np.array([0.0, 1.0, -1.0]),                              # ds2 - ds3 = 0
+        np.array([1.0, 0.0, -1.0]) - k * np.full(3, 1.0 / 3.0),  # dq - k dp = 0
+        np.full(3, 1.0 / 3.0),                                   # dp = rate
     ])
-    return _assemble("proportional", S, jnp.zeros((3, 3)), 2, rate, until, t_max,
+    return _assemble("proportional", S, np.zeros((3, 3)), 2, rate, until, t_max,
                      ("ds2 - ds3 = 0", "dq - k dp = 0", "dp = rate"))
 
 
 def true_triaxial(b_lode, rate, until, t_max=None):
     """True triaxial at constant ``b = (s2 - s3)/(s1 - s3)`` and constant ``p``, driven by ``deps1``."""
-    bl = jnp.asarray(b_lode, dtype=float)
-    S = jnp.stack([
-        jnp.array([0.0, 1.0, -1.0]) - bl * jnp.array([1.0, 0.0, -1.0]),  # d(s2-s3) - b d(s1-s3) = 0
-        jnp.full(3, 1.0 / 3.0),                                         # dp = 0
-        jnp.zeros(3),                                                   # (strain row)
+    bl = _f64(b_lode)
+    S = _xp(bl).stack([
+        np.array([0.0, 1.0, -1.0]) - bl * np.array([1.0, 0.0, -1.0]),  # d(s2-s3) - b d(s1-s3) = 0
+        np.full(3, 1.0 / 3.0),                                         # dp = 0
+        np.zeros(3),                                                   # (strain row)
     ])
-    E = jnp.zeros((3, 3)).at[2, 0].set(1.0)                             # deps1 = rate
+    E = np.zeros((3, 3))
+    E[2, 0] = 1.0                                                      # deps1 = rate
     return _assemble("true_triaxial", S, E, 2, rate, until, t_max,
                      ("d(s2-s3) - b d(s1-s3) = 0", "dp = 0", "deps1 = rate"), q_kind="mises")
 
@@ -303,20 +322,20 @@ def true_triaxial(b_lode, rate, until, t_max=None):
 def rows(S, E, b, until, t_max=None, table_t=None, table_b=None, branch=None, bif_row=2,
          drained=True, q_kind="axisymmetric"):
     """Explicit rows ``S dsig + E deps = b`` (or a time table ``table_t``, ``table_b``)."""
-    S = jnp.asarray(S, dtype=float)
-    E = jnp.asarray(E, dtype=float)
-    b = jnp.zeros(3) if b is None else jnp.asarray(b, dtype=float)
+    S = _f64(S)
+    E = _f64(E)
+    b = np.zeros(3) if b is None else _f64(b)
     if table_t is not None:
-        table_t = jnp.asarray(table_t, dtype=float)
-        table_b = jnp.asarray(table_b, dtype=float)
+        table_t = _f64(table_t)
+        table_b = _f64(table_b)
         if table_b.ndim != 2 or table_b.shape != (table_t.shape[0], 3):
             raise ValueError(
                 f"stage 'rows': table_b must have shape ({table_t.shape[0]}, 3), got {table_b.shape}"
             )
         t_default = table_t[-1] if t_max is None else t_max
     else:
-        t_default = _default_t_max(jnp.max(jnp.abs(b))) if t_max is None else t_max
-    return Stage(S=S, E=E, b=b, until=parse_condition(until), t_max=jnp.asarray(t_default, dtype=float),
+        t_default = _default_t_max(_xp(b).max(abs(b))) if t_max is None else t_max
+    return Stage(S=S, E=E, b=b, until=parse_condition(until), t_max=_f64(t_default),
                  table_t=table_t, table_b=table_b, bifurcation=branch, bif_row=bif_row,
                  drained=drained, q_kind=q_kind, name="rows")
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def _is_traced(tree):
@@ -12,10 +13,11 @@ def _is_traced(tree):
 
 
 def as_leaves(tree):
-    """Every Python number of ``tree`` made a float array (under ``filter_jit`` a Python
-    number is static: a new value would recompile)."""
+    """Every Python number of ``tree`` made a float64 scalar array (under ``filter_jit`` a
+    Python number is static: a new value would recompile). NumPy's: making it runs no
+    eager jax op (each kind of which is an XLA compile the first time in a process)."""
     return jax.tree_util.tree_map(
-        lambda a: jnp.asarray(a, dtype=float) if isinstance(a, (int, float)) and not isinstance(a, bool) else a,
+        lambda a: np.float64(a) if isinstance(a, (int, float)) and not isinstance(a, bool) else a,
         tree,
     )
 
@@ -62,13 +64,16 @@ def initial_state(p=None, sigma=None, e=None, v=None, eps=None) -> MaterialState
         raise ValueError("initial: give exactly one of p or sigma")
     if (e is None) == (v is None):
         raise ValueError("initial: give exactly one of e or v")
+    # NumPy for concrete values (no eager jax op, each of which compiles once per
+    # process), jax where a value is traced
+    xp = jnp if _is_traced((p, sigma, e, v, eps)) else np
     if sigma is None:
-        sigma = jnp.full((3,), 1.0) * jnp.asarray(p, dtype=float)
-    sigma = jnp.asarray(sigma, dtype=float)
+        sigma = xp.full((3,), 1.0) * xp.asarray(p, dtype=float)
+    sigma = xp.asarray(sigma, dtype=float)
     if sigma.shape != (3,):
         raise ValueError(f"initial: sigma must have 3 principal components, got shape {sigma.shape}")
-    v = 1.0 + jnp.asarray(e, dtype=float) if v is None else jnp.asarray(v, dtype=float)
-    eps = jnp.zeros(3) if eps is None else jnp.asarray(eps, dtype=float)
+    v = 1.0 + xp.asarray(e, dtype=float) if v is None else xp.asarray(v, dtype=float)
+    eps = xp.zeros(3) if eps is None else xp.asarray(eps, dtype=float)
     return MaterialState(sigma=sigma, eps=eps, v=v, x=None)
 
 

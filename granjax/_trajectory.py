@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -66,8 +67,11 @@ class Trajectory(eqx.Module):
 
     def columns(self, valid_only=True) -> dict:
         """All output columns as numpy arrays (only valid points by default)."""
-        mask = np.asarray(self.valid) if valid_only else slice(None)
-        return {c: np.asarray(self.column(c))[mask] for c in COLUMNS}
+        # on host copies: NumPy computes the derived columns (p, epsv, e) without eager
+        # jax ops, each of which is a compile the first time in a process
+        host = jax.tree_util.tree_map(np.asarray, self)
+        mask = host.valid if valid_only else slice(None)
+        return {c: np.asarray(host.column(c))[mask] for c in COLUMNS}
 
     def final(self, name):
         """Value of a column at the last valid point."""

@@ -67,3 +67,20 @@ def test_user_file_nu_law_through_the_cli(tmp_path):
     a, b = gj.read_csv(tmp_path / "u.csv"), gj.read_csv(tmp_path / "r.csv")
     np.testing.assert_allclose(a["q"], b["q"], rtol=1e-12)
     np.testing.assert_allclose(a["epsv"], b["epsv"], rtol=1e-10, atol=1e-15)
+
+
+def test_a_constant_p_path_plots_without_a_singular_axis_warning(tmp_path):
+    """The e-p panel of a constant-p path had identical x limits (matplotlib warned and
+    picked its own); it now spans a decade around p."""
+    import warnings
+
+    from granjax._plot import plot_trajectory
+
+    law = gj.EvesqueIsotropic()
+    tr = gj.simulate(law, law.default_params(), gj.program(gj.true_triaxial(0.3, 1e-3, "eps1 >= 0.01")),
+                     gj.initial_state(p=100.0, e=0.7))
+    p = tr.columns()["p"]
+    assert np.ptp(p) <= 1e-9 * p[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert plot_trajectory(tr, tmp_path / "p.png").stat().st_size > 10_000
