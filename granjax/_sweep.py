@@ -176,6 +176,26 @@ def _state(law, params, initial):
 #: device and chunk shape).
 _BATCH = eqx.filter_jit(lambda sweep, xs: jax.vmap(sweep.evaluate)(xs))
 
+#: The step budget per stage phase of a sweep's first pass. Each run of a batch keeps
+#: diffrax's dense output in a buffer of ``max_steps`` entries, filled once per solve:
+#: at the default 4096 it was about half of a drained path's time in a batch, and most
+#: paths take a few dozen steps. So a chunk runs first with this budget, and only its
+#: runs that ran out of steps (``MAX_STEPS``) run again with the sweep's own
+#: ``max_steps``. A run's steps do not depend on the budget, so the results are the
+#: same, bit for bit; a chunk where most runs need the second pass sends the rest of the
+#: sweep straight to it.
+FIRST_PASS_STEPS = 256
+
+
+def _with_max_steps(sweep: Sweep, max_steps: int) -> Sweep:
+    return eqx.tree_at(lambda s: s.options, sweep, dataclasses.replace(sweep.options, max_steps=max_steps))
+
+
+def _padded(xc, chunk):
+    """Rows ``xc`` padded to ``chunk`` with the last row (one compiled shape)."""
+    n = len(xc)
+    return xc if n == chunk else np.concatenate([xc, np.repeat(xc[-1:], chunk - n, axis=0)])
+
 
 def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=None, timeout=86400.0):
     """Quantities ``(N, k)`` and status codes ``(N,)`` of every row of ``x`` (N, d).
@@ -188,7 +208,9 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
     count (bit for bit). (diffrax's event root finder does not trace under
     ``shard_map``/GSPMD-sharded arguments in this JAX/equinox version; per-device
     dispatch needs neither.) ``store``: a :class:`ChunkStore` that finished chunks are
-    written to and resumed from.
+    written to and resumed from. Each chunk runs first with a budget of
+    :data:`FIRST_PASS_STEPS` steps per phase, and its runs that ran out of it again with
+    the sweep's ``max_steps`` (same results; a smaller dense-output buffer per run).
 
     **Several hosts** (after ``jax.distributed.initialize``): process ``r`` of ``P``
     integrates chunks ``r, r + P, ...`` on its local devices and writes them to the
@@ -218,19 +240,28 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
                 todo.append((c, lo, hi))
         else:
             qs[lo:hi], status[lo:hi] = cached
-    placed = {d: (sweep if d is None else jax.device_put(sweep, d)) for d in device_list}
+    place = lambda sw, d: sw if d is None else jax.device_put(sw, d)  # noqa: E731
+    full = {d: place(sweep, d) for d in device_list}
+    two_pass = FIRST_PASS_STEPS < sweep.options.max_steps
+    first = {d: place(_with_max_steps(sweep, FIRST_PASS_STEPS), d) for d in device_list} if two_pass else full
+
+    def run(sw, xc, d):
+        return _BATCH(sw, jnp.asarray(xc) if d is None else jax.device_put(xc, d))
+
     t0, done = time.perf_counter(), 0
     for g in range(0, len(todo), n_dev):
         group = todo[g:g + n_dev]
-        outs = []
-        for (c, lo, hi), d in zip(group, device_list):
-            xc = x[lo:hi]
-            if hi - lo < chunk:  # pad with the last row
-                xc = np.concatenate([xc, np.repeat(xc[-1:], chunk - (hi - lo), axis=0)])
-            xc = jnp.asarray(xc) if d is None else jax.device_put(xc, d)
-            outs.append(_BATCH(placed[d], xc))  # asynchronous dispatch
-        for (c, lo, hi), (q, s) in zip(group, outs):
-            qs[lo:hi], status[lo:hi] = np.asarray(q)[: hi - lo], np.asarray(s)[: hi - lo]
+        outs = [run(first[d], _padded(x[lo:hi], chunk), d)  # asynchronous dispatch
+                for (c, lo, hi), d in zip(group, device_list)]
+        n_again = 0
+        for (c, lo, hi), (q, s), d in zip(group, outs, device_list):
+            q, s = np.array(q)[: hi - lo], np.array(s)[: hi - lo]
+            again = np.flatnonzero(s == err.MAX_STEPS) if first is not full else np.zeros(0, int)
+            if again.size:  # the runs that ran out of the first pass's steps
+                q2, s2 = run(full[d], _padded(x[lo:hi][again], chunk), d)
+                q[again], s[again] = np.asarray(q2)[: again.size], np.asarray(s2)[: again.size]
+                n_again += again.size
+            qs[lo:hi], status[lo:hi] = q, s
             if store is not None:
                 store.save(c, lo, hi, qs[lo:hi], status[lo:hi])
             done += hi - lo
@@ -240,6 +271,8 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
             n_bad = int(sum((status[lo:hi] != err.OK).sum() for _, lo, hi in group))
             print(f"[sweep] chunks {g + len(group)}/{len(todo)}: {done} runs, {rate:.0f} runs/s (incl. compile), "
                   f"{n_bad} failed, ETA {left:.0f} s", file=sys.stderr, flush=True)
+        if first is not full and n_again > sum(hi - lo for _, lo, hi in group) // 2:
+            first = full  # most runs need the full budget: skip the first pass from here
     if n_proc > 1:
         _gather(store, qs, status, chunk, timeout)
     return qs, status

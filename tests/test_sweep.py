@@ -310,3 +310,24 @@ def test_two_host_sweep_equals_one_process(tmp_path):
         np.testing.assert_allclose(q, q0, rtol=1e-12, atol=1e-14)
     else:
         assert np.array_equal(q, q0)
+
+
+def test_the_first_pass_with_a_small_step_budget_changes_no_result(monkeypatch):
+    """A chunk runs first with FIRST_PASS_STEPS steps per phase (a smaller dense-output
+    buffer per run); the runs that ran out of them run again with the sweep's own
+    max_steps. Same results, bit for bit, as one pass; once most runs of a chunk needed
+    the second pass, the next chunks go straight to it."""
+    opts = gj.Options(rtol=1e-6, atol=1e-8, max_steps=64)
+    s = sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["stages.0.until"], ["peak_eta"], opts)
+    x = np.array([[0.15], [0.12], [0.002], [0.004], [0.13], [0.003]])  # long, long, short, ...
+    monkeypatch.setattr(sw, "FIRST_PASS_STEPS", 10**9)
+    ref = sw.evaluate(s, x, chunk=2)
+    assert np.all(ref[1] == 0)
+    budgets = []
+    batch = sw._BATCH
+    monkeypatch.setattr(sw, "_BATCH", lambda sweep, xs: budgets.append(sweep.options.max_steps) or batch(sweep, xs))
+    monkeypatch.setattr(sw, "FIRST_PASS_STEPS", 8)  # the short paths take fewer, the long ones more
+    q, st = sw.evaluate(s, x, chunk=2)
+    assert np.array_equal(q, ref[0]) and np.array_equal(st, ref[1])
+    # chunk 1: both runs ran out (8, then 64); from there on, one pass at 64
+    assert budgets == [8, 64, 64, 64]
