@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -172,9 +173,11 @@ def build_parser():
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     func = getattr(args, "func", _cmd_default)
-    import matplotlib
-
-    matplotlib.use("Agg")  # the command line draws files only
+    # the command line draws files only; matplotlib is imported by the commands that draw
+    if "matplotlib" in sys.modules:
+        sys.modules["matplotlib"].use("Agg")
+    else:
+        os.environ["MPLBACKEND"] = "Agg"
     from ._aot import enable_exports
     from ._cache import enable_compilation_cache
 

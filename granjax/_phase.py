@@ -101,8 +101,12 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         return law.domain(params, sigma, v, x)
 
     def bif_fn(t, y, args, **kw):
-        # a constant (never a sign change) where the phase does not watch
-        return jnp.where(args.watch_bif, phase_response(law, params, args, t, y[0])[4], 1.0)
+        # a constant (never a sign change) where the phase does not watch; a cond, not a
+        # where, so that such a phase (the characteristic line's) solves no zone here.
+        # ``watch_bif`` comes from the row set's index, never from a batched value, so the
+        # cond stays a branch under vmap too.
+        return jax.lax.cond(args.watch_bif, lambda: phase_response(law, params, args, t, y[0])[4],
+                            lambda: jnp.ones((), dtype=float))
 
     def no_zone_fn(t, y, args, **kw):
         # No zone solve here: the right-hand side integrates a marker ``lost`` whose rate
