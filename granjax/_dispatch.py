@@ -26,13 +26,14 @@ import numpy as np
 MAX_STRUCTURES = 256
 
 
-def _is_input(a) -> bool:
-    """Arrays (jax, NumPy: numeric) and Python numbers are inputs; the rest keys."""
+def _is_input(a, numbers=True) -> bool:
+    """Arrays (jax, NumPy: numeric) and, where ``numbers``, Python numbers are inputs;
+    the rest keys the compilation."""
     if isinstance(a, jax.Array):
         return True
     if isinstance(a, (np.ndarray, np.generic)):
         return a.dtype.kind in "biufc"
-    return isinstance(a, (int, float)) and not isinstance(a, bool)
+    return numbers and isinstance(a, (int, float)) and not isinstance(a, bool)
 
 
 def _as_input(a):
@@ -41,11 +42,15 @@ def _as_input(a):
     return np.float64(a) if isinstance(a, (int, float)) else a
 
 
-def leaf_jit(fn):
+def leaf_jit(fn, static_numbers=()):
     """``jax.jit(fn)`` over arbitrary pytrees: arrays and Python numbers (as float64) are
     traced inputs; every other leaf, with the pytree structure (an ``eqx.Module``'s
     static fields included), keys the compilation and is passed through unchanged. A
-    new value never recompiles; a new structure or a new static leaf does."""
+    new value never recompiles; a new structure or a new static leaf does.
+
+    ``static_numbers``: the positions of arguments whose Python numbers stay static
+    (the law: its configuration, where a number may set a shape, as under
+    ``eqx.filter_jit``)."""
     compiled: OrderedDict = OrderedDict()
 
     def build(treedef, where, static):
@@ -58,8 +63,13 @@ def leaf_jit(fn):
 
     @functools.wraps(fn)
     def call(*args):
-        leaves, treedef = jax.tree_util.tree_flatten(args)
-        where = tuple(_is_input(a) for a in leaves)
+        where, leaves = [], []
+        for i, arg in enumerate(args):
+            arg_leaves = jax.tree_util.tree_leaves(arg)
+            where += [_is_input(a, numbers=i not in static_numbers) for a in arg_leaves]
+            leaves += arg_leaves
+        where = tuple(where)
+        treedef = jax.tree_util.tree_structure(args)
         static = tuple(a for a, w in zip(leaves, where) if not w)
         key = (treedef, where, static)
         jitted = compiled.get(key)

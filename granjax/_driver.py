@@ -155,7 +155,7 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
 #: ``_simulate`` counting its traces (``eqx.debug.get_num_traces``: the tests assert what
 #: compiles once).
 _simulate_counted = eqx.debug.assert_max_traces(_simulate, max_traces=None)
-_simulate_jit = leaf_jit(_simulate_counted)
+_simulate_jit = leaf_jit(_simulate_counted, static_numbers=(0,))  # the law's numbers: configuration
 
 
 def num_traces() -> int:

@@ -211,3 +211,17 @@ def test_a_laws_parameter_table_is_built_once_and_handed_out_as_a_copy():
     assert "M" in law.parameter_table() and "M" in gj.EvesqueIsotropic().parameter_table()
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.02"))
     assert prog.structural() is prog.structural()
+
+
+def test_a_number_in_a_users_law_stays_static_configuration():
+    """A law is configuration: a Python number in its fields may set a shape (it was
+    static under eqx.filter_jit and stays so under the driver's leaf_jit)."""
+    import equinox as eqx
+
+    from granjax._dispatch import leaf_jit
+
+    class Law(eqx.Module):
+        n: int = 3
+
+    g = leaf_jit(lambda law, x: x * jnp.ones(law.n), static_numbers=(0,))
+    assert g(Law(), 2.0).shape == (3,) and g(Law(n=4), 2).shape == (4,)
