@@ -18,7 +18,6 @@ from typing import Callable, ClassVar
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from ._conventions import M_triaxial
 from ._stiffness import state_parameter
@@ -136,6 +135,8 @@ class Dissipation(AbstractNuLaw):
 
         def residual(K, _):
             return (s1 - s3 * (1.0 + K) - self.D(params, s1, s3, K)) / s3
+
+        import optimistix as optx  # imported where traced (granjax._phase says why)
 
         solver = optx.Newton(rtol=self.rtol, atol=self.rtol)
         sol = optx.root_find(residual, solver, jnp.asarray(0.0, dtype=sigma.dtype), max_steps=64, throw=False)

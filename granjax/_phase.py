@@ -11,11 +11,9 @@ dense output (no per-step buffer besides diffrax's interpolation coefficients).
 
 from __future__ import annotations
 
-import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 
 from . import _errors as err
 from ._conventions import deviator, deviatoric_strain, mean_stress, volumetric_strain
@@ -85,12 +83,19 @@ def _rhs(law, params):
 
 def _physical_norm(error):
     """diffrax's RMS norm over ``y`` alone: the ``lost`` marker never steers the steps."""
+    import optimistix as optx
+
     return optx.rms_norm(error[0])
 
 
 def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     """One diffeqsolve from ``t0`` to at most ``t1``; returns the saved grid, the saved
     states, the final state and time, and the phase's status code."""
+    # imported where a program is traced: a process that only runs exported programs
+    # (a warm ``granjax simulate``) never imports diffrax (0.4 s)
+    import diffrax as dfx
+    import optimistix as optx
+
     stage = phase.stage
 
     def stop_fn(t, y, args, **kw):

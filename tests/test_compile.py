@@ -225,3 +225,23 @@ def test_a_number_in_a_users_law_stays_static_configuration():
 
     g = leaf_jit(lambda law, x: x * jnp.ones(law.n), static_numbers=(0,))
     assert g(Law(), 2.0).shape == (3,) and g(Law(n=4), 2).shape == (4,)
+
+
+def test_running_an_exported_program_imports_no_diffrax(tmp_path):
+    """diffrax and optimistix are imported where a program is traced: a warm `granjax
+    simulate` (the exported program read back) never pays their 0.4 s of import."""
+    import os
+    import subprocess
+    import sys
+
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "drained_triaxial.toml"
+    code = ("import sys; from granjax._cli import main; "
+            f"assert main(['simulate', {str(example)!r}, '-o', {str(tmp_path / 'out.csv')!r}]) == 0; "
+            "print('diffrax' in sys.modules, 'optimistix' in sys.modules)")
+    env = dict(os.environ, GRANJAX_CACHE_DIR=str(tmp_path / "cache"), JAX_DISABLE_MOST_OPTIMIZATIONS="1")
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert first.stdout.split()[-2:] == ["True", "True"]  # traced and exported
+    second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert second.stdout.split()[-2:] == ["False", "False"]
