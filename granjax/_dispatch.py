@@ -17,6 +17,7 @@ law's parameter table rebuilt at each check. This module holds the two cures:
 from __future__ import annotations
 
 import functools
+import threading
 from collections import OrderedDict
 
 import jax
@@ -52,6 +53,7 @@ def leaf_jit(fn, static_numbers=()):
     (the law: its configuration, where a number may set a shape, as under
     ``eqx.filter_jit``)."""
     compiled: OrderedDict = OrderedDict()
+    lock = threading.Lock()
 
     def build(treedef, where, static):
         def flat(*inputs):
@@ -72,13 +74,14 @@ def leaf_jit(fn, static_numbers=()):
         treedef = jax.tree_util.tree_structure(args)
         static = tuple(a for a, w in zip(leaves, where) if not w)
         key = (treedef, where, static)
-        jitted = compiled.get(key)
-        if jitted is None:
-            jitted = compiled[key] = build(treedef, where, static)
-            if len(compiled) > MAX_STRUCTURES:
-                compiled.popitem(last=False)
-        else:
-            compiled.move_to_end(key)
+        with lock:  # callers may share one driver across threads
+            jitted = compiled.get(key)
+            if jitted is None:
+                jitted = compiled[key] = build(treedef, where, static)
+                if len(compiled) > MAX_STRUCTURES:
+                    compiled.popitem(last=False)
+            else:
+                compiled.move_to_end(key)
         return jitted(*(_as_input(a) for a, w in zip(leaves, where) if w))
 
     return call
@@ -89,16 +92,19 @@ def per_instance(method):
     ``eqx.Module`` cannot change after construction); the cache holds its objects, so an
     identity is never reused while cached. Keeps the last :data:`MAX_STRUCTURES`."""
     memo: OrderedDict = OrderedDict()
+    lock = threading.Lock()
 
     @functools.wraps(method)
     def wrapper(self):
-        hit = memo.get(id(self))
+        with lock:
+            hit = memo.get(id(self))
         if hit is not None and hit[0] is self:
             return hit[1]
         value = method(self)
-        memo[id(self)] = (self, value)
-        if len(memo) > MAX_STRUCTURES:
-            memo.popitem(last=False)
+        with lock:
+            memo[id(self)] = (self, value)
+            if len(memo) > MAX_STRUCTURES:
+                memo.popitem(last=False)
         return value
 
     return wrapper
