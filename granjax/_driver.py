@@ -56,7 +56,7 @@ from ._law import AbstractLaw
 from ._mixed import increments as increments, response as response
 from ._phase import characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
-from ._state import MaterialState as MaterialState, Options as Options, initial_state as initial_state
+from ._state import MaterialState as MaterialState, Options as Options, _is_traced, initial_state as initial_state
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
 
 
@@ -165,7 +165,7 @@ def num_traces() -> int:
 
 
 def _is_concrete(tree):
-    return not any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(tree))
+    return not _is_traced(tree)
 
 
 def validate(law, params, program, state0):

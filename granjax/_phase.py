@@ -4,9 +4,10 @@ A phase integrates ``y = (sigma, eps, v, x)`` with diffrax (Tsit5, PID step cont
 under one reduced set of control rows (:mod:`granjax._mixed`), until the stage's stop
 condition, leaving the law's domain, losing every zone, the undrained bifurcation (if
 watched) or a law switch (if watched). The loss of every zone is read from a marker
-integrated beside ``y`` (its rate is 1 where no zone is admissible), so no event re-solves
-the zones at each step; the step-size control ignores the marker. Points are saved uniformly in time from the
-dense output (no per-step buffer besides diffrax's interpolation coefficients).
+integrated beside ``y`` (its rate is 1 where no zone is admissible), so no event
+re-solves the zones at each step; the step-size control ignores the marker. Points are
+saved uniformly in time from the dense output (no per-step buffer besides diffrax's
+interpolation coefficients).
 """
 
 from __future__ import annotations

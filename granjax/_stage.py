@@ -20,11 +20,11 @@ from __future__ import annotations
 import re
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._dispatch import per_instance
+from ._state import array_module
 
 QUANTITIES = (
     "t", "eps1", "eps2", "eps3", "sig1", "sig2", "sig3", "p", "q", "eta", "r",
@@ -170,30 +170,20 @@ _ROW_SIG = {  # helpers for readable presets
 _ZERO = (0.0, 0.0, 0.0)
 
 
-def _traced(x) -> bool:
-    return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(x))
-
-
 def _f64(x):
-    """A float64 array: NumPy for concrete values (building a stage runs no jax op; a
-    process's first eager jax op of each kind is an XLA compile), jax for traced ones."""
-    return jnp.asarray(x, dtype=float) if _traced(x) else np.asarray(x, dtype=float)
-
-
-def _xp(*xs):
-    """The array module of ``xs``: jax where any is traced, NumPy otherwise."""
-    return jnp if _traced(xs) else np
+    """A float64 array: NumPy for concrete values, jax for traced ones (``array_module``)."""
+    return array_module(x).asarray(x, dtype=float)
 
 
 def _default_t_max(rate):
     rate = abs(_f64(rate))
-    return 1.0e6 / _xp(rate).where(rate > 0, rate, 1.0)
+    return 1.0e6 / array_module(rate).where(rate > 0, rate, 1.0)
 
 
 def _assemble(name, S, E, rate_row, rate, until, t_max, labels, **kw):
     """A preset stage: rows ``S, E``, the driving ``rate`` on row ``rate_row``."""
     rate = _f64(rate)
-    b = _xp(rate).where(np.arange(3) == rate_row, rate, 0.0)
+    b = array_module(rate).where(np.arange(3) == rate_row, rate, 0.0)
     t_max = _default_t_max(rate) if t_max is None else _f64(t_max)
     return Stage(S=_f64(S), E=_f64(E), b=b,
                  until=parse_condition(until), t_max=t_max, name=name, row_labels=labels, **kw)
@@ -296,7 +286,7 @@ def oedometric(rate, until, control="stress", t_max=None):
 def proportional(k, rate, until, t_max=None):
     """Proportional stress path ``dq/dp = k``, driven by ``dp = rate``."""
     k = _f64(k)
-    S = _xp(k).stack([
+    S = array_module(k).stack([
         np.array([0.0, 1.0, -1.0]),                              # ds2 - ds3 = 0
         np.array([1.0, 0.0, -1.0]) - k * np.full(3, 1.0 / 3.0),  # dq - k dp = 0
         np.full(3, 1.0 / 3.0),                                   # dp = rate
@@ -308,7 +298,7 @@ def proportional(k, rate, until, t_max=None):
 def true_triaxial(b_lode, rate, until, t_max=None):
     """True triaxial at constant ``b = (s2 - s3)/(s1 - s3)`` and constant ``p``, driven by ``deps1``."""
     bl = _f64(b_lode)
-    S = _xp(bl).stack([
+    S = array_module(bl).stack([
         np.array([0.0, 1.0, -1.0]) - bl * np.array([1.0, 0.0, -1.0]),  # d(s2-s3) - b d(s1-s3) = 0
         np.full(3, 1.0 / 3.0),                                         # dp = 0
         np.zeros(3),                                                   # (strain row)
@@ -334,7 +324,7 @@ def rows(S, E, b, until, t_max=None, table_t=None, table_b=None, branch=None, bi
             )
         t_default = table_t[-1] if t_max is None else t_max
     else:
-        t_default = _default_t_max(_xp(b).max(abs(b))) if t_max is None else t_max
+        t_default = _default_t_max(array_module(b).max(abs(b))) if t_max is None else t_max
     return Stage(S=S, E=E, b=b, until=parse_condition(until), t_max=_f64(t_default),
                  table_t=table_t, table_b=table_b, bifurcation=branch, bif_row=bif_row,
                  drained=drained, q_kind=q_kind, name="rows")

@@ -12,6 +12,13 @@ def _is_traced(tree):
     return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(tree))
 
 
+def array_module(*values):
+    """jax where any of ``values`` is traced, NumPy otherwise: granjax builds stages and
+    initial states from concrete values on NumPy (no eager jax op, each kind of which is
+    an XLA compile the first time in a process)."""
+    return jnp if _is_traced(values) else np
+
+
 def as_leaves(tree):
     """Every Python number of ``tree`` made a float64 scalar array (under ``filter_jit`` a
     Python number is static: a new value would recompile). NumPy's: making it runs no
@@ -64,9 +71,7 @@ def initial_state(p=None, sigma=None, e=None, v=None, eps=None) -> MaterialState
         raise ValueError("initial: give exactly one of p or sigma")
     if (e is None) == (v is None):
         raise ValueError("initial: give exactly one of e or v")
-    # NumPy for concrete values (no eager jax op, each of which compiles once per
-    # process), jax where a value is traced
-    xp = jnp if _is_traced((p, sigma, e, v, eps)) else np
+    xp = array_module(p, sigma, e, v, eps)
     if sigma is None:
         sigma = xp.full((3,), 1.0) * xp.asarray(p, dtype=float)
     sigma = xp.asarray(sigma, dtype=float)
