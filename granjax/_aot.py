@@ -7,10 +7,10 @@ JAX's tracing: a warm ``granjax simulate`` would still spend seconds tracing dif
 later run with the same structure deserializes it and calls it, tracing nothing (its
 compilation then comes from the compilation cache). :func:`call_exported` does the same
 for any function of granjax's own classes; the command line turns it on
-(:func:`enable_exports`) for the batched trajectories of a fit's scores and report. A
-forward-mode residual Jacobian is not exported: optimistix's ``implicit_jvp`` (the event
-time's derivative) checks its linear solve with a host callback, which ``jax.export``
-cannot serialize (and which keeps that program out of the compilation cache too).
+(:func:`enable_exports`) for a fit's residual Jacobian and the batched trajectories of
+its scores and report. A program with a host callback cannot be exported and runs the
+ordinary way; the command line traces none (equinox's checks as NaN,
+:mod:`granjax._checks`), and the mode its checks were traced with is part of the key.
 
 The key is everything static: the law (its class and configuration), the structural
 program (:meth:`granjax.Program.structural`), the static options, the shapes and dtypes
@@ -27,12 +27,15 @@ import dataclasses
 import functools
 import hashlib
 import re
+import threading
+from collections import OrderedDict
 from pathlib import Path
 
 import equinox as eqx
 import jax
 import numpy as np
 
+from ._checks import mode as checks_mode
 from ._driver import _simulate, validate
 from ._state import Options, as_leaves
 from ._trajectory import Trajectory
@@ -75,9 +78,15 @@ def _key(static, treedef, leaves) -> str:
 
     parts = [repr(jax.tree_util.tree_flatten(static)), repr(treedef),
              repr([(tuple(x.shape), str(x.dtype)) for x in leaves]),
-             jax.__version__, jaxlib.__version__, _source_hash()]
+             jax.__version__, jaxlib.__version__, _source_hash(), checks_mode()]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
+
+#: The programs :func:`call_exported` read or wrote in this process, by file: a program
+#: called again (every iteration of a fit) is neither read nor compiled again.
+_LOADED: OrderedDict = OrderedDict()
+_MAX_LOADED = 64
+_LOCK = threading.Lock()
 
 #: The folder :func:`call_exported` keeps programs in, once :func:`enable_exports` is
 #: called (the command line does; the library by itself writes nothing).
@@ -94,6 +103,16 @@ def enable_exports(folder=None) -> Path | None:
     return folder
 
 
+def _uncommitted(x):
+    """An input as an uncommitted array. An exported program's outputs are committed to
+    their device, and JAX compiles a committed and an uncommitted input separately: a
+    fit's second Jacobian (its ``theta`` computed from the first's outputs) compiled the
+    program again (6 s)."""
+    if isinstance(x, jax.Array) and x.committed and len(x.devices()) == 1:
+        return np.asarray(x)
+    return x
+
+
 def call_exported(name, fn, args, unflatten=None, folder=None):
     """``fn(*args)`` from the exported program of its structure, kept in ``folder``
     (default: the one :func:`enable_exports` set; none: a plain call). Arrays in ``args``
@@ -105,8 +124,13 @@ def call_exported(name, fn, args, unflatten=None, folder=None):
         return fn(*args)
     dyn, static = eqx.partition(args, eqx.is_array)
     leaves, treedef = jax.tree_util.tree_flatten(dyn)
+    leaves = [_uncommitted(x) for x in leaves]
     path = Path(folder) / f"export-{name}-{_key(static, treedef, leaves)}.bin"
-    exported = None
+    with _LOCK:
+        exported = _LOADED.get(path)
+    if exported is not None:
+        out = exported.call(*leaves)
+        return out if unflatten is None else unflatten(list(out))
     if path.exists():
         try:
             exported = jax.export.deserialize(bytearray(path.read_bytes()))
@@ -126,16 +150,26 @@ def call_exported(name, fn, args, unflatten=None, folder=None):
                 exported = jax.export.export(jitted, disabled_checks=_checks(_LAPACK))(*specs)
             except ValueError:  # another custom call: find them all (one more lowering)
                 targets = set(re.findall(r"custom_call @(\w+)", jitted.lower(*specs).as_text()))
+                if any("callback" in t for t in targets):  # a host callback does not serialize
+                    return fn(*args)
                 exported = jax.export.export(jitted, disabled_checks=_checks(targets))(*specs)
         except Exception:  # a program jax.export cannot hold: run it the ordinary way
             return fn(*args)
+        blob = exported.serialize()
+        # run what a later process will read: the same module, so the same compilation
+        # cache entry (the in-memory export's module need not be byte-identical)
+        exported = jax.export.deserialize(bytearray(blob))
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(f".tmp{id(exported)}")
-            tmp.write_bytes(exported.serialize())
+            tmp.write_bytes(blob)
             tmp.replace(path)  # atomic: a parallel reader sees the whole entry or none
         except OSError:
             pass
+    with _LOCK:  # one object per entry: jax's in-memory cache then serves every later call
+        _LOADED[path] = exported
+        if len(_LOADED) > _MAX_LOADED:
+            _LOADED.popitem(last=False)
     out = exported.call(*leaves)
     return out if unflatten is None else unflatten(list(out))
 

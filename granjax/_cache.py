@@ -43,8 +43,9 @@ not counted, so the folder can pass the limit by that much until a process start
 afresh and measures it again.
 
 **What is cached.** Every compilation (no minimum compile time). Programs with host
-callbacks are never cached by JAX; granjax's driver inserts none (diffrax runs with
-``throw=False``; failures are status codes).
+callbacks are never cached by JAX; granjax's driver inserts none in a forward run (diffrax
+runs with ``throw=False``; failures are status codes), and the command line keeps them out
+of derivatives too (equinox's checks as NaN, :mod:`granjax._checks`).
 """
 
 from __future__ import annotations

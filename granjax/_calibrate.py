@@ -552,11 +552,11 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     base_leaves = as_leaves({k: jnp.asarray(v, dtype=float) for k, v in base.items()})
     options = as_leaves(options)
 
-    # (not exported: the forward-mode program holds a host callback, optimistix's
-    # implicit_jvp checks its linear solve at run time, which jax.export cannot serialize
-    # and the compilation cache does not keep)
+    # exported where the command line enables it (its programs hold no host callback,
+    # granjax/_checks.py); otherwise a plain call
     def r_and_J(th):
-        return _residuals_and_jacobian(law, base_leaves, space, key_groups, options, th)
+        return call_exported("residuals_and_jacobian", _residuals_and_jacobian,
+                             (law, base_leaves, space, key_groups, options, th))
 
     theta0 = space.to_theta(base)
     rng = np.random.default_rng(seed)

@@ -180,9 +180,11 @@ def main(argv=None) -> int:
         os.environ["MPLBACKEND"] = "Agg"
     from ._aot import enable_exports
     from ._cache import enable_compilation_cache
+    from ._checks import prefer_nan_checks
 
     enable_compilation_cache()  # compiled programs persist between runs (GRANJAX_CACHE_DIR)
     enable_exports()  # and so do the traced programs of fits and reports (granjax/_aot.py)
+    prefer_nan_checks()  # failures are status codes, never host callbacks (granjax/_checks.py)
     try:
         return func(args)
     except ConfigError as exc:

@@ -1,6 +1,13 @@
 import os
 from pathlib import Path
 
+# The suite runs granjax's programs as the command line does, with equinox's run-time
+# checks as NaN (granjax/_checks.py): no host callback in a derivative, so the xdist
+# workers and the subprocesses share every compiled program through the cache.
+# (Before equinox is imported: it reads the setting once. The default mode is tested in a
+# subprocess, tests/test_aot.py.)
+os.environ.setdefault("EQX_ON_ERROR", "nan")
+
 import jax
 import pytest
 

@@ -1,6 +1,7 @@
 """The command line's exported programs (granjax/_aot.py) and the compilation cache."""
 
 import numpy as np
+import pytest
 
 import granjax as gj
 from granjax._aot import simulate_exported
@@ -32,10 +33,13 @@ def test_exported_program_equals_simulate_and_a_second_structure_twin_traces_not
 
 
 def test_a_damaged_entry_is_exported_afresh(tmp_path):
+    from granjax import _aot
+
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.01"))
     simulate_exported(LAW, P, prog, S0, OPT, folder=tmp_path)
     (entry,) = tmp_path.glob("export-*.bin")
     entry.write_bytes(b"not a program")
+    _aot._LOADED.clear()  # as a new process: the program is read from its file
     tr = simulate_exported(LAW, P, prog, S0, OPT, folder=tmp_path)
     assert abs(float(gj.check(tr).final("eps1")) - 0.01) < 1e-9
     assert entry.read_bytes() != b"not a program"
@@ -103,3 +107,59 @@ def test_the_size_limited_cache_scans_its_folder_only_near_the_limit(tmp_path, m
     kept = {p.name.removesuffix("-cache") for p in real_glob(cache.path, "*-cache")}
     assert sum((tmp_path / f"{k}-cache").stat().st_size for k in kept) <= 10_000
     assert "k0" in kept and "k11" in kept and "k1" not in kept  # least recently used evicted first
+
+
+def test_a_fits_residual_jacobian_is_exported_and_a_second_fit_traces_nothing(tmp_path):
+    """A fit's forward-mode residual Jacobian held a host callback (optimistix checks the
+    linear solve of the event time's derivative with one): JAX's compilation cache never
+    kept it and it could not be exported, so every ``granjax calibrate`` traced and
+    compiled it afresh. Traced with equinox's checks as NaN (granjax/_checks.py) it is
+    exported where the command line enables exports; a second fit of that structure
+    traces nothing, and the numbers are a plain fit's."""
+    from granjax import _aot
+    from granjax._calibration_job import demo_dir
+
+    tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
+    kw = dict(free=("M",), max_iter=2, log=None)
+    ref = gj.fit(LAW, tests, **kw)
+    try:
+        _aot.enable_exports(tmp_path)
+        first = gj.fit(LAW, tests, **kw)
+        (entry,) = tmp_path.glob("export-residuals_and_jacobian-*.bin")
+        n0 = num_traces()
+        gj.fit(LAW, tests, start={"M": 2.0}, **kw)
+        assert num_traces() == n0 and entry.exists()
+    finally:
+        _aot._EXPORTS.clear()
+    for k in kw["free"]:
+        np.testing.assert_allclose(first.params[k], ref.params[k], rtol=1e-12)
+        np.testing.assert_allclose(first.se[k], ref.se[k], rtol=1e-9)
+
+
+_CALLBACK_PROBE = """
+import jax, jax.numpy as jnp, granjax as gj
+from granjax._checks import prefer_nan_checks
+print(prefer_nan_checks())
+law, opts = gj.EvesqueIsotropic(), gj.Options(n_save=11, adjoint="forward")
+P, prog = law.default_params(), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.05"))
+loss = lambda m: jnp.sum(gj.simulate(law, dict(P, M=m), prog, gj.initial_state(p=100.0, e=0.7), opts).q)
+print("callback" in jax.jit(jax.jacfwd(loss)).lower(2.0).as_text())
+"""
+
+
+@pytest.mark.slow
+def test_nan_checks_leave_no_host_callback_in_a_derivative_and_a_users_mode_wins():
+    """The reason for granjax/_checks.py, asserted in fresh processes (the suite itself
+    runs with ``EQX_ON_ERROR=nan``): in equinox's default mode (here set explicitly, so
+    :func:`prefer_nan_checks` leaves it) a ``jacfwd`` through the driver holds a host
+    callback; after :func:`prefer_nan_checks` it holds none."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "EQX_ON_ERROR"}
+    for extra, expected in (({}, ["True", "False"]), ({"EQX_ON_ERROR": "raise"}, ["False", "True"])):
+        out = subprocess.run([sys.executable, "-c", _CALLBACK_PROBE], env=dict(env, **extra),
+                             capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr[-3000:]
+        assert out.stdout.split() == expected, (extra, out.stdout)
