@@ -82,8 +82,7 @@ def _key(static, treedef, leaves) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
-#: The programs :func:`call_exported` read or wrote in this process (their runners), by
-#: file and compiler options: a program
+#: The programs :func:`call_exported` read or wrote in this process, by file: a program
 #: called again (every iteration of a fit) is neither read nor compiled again.
 _LOADED: OrderedDict = OrderedDict()
 _MAX_LOADED = 64
@@ -114,20 +113,12 @@ def _uncommitted(x):
     return x
 
 
-#: XLA options for a program run once and briefly (one driver path: milliseconds): LLVM
-#: without its optimisation passes, as ``jax_disable_most_optimizations`` compiles. The
-#: drained example's program compiles in 1.6 instead of 2.3 s and runs in 6 instead of
-#: 3 ms (benchmarks/RESULTS.md); same results to round-off.
-ONE_OFF = (("xla_backend_optimization_level", 0), ("xla_llvm_disable_expensive_passes", True))
-
-
-def call_exported(name, fn, args, unflatten=None, folder=None, compiler_options=()):
+def call_exported(name, fn, args, unflatten=None, folder=None):
     """``fn(*args)`` from the exported program of its structure, kept in ``folder``
     (default: the one :func:`enable_exports` set; none: a plain call). Arrays in ``args``
     are the program's inputs; everything else keys it (see the module's docstring).
     ``fn``'s output must be made of tuples, lists and dicts of arrays, or ``unflatten``
-    must rebuild it from its list of leaves. ``compiler_options``: ``(name, value)``
-    pairs for XLA's compilation of the program (e.g. :data:`ONE_OFF`)."""
+    must rebuild it from its list of leaves."""
     folder = (_EXPORTS[0] if _EXPORTS else None) if folder is None else Path(folder)
     if folder is None or not _own_classes_only(args):
         return fn(*args)
@@ -136,11 +127,10 @@ def call_exported(name, fn, args, unflatten=None, folder=None, compiler_options=
     leaves = [_uncommitted(x) for x in leaves]
     path = Path(folder) / f"export-{name}-{_key(static, treedef, leaves)}.bin"
     with _LOCK:
-        runner = _LOADED.get((path, compiler_options))
-    if runner is not None:
-        out = runner(*leaves)
+        exported = _LOADED.get(path)
+    if exported is not None:
+        out = exported.call(*leaves)
         return out if unflatten is None else unflatten(list(out))
-    exported = None
     if path.exists():
         try:
             exported = jax.export.deserialize(bytearray(path.read_bytes()))
@@ -176,12 +166,11 @@ def call_exported(name, fn, args, unflatten=None, folder=None, compiler_options=
             tmp.replace(path)  # atomic: a parallel reader sees the whole entry or none
         except OSError:
             pass
-    runner = jax.jit(exported.call, compiler_options=dict(compiler_options)) if compiler_options else exported.call
-    with _LOCK:  # one runner per entry: jax's in-memory cache then serves every later call
-        _LOADED[(path, compiler_options)] = runner
+    with _LOCK:  # one object per entry: jax's in-memory cache then serves every later call
+        _LOADED[path] = exported
         if len(_LOADED) > _MAX_LOADED:
             _LOADED.popitem(last=False)
-    out = runner(*leaves)
+    out = exported.call(*leaves)
     return out if unflatten is None else unflatten(list(out))
 
 
@@ -193,13 +182,10 @@ def trajectory_unflatten(x0):
     return lambda leaves: jax.tree_util.tree_unflatten(structure, leaves)
 
 
-def simulate_exported(law, params, program, state0, options: Options | None = None, folder=None,
-                      compiler_options=ONE_OFF) -> Trajectory:
+def simulate_exported(law, params, program, state0, options: Options | None = None, folder=None) -> Trajectory:
     """:func:`granjax.simulate`, from an exported program kept in ``folder`` when one
     with the same structure exists (written there otherwise). ``folder=None``: the
-    compilation cache's folder; no folder (cache disabled): plain ``simulate``. The
-    program is compiled for one brief run (:data:`ONE_OFF`) unless ``compiler_options``
-    says otherwise (``()``: XLA's defaults)."""
+    compilation cache's folder; no folder (cache disabled): plain ``simulate``."""
     from ._cache import cache_dir
     from ._driver import simulate
 
@@ -214,4 +200,4 @@ def simulate_exported(law, params, program, state0, options: Options | None = No
     # the internal variables' structure only (no eager op runs)
     x0 = jax.eval_shape(law.init_internal, params, state0.sigma, state0.v) if state0.x is None else state0.x
     return call_exported("simulate", _simulate, (law, params, program, state0, options),
-                         trajectory_unflatten(x0), folder, compiler_options)
+                         trajectory_unflatten(x0), folder)

@@ -84,3 +84,24 @@ def test_a_constant_p_path_plots_without_a_singular_axis_warning(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert plot_trajectory(tr, tmp_path / "p.png").stat().st_size > 10_000
+
+
+def test_one_run_commands_compile_without_llvm_passes_and_restore_the_setting(monkeypatch):
+    """``simulate`` and ``paper`` compile programs they run once without LLVM's passes
+    (granjax/_cli.py); the setting is restored after the command, and a
+    ``JAX_DISABLE_MOST_OPTIMIZATIONS`` the user set wins."""
+    import jax
+
+    from granjax._cli import compiled_for_one_run
+
+    monkeypatch.delenv("JAX_DISABLE_MOST_OPTIMIZATIONS", raising=False)
+    before = jax.config.values["jax_disable_most_optimizations"]
+    try:
+        jax.config.update("jax_disable_most_optimizations", False)
+        with compiled_for_one_run():
+            assert jax.config.values["jax_disable_most_optimizations"]
+        assert not jax.config.values["jax_disable_most_optimizations"]
+        with compiled_for_one_run({"JAX_DISABLE_MOST_OPTIMIZATIONS": "0"}):
+            assert not jax.config.values["jax_disable_most_optimizations"]
+    finally:
+        jax.config.update("jax_disable_most_optimizations", before)
