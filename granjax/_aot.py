@@ -128,50 +128,61 @@ def call_exported(name, fn, args, unflatten=None, folder=None):
     path = Path(folder) / f"export-{name}-{_key(static, treedef, leaves)}.bin"
     with _LOCK:
         exported = _LOADED.get(path)
-    if exported is not None:
-        out = exported.call(*leaves)
-        return out if unflatten is None else unflatten(list(out))
-    if path.exists():
-        try:
-            exported = jax.export.deserialize(bytearray(path.read_bytes()))
-        except Exception:  # a damaged or foreign entry: export afresh
-            exported = None
     if exported is None:
-        def flat(*xs):
-            out = fn(*eqx.combine(jax.tree_util.tree_unflatten(treedef, list(xs)), static))
-            return out if unflatten is None else tuple(jax.tree_util.tree_leaves(out))
-
-        specs = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
-        jitted = jax.jit(flat)
-        # LAPACK custom calls carry no cross-version guarantee; the key pins jax and
-        # jaxlib, so the entry is only ever read by the versions that wrote it.
-        try:
-            try:
-                exported = jax.export.export(jitted, disabled_checks=_checks(_LAPACK))(*specs)
-            except ValueError:  # another custom call: find them all (one more lowering)
-                targets = set(re.findall(r"custom_call @(\w+)", jitted.lower(*specs).as_text()))
-                if any("callback" in t for t in targets):  # a host callback does not serialize
-                    return fn(*args)
-                exported = jax.export.export(jitted, disabled_checks=_checks(targets))(*specs)
-        except Exception:  # a program jax.export cannot hold: run it the ordinary way
+        exported = _read(path) or _export(path, fn, static, treedef, leaves, unflatten)
+        if exported is None:  # a program jax.export cannot hold: run it the ordinary way
             return fn(*args)
-        blob = exported.serialize()
-        # run what a later process will read: the same module, so the same compilation
-        # cache entry (the in-memory export's module need not be byte-identical)
-        exported = jax.export.deserialize(bytearray(blob))
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".tmp{id(exported)}")
-            tmp.write_bytes(blob)
-            tmp.replace(path)  # atomic: a parallel reader sees the whole entry or none
-        except OSError:
-            pass
-    with _LOCK:  # one object per entry: jax's in-memory cache then serves every later call
-        _LOADED[path] = exported
-        if len(_LOADED) > _MAX_LOADED:
-            _LOADED.popitem(last=False)
+        with _LOCK:  # one object per entry: jax's in-memory cache then serves every later call
+            _LOADED[path] = exported
+            if len(_LOADED) > _MAX_LOADED:
+                _LOADED.popitem(last=False)
     out = exported.call(*leaves)
     return out if unflatten is None else unflatten(list(out))
+
+
+def _read(path):
+    """The exported program in ``path``; ``None`` if there is none, or a damaged or
+    foreign one (it is then exported afresh)."""
+    if not path.exists():
+        return None
+    try:
+        return jax.export.deserialize(bytearray(path.read_bytes()))
+    except Exception:
+        return None
+
+
+def _export(path, fn, static, treedef, leaves, unflatten):
+    """Export ``fn`` at ``leaves``' shapes and write it to ``path``; ``None`` where
+    ``jax.export`` cannot hold the program (a host callback, say)."""
+    def flat(*xs):
+        out = fn(*eqx.combine(jax.tree_util.tree_unflatten(treedef, list(xs)), static))
+        return out if unflatten is None else tuple(jax.tree_util.tree_leaves(out))
+
+    specs = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
+    jitted = jax.jit(flat)
+    # LAPACK custom calls carry no cross-version guarantee; the key pins jax and
+    # jaxlib, so the entry is only ever read by the versions that wrote it.
+    try:
+        try:
+            exported = jax.export.export(jitted, disabled_checks=_checks(_LAPACK))(*specs)
+        except ValueError:  # another custom call: find them all (one more lowering)
+            targets = set(re.findall(r"custom_call @(\w+)", jitted.lower(*specs).as_text()))
+            if any("callback" in t for t in targets):  # a host callback does not serialize
+                return None
+            exported = jax.export.export(jitted, disabled_checks=_checks(targets))(*specs)
+    except Exception:
+        return None
+    blob = exported.serialize()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{id(blob)}")
+        tmp.write_bytes(blob)
+        tmp.replace(path)  # atomic: a parallel reader sees the whole entry or none
+    except OSError:
+        pass
+    # run what a later process will read: the same module, so the same compilation
+    # cache entry (the in-memory export's module need not be byte-identical)
+    return jax.export.deserialize(bytearray(blob))
 
 
 def trajectory_unflatten(x0):
