@@ -58,6 +58,10 @@ def main(argv=None):
 
     import granjax as gj
 
+    # the XLA flag the command line applies (granjax.configure_runtime), so that these
+    # figures compare with the earlier sessions', when import granjax applied it
+    gj.configure_runtime(compilation_cache=False, exports=False, nan_checks=False)
+
     from .numpy_ref import drained_path, oedometric_path, undrained_path
 
     res = {"machine": machine(), "quick": args.quick}
@@ -245,6 +249,7 @@ def suite_benchmark():
 _MEMORY_SCRIPT = """
 import sys, jax, jax.numpy as jnp, numpy as np
 import granjax as gj
+gj.configure_runtime(compilation_cache=False, exports=False, nan_checks=False)
 mode = sys.argv[1]
 law = gj.EvesqueIsotropic(); P = law.default_params()
 n = 10_000  # a time table with 10^4 knots: the step controller must stop at every one (jump_ts)
@@ -292,9 +297,9 @@ def kfs_benchmark(quick):
     from scipy.optimize import least_squares, minimize
 
     import granjax as gj
-    from granjax import _calibrate as cal
-    from granjax._calibration_job import kfs_dir
-    from granjax._data import read_kfs_dir
+    from granjax.calibration import _fit as cal
+    from granjax.calibration._job import kfs_dir
+    from granjax.calibration._labdata import read_kfs_dir
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -3,18 +3,26 @@
 Conventions (one, everywhere): compression positive, principal components
 ``(s1, s2, s3)`` with axis 1 axial, kPa and logarithmic strain; see
 :mod:`granjax._conventions`.
+
+The package is organised by concern, each folder below the next:
+
+* :mod:`granjax.laws` - the zone interface, parameter tables, the laws;
+* :mod:`granjax.driver` - programs, mixed control rows, ``simulate``, trajectories;
+* :mod:`granjax.calibration` - lab data, the fit, the calibration job and its report;
+* :mod:`granjax.sweep` - sensitivity studies;
+* :mod:`granjax.paper` - the paper's claims, recomputed.
+
+Importing granjax changes one process-wide setting: JAX computes in float64
+(``jax_enable_x64``), which the physics needs (a float32 program of your own still runs
+in float32). It changes nothing else: XLA's flags, the persistent compilation cache and
+equinox's error mode are the command line's choices, and yours through
+:func:`configure_runtime`.
 """
 
 import jax as _jax
 
-from ._xla import prefer_classic_cpu_emitters as _prefer_classic_cpu_emitters
-
 _jax.config.update("jax_enable_x64", True)
-_prefer_classic_cpu_emitters()  # XLA:CPU compiles the driver's programs faster (granjax/_xla.py)
 
-from . import _config as _config  # noqa: E402,F401
-from . import _errors as results  # noqa: E402
-from . import _io as _io  # noqa: E402,F401
 from ._conventions import (  # noqa: E402
     M_rowe_from_triaxial as M_rowe_from_triaxial,
     M_triaxial as M_triaxial,
@@ -25,123 +33,138 @@ from ._conventions import (  # noqa: E402
     rowe_M_from_phi as rowe_M_from_phi,
     volumetric_strain as volumetric_strain,
 )
-from ._driver import (  # noqa: E402
-    COLUMNS as COLUMNS,
-    MaterialState as MaterialState,
-    Options as Options,
-    Trajectory as Trajectory,
-    check as check,
-    increments as increments,
-    initial_state as initial_state,
-    response as response,
-    simulate as simulate,
-)
-from ._config import Config as Config, load_program as load_program, parse_program as parse_program  # noqa: E402
-from ._errors import ConfigError as ConfigError, SimulationError as SimulationError, Status as Status  # noqa: E402
-from ._hvorslev import hvorslev_roscoe as hvorslev_roscoe, incremental_plane as incremental_plane  # noqa: E402
-from ._io import read_csv as read_csv, write_csv as write_csv  # noqa: E402
 from ._plot import plot_trajectory as plot_trajectory  # noqa: E402
-from ._evesque import (  # noqa: E402
-    EvesqueAnisotropic as EvesqueAnisotropic,
-    EvesqueInducedAnisotropy as EvesqueInducedAnisotropy,
-    EvesqueIsotropic as EvesqueIsotropic,
-    anisotropic_N as anisotropic_N,
-    isotropic_N as isotropic_N,
-    oedometric_K0_rowe as oedometric_K0_rowe,
-    undrained_slope_anisotropic as undrained_slope_anisotropic,
-)
-from ._camclay import (  # noqa: E402
-    CamClay as CamClay,
-    ModifiedCamClay as ModifiedCamClay,
-    OriginalCamClay as OriginalCamClay,
-    oedometric_eta as camclay_oedometric_eta,
-    oedometric_eta_limit as camclay_oedometric_eta_limit,
-)
-from ._calibrate import (  # noqa: E402
-    FitResult as FitResult,
-    fit as fit,
-    prediction as prediction,
-    prepare as prepare_tests,
-    residuals as residuals,
-    scores as scores,
-    simulate_test as simulate_test,
-)
-from ._data import (  # noqa: E402
+from ._runtime import configure_runtime as configure_runtime  # noqa: E402
+from ._status import ConfigError as ConfigError, SimulationError as SimulationError, Status as Status  # noqa: E402
+from .calibration import (  # noqa: E402
     DataWarning as DataWarning,
+    FitResult as FitResult,
     LabTest as LabTest,
+    fit as fit,
     load_kfs as load_kfs,
+    prediction as prediction,
+    prepare_tests as prepare_tests,
     read_csv_tests as read_csv_tests,
     read_kfs as read_kfs,
     read_kfs_dir as read_kfs_dir,
+    residuals as residuals,
+    scores as scores,
+    simulate_test as simulate_test,
+    write_report as write_report,
 )
-from ._report import write_report as write_report  # noqa: E402
-from ._designs import (  # noqa: E402
-    Design as Design,
-    Variable as Variable,
-    grid as grid,
-    latin_hypercube as latin_hypercube,
-    make_design as make_design,
-    saltelli as saltelli,
-    sobol as sobol,
-)
-from ._qoi import QUANTITIES as QUANTITIES, Quantity as Quantity, Run as Run, parse_quantity as parse_quantity  # noqa: E402
-from ._sensitivity import sobol_indices as sobol_indices  # noqa: E402
-from ._sweep import (  # noqa: E402
-    ChunkStore as ChunkStore,
-    Sweep as Sweep,
-    SweepResult as SweepResult,
-    local_sensitivities as local_sensitivities,
-    make_sweep as make_sweep,
-)
-from ._sweep import evaluate as evaluate_sweep  # noqa: E402
-from ._sweep_job import load_sweep as load_sweep, run_sweep as run_sweep  # noqa: E402
-from ._law import AbstractLaw as AbstractLaw, Zones as Zones  # noqa: E402
-from ._nu import (  # noqa: E402
-    AbstractNuLaw as AbstractNuLaw,
-    CallableNu as CallableNu,
-    Dissipation as Dissipation,
-    PowerNu as PowerNu,
-    BrokenRowe as BrokenRowe,
-    StateRowe as StateRowe,
-    Rowe as Rowe,
-    RoweDissipation as RoweDissipation,
-    SchofieldWroth as SchofieldWroth,
-    dilatancy_at_origin as dilatancy_at_origin,
-    rowe_dissipation as rowe_dissipation,
-    schofield_wroth_dissipation as schofield_wroth_dissipation,
-)
-from ._stage import (  # noqa: E402
+from .driver import (  # noqa: E402
+    COLUMNS as COLUMNS,
     Condition as Condition,
+    Config as Config,
+    MaterialState as MaterialState,
+    Options as Options,
     Program as Program,
     Stage as Stage,
+    Trajectory as Trajectory,
+    check as check,
     constant_p as constant_p,
     drained_extension as drained_extension,
     drained_triaxial as drained_triaxial,
+    increments as increments,
+    initial_state as initial_state,
     isotropic as isotropic,
+    load_program as load_program,
     oedometric as oedometric,
     parse_condition as parse_condition,
+    parse_program as parse_program,
     program as program,
     proportional as proportional,
+    read_csv as read_csv,
+    response as response,
     rows as rows,
+    simulate as simulate,
     true_triaxial as true_triaxial,
     undrained as undrained,
+    write_csv as write_csv,
 )
-from ._stiffness import (  # noqa: E402
+from .laws import (  # noqa: E402
+    AbstractLaw as AbstractLaw,
+    AbstractNuLaw as AbstractNuLaw,
     AbstractStiffness as AbstractStiffness,
+    BrokenRowe as BrokenRowe,
+    CallableNu as CallableNu,
     CallableStiffness as CallableStiffness,
+    CamClay as CamClay,
     DensityStiffness as DensityStiffness,
+    Dissipation as Dissipation,
+    EvesqueAnisotropic as EvesqueAnisotropic,
+    EvesqueInducedAnisotropy as EvesqueInducedAnisotropy,
+    EvesqueIsotropic as EvesqueIsotropic,
     HyperbolicStiffness as HyperbolicStiffness,
+    PowerNu as PowerNu,
     PowerStiffness as PowerStiffness,
+    Rowe as Rowe,
+    StateRowe as StateRowe,
+    Zones as Zones,
+    anisotropic_N as anisotropic_N,
+    camclay_oedometric_eta as camclay_oedometric_eta,
+    camclay_oedometric_eta_limit as camclay_oedometric_eta_limit,
+    dilatancy_at_origin as dilatancy_at_origin,
+    isotropic_N as isotropic_N,
+    make_law as make_law,
+    modified_cam_clay as modified_cam_clay,
+    oedometric_K0_rowe as oedometric_K0_rowe,
+    original_cam_clay as original_cam_clay,
+    rowe_by_dissipation as rowe_by_dissipation,
+    rowe_dissipation as rowe_dissipation,
+    schofield_wroth as schofield_wroth,
+    schofield_wroth_dissipation as schofield_wroth_dissipation,
     state_parameter as state_parameter,
+    undrained_slope_anisotropic as undrained_slope_anisotropic,
+)
+from .paper import hvorslev_roscoe as hvorslev_roscoe, incremental_plane as incremental_plane  # noqa: E402
+from .sweep import (  # noqa: E402
+    QUANTITIES as QUANTITIES,
+    ChunkStore as ChunkStore,
+    Design as Design,
+    Quantity as Quantity,
+    Run as Run,
+    Sweep as Sweep,
+    SweepResult as SweepResult,
+    Variable as Variable,
+    evaluate_sweep as evaluate_sweep,
+    grid as grid,
+    latin_hypercube as latin_hypercube,
+    load_sweep as load_sweep,
+    local_sensitivities as local_sensitivities,
+    make_design as make_design,
+    make_sweep as make_sweep,
+    parse_quantity as parse_quantity,
+    run_sweep as run_sweep,
+    saltelli as saltelli,
+    sobol as sobol,
+    sobol_indices as sobol_indices,
 )
 
-def _version():
-    from importlib.metadata import PackageNotFoundError, version
+#: The factories renamed to lower case (a function that builds a module is not a class:
+#: ``isinstance(x, ModifiedCamClay)`` could never hold). The old names still work, with
+#: a DeprecationWarning.
+_RENAMED = {
+    "ModifiedCamClay": "modified_cam_clay",
+    "OriginalCamClay": "original_cam_clay",
+    "SchofieldWroth": "schofield_wroth",
+    "RoweDissipation": "rowe_by_dissipation",
+}
 
-    try:
-        return version("granjax")
-    except PackageNotFoundError:  # a source tree on sys.path, not installed
-        return "0+unknown"
 
+def __getattr__(name):
+    if name in _RENAMED:
+        import warnings
 
-__version__ = _version()
+        new = _RENAMED[name]
+        warnings.warn(f"granjax.{name} is granjax.{new} (a factory function, not a class)", DeprecationWarning,
+                      stacklevel=2)
+        return globals()[new]
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            return version("granjax")
+        except PackageNotFoundError:  # a source tree on sys.path, not installed
+            return "0+unknown"
+    raise AttributeError(f"module 'granjax' has no attribute {name!r}")

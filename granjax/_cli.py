@@ -16,14 +16,14 @@ import sys
 import time
 from pathlib import Path
 
-from ._errors import ConfigError, SimulationError
+from ._status import ConfigError, SimulationError
 
 
 def _cmd_simulate(args) -> int:
-    from ._aot import simulate_exported
-    from ._config import load_program
-    from ._driver import check
-    from ._io import write_csv
+    from ._runtime._export import simulate_exported
+    from .driver._program_toml import load_program
+    from .driver._simulate import check
+    from .driver._csv import write_csv
     from ._plot import plot_trajectory
 
     cfg = load_program(args.program)
@@ -51,7 +51,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_paper(args) -> int:
-    from ._paper import paper
+    from .paper._claims import paper
 
     rows = paper(args.output or "granjax-paper")
     return 0 if all(r["passed"] for r in rows) else 1
@@ -60,7 +60,7 @@ def _cmd_paper(args) -> int:
 def _cmd_sweep(args) -> int:
     import shutil
 
-    from ._sweep_job import load_sweep, run_sweep, summary
+    from .sweep._job import load_sweep, run_sweep, summary
 
     sweep, design, settings = load_sweep(args.config)
     if args.chunk:
@@ -83,7 +83,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_calibrate(args) -> int:
-    from ._calibration_job import demo_config, load_config, parse_config, run
+    from .calibration._job import demo_config, load_config, parse_config, run
 
     inputs = args.inputs or []
     out = args.output or "granjax-calibration"
@@ -204,13 +204,11 @@ def main(argv=None) -> int:
         sys.modules["matplotlib"].use("Agg")
     else:
         os.environ["MPLBACKEND"] = "Agg"
-    from ._aot import enable_exports
-    from ._cache import enable_compilation_cache
-    from ._checks import prefer_nan_checks
+    from ._runtime import configure_runtime
 
-    enable_compilation_cache()  # compiled programs persist between runs (GRANJAX_CACHE_DIR)
-    enable_exports()  # and so do the traced programs of fits and reports (granjax/_aot.py)
-    prefer_nan_checks()  # failures are status codes, never host callbacks (granjax/_checks.py)
+    # compiled and traced programs persist between runs (GRANJAX_CACHE_DIR), XLA:CPU's
+    # faster-compiling emitters, and failures as status codes, never host callbacks
+    configure_runtime()
     one_run = compiled_for_one_run() if func in (_cmd_simulate, _cmd_paper) else contextlib.nullcontext()
     try:
         with one_run:

@@ -1,45 +1,15 @@
-"""Writers: trajectories to CSV (units: kPa, dimensionless strain; SPEC §1, §7)."""
+"""Files every job writes: JSON documents (atomically) and the check that an output
+location can be written before a job starts."""
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
-
-import numpy as np
-
-from ._driver import COLUMNS, Trajectory
-
-INT_COLUMNS = {"stage", "zone", "branch", "n_admissible"}
-
-
-def write_csv(trajectory: Trajectory, path, valid_only=True) -> Path:
-    """Write the output columns (valid points only) with a header line."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cols = trajectory.columns(valid_only=valid_only)
-    n = len(cols["t"])
-    with path.open("w") as fh:
-        fh.write(",".join(COLUMNS) + "\n")
-        for i in range(n):
-            fh.write(",".join(
-                str(int(cols[c][i])) if c in INT_COLUMNS else repr(float(cols[c][i])) for c in COLUMNS
-            ) + "\n")
-    return path
-
-
-def read_csv(path) -> dict:
-    """Read a CSV written by :func:`write_csv` back into numpy columns."""
-    path = Path(path)
-    with path.open() as fh:
-        header = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {name: data[:, j] for j, name in enumerate(header)}
 
 
 def write_json(obj, path) -> Path:
     """Write ``obj`` as JSON, atomically (a kill mid-write leaves the old file whole)."""
-    import os
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")

@@ -7,7 +7,7 @@ import numpy as np
 rank, port, folder = int(sys.argv[1]), sys.argv[2], sys.argv[3]
 jax.distributed.initialize(coordinator_address=f"localhost:{port}", num_processes=2, process_id=rank)
 
-from granjax import _sweep as sw  # noqa: E402
+from granjax.sweep import _sweep as sw  # noqa: E402
 from _sweep_case import case  # noqa: E402
 
 assert jax.process_count() == 2

@@ -1,8 +1,8 @@
 """The small sweep run by the multi-device and multi-host tests (and their subprocesses)."""
 
 import granjax as gj
-from granjax import _designs as ds
-from granjax import _sweep as sw
+from granjax.sweep import _designs as ds
+from granjax.sweep import _sweep as sw
 
 
 def case():

@@ -2,7 +2,7 @@ import os
 from pathlib import Path
 
 # The suite runs granjax's programs as the command line does, with equinox's run-time
-# checks as NaN (granjax/_checks.py): no host callback in a derivative, so the xdist
+# checks as NaN (granjax/_runtime/_checks.py): no host callback in a derivative, so the xdist
 # workers and the subprocesses share every compiled program through the cache.
 # (Before equinox is imported: it reads the setting once. The default mode is tested in a
 # subprocess, tests/test_aot.py.)
@@ -28,12 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # The tests and the command line they run (in process or in a subprocess) keep their
 # compiled and exported programs here, not in the user's cache: the xdist workers and the
-# subprocesses share what one of them compiled (granjax/_cache.py).
+# subprocesses share what one of them compiled (granjax/_runtime/_cache.py).
 os.environ.setdefault("GRANJAX_CACHE_DIR", str(ROOT / ".pytest_cache" / "granjax-cache"))
 
-from granjax._cache import enable_compilation_cache, release_if_near_map_limit  # noqa: E402
+import granjax  # noqa: E402
+from granjax._runtime._cache import release_if_near_map_limit  # noqa: E402
 
-enable_compilation_cache()
+# the command line's runtime in the suite's own process too: XLA:CPU's classic emitters
+# and the shared compilation cache (equinox's mode is set above, by the environment)
+granjax.configure_runtime(exports=False, nan_checks=False)
 
 
 def kfs_dir() -> Path:

@@ -1,12 +1,12 @@
-"""The command line's exported programs (granjax/_aot.py) and the compilation cache."""
+"""The command line's exported programs (granjax/_runtime/_export.py) and the compilation cache."""
 
 import numpy as np
 import pytest
 
 import granjax as gj
-from granjax._aot import simulate_exported
-from granjax._cache import cache_dir
-from granjax._driver import num_traces
+from granjax._runtime._export import simulate_exported
+from granjax._runtime._cache import cache_dir
+from granjax.driver._simulate import num_traces
 
 LAW = gj.EvesqueIsotropic()
 P = LAW.default_params()
@@ -33,7 +33,7 @@ def test_exported_program_equals_simulate_and_a_second_structure_twin_traces_not
 
 
 def test_a_damaged_entry_is_exported_afresh(tmp_path):
-    from granjax import _aot
+    from granjax._runtime import _export
 
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.01"))
     simulate_exported(LAW, P, prog, S0, OPT, folder=tmp_path)
@@ -55,12 +55,12 @@ def test_cache_folder_is_keyed_by_versions_and_can_be_turned_off(monkeypatch, tm
 
 
 def test_a_fit_groups_trajectories_from_an_exported_program(tmp_path):
-    """The report's and the scores' batched trajectories (granjax._calibrate) come from
+    """The report's and the scores' batched trajectories (granjax.calibration._fit) come from
     an exported program where the command line enabled exports: the same numbers, and a
     second call of that structure traces nothing."""
-    from granjax import _aot
-    from granjax._calibrate import FIT_OPTIONS, group_trajectories_jit, prepare
-    from granjax._calibration_job import demo_dir
+    from granjax._runtime import _export
+    from granjax.calibration._fit import FIT_OPTIONS, group_trajectories_jit, prepare
+    from granjax.calibration._job import demo_dir
 
     tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
     (g,) = prepare(tests)
@@ -89,7 +89,7 @@ def test_the_size_limited_cache_scans_its_folder_only_near_the_limit(tmp_path, m
 
     from jax._src import lru_cache
 
-    from granjax._cache import amortise_eviction
+    from granjax._runtime._cache import amortise_eviction
 
     assert amortise_eviction()
     cache = lru_cache.LRUCache(str(tmp_path), max_size=10_000)
@@ -113,11 +113,11 @@ def test_a_fits_residual_jacobian_is_exported_and_a_second_fit_traces_nothing(tm
     """A fit's forward-mode residual Jacobian held a host callback (optimistix checks the
     linear solve of the event time's derivative with one): JAX's compilation cache never
     kept it and it could not be exported, so every ``granjax calibrate`` traced and
-    compiled it afresh. Traced with equinox's checks as NaN (granjax/_checks.py) it is
+    compiled it afresh. Traced with equinox's checks as NaN (granjax/_runtime/_checks.py) it is
     exported where the command line enables exports; a second fit of that structure
     traces nothing, and the numbers are a plain fit's."""
-    from granjax import _aot
-    from granjax._calibration_job import demo_dir
+    from granjax._runtime import _export
+    from granjax.calibration._job import demo_dir
 
     tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
     kw = dict(free=("M",), max_iter=2, log=None)
@@ -138,7 +138,7 @@ def test_a_fits_residual_jacobian_is_exported_and_a_second_fit_traces_nothing(tm
 
 _CALLBACK_PROBE = """
 import jax, jax.numpy as jnp, granjax as gj
-from granjax._checks import prefer_nan_checks
+from granjax._runtime._checks import prefer_nan_checks
 print(prefer_nan_checks())
 law, opts = gj.EvesqueIsotropic(), gj.Options(n_save=11, adjoint="forward")
 P, prog = law.default_params(), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.05"))
@@ -149,7 +149,7 @@ print("callback" in jax.jit(jax.jacfwd(loss)).lower(2.0).as_text())
 
 @pytest.mark.slow
 def test_nan_checks_leave_no_host_callback_in_a_derivative_and_a_users_mode_wins():
-    """The reason for granjax/_checks.py, asserted in fresh processes (the suite itself
+    """The reason for granjax/_runtime/_checks.py, asserted in fresh processes (the suite itself
     runs with ``EQX_ON_ERROR=nan``): in equinox's default mode (here set explicitly, so
     :func:`prefer_nan_checks` leaves it) a ``jacfwd`` through the driver holds a host
     callback; after :func:`prefer_nan_checks` it holds none."""

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax import _calibrate as cal
-from granjax import _calibration_job as job
-from granjax._data import DataWarning, LabTest, log_strain, read_csv_tests, read_kfs, read_kfs_dir
+from granjax.calibration import _fit as cal
+from granjax.calibration import _job as job
+from granjax.calibration._labdata import DataWarning, LabTest, log_strain, read_csv_tests, read_kfs, read_kfs_dir
 
 # --- readers -------------------------------------------------------------------------------
 
@@ -313,8 +313,8 @@ def test_calibrate_files_on_the_command_line(tmp_path):
 def test_two_step_config_params_from_and_predicted_comparison(tmp_path):
     """``[law] params_from`` takes the start values of an earlier report (explicit
     ``[law.params]`` win); ``[compare] free = []`` predicts with them instead of refitting."""
-    from granjax._calibration_job import CALIBRATION_DIR, _compare_fit, parse_config
-    from granjax._errors import ConfigError
+    from granjax.calibration._job import CALIBRATION_DIR, _compare_fit, parse_config
+    from granjax._status import ConfigError
 
     earlier = tmp_path / "step1" / "fit.json"
     earlier.parent.mkdir()

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax import _calibrate as cal
-from granjax import _calibration_job as job
+from granjax.calibration import _fit as cal
+from granjax.calibration import _job as job
 
 from test_calibration import CASES, TRUE, _synthetic
 

@@ -28,7 +28,7 @@ def test_every_example_program_runs(path, tmp_path):
 
 
 def test_example_sweep_configs_parse():
-    from granjax._sweep_job import load_sweep
+    from granjax.sweep._job import load_sweep
 
     assert SWEEPS
     for path in SWEEPS:

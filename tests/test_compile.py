@@ -4,8 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import granjax as gj
-from granjax._driver import num_traces
-from granjax._qoi import Quantity
+from granjax.driver._simulate import num_traces
+from granjax.sweep._quantities import Quantity
 
 LAW = gj.EvesqueIsotropic()
 P = LAW.default_params()
@@ -66,7 +66,7 @@ def _diffeqsolves(law, params, prog, state0):
     """How many diffeqsolves the driver traces for ``prog`` (each is compiled)."""
     import jax
 
-    from granjax._driver import _simulate
+    from granjax.driver._simulate import _simulate
     from granjax._state import as_leaves
 
     p, s, o = as_leaves((params, state0, gj.Options()))
@@ -83,7 +83,7 @@ def test_a_run_of_stages_switches_and_branches_trace_one_diffeqsolve():
     each one lax.scan: one diffeqsolve per run (the driver traced one per phase before)."""
     assert _diffeqsolves(LAW, P, gj.program(CYCLE), S0) == 1
     assert _diffeqsolves(LAW, P, gj.program(gj.undrained(1e-3, "eps1 >= 0.05")), S0) == 1
-    mcc = gj.ModifiedCamClay()
+    mcc = gj.modified_cam_clay()
     Pc = mcc.default_params()
     und = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))  # two row sets x (1 + max_switches) phases
     assert _diffeqsolves(mcc, Pc, und, mcc.initial_state(Pc, p=100.0)) == 1
@@ -141,7 +141,7 @@ def test_a_sweep_over_the_initial_state_compiles_without_xla_error_lines():
 
 
 def test_classic_cpu_emitters_are_preferred_only_where_safe():
-    from granjax._xla import FLAG, prefer_classic_cpu_emitters as prefer
+    from granjax._runtime._xla import FLAG, prefer_classic_cpu_emitters as prefer
 
     env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     assert prefer(env, "0.10.2", started=False)
@@ -163,7 +163,7 @@ def test_importing_granjax_sets_the_flag_before_the_backend_starts():
 
     import jaxlib
 
-    from granjax._xla import FLAG, TESTED, _version
+    from granjax._runtime._xla import FLAG, TESTED, _version
 
     code = "import os, granjax, jax.numpy as jnp; print(float(jnp.ones(3).sum())); print(os.environ.get('XLA_FLAGS', ''))"
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "GRANJAX_XLA_DEFAULTS")}
@@ -174,12 +174,12 @@ def test_importing_granjax_sets_the_flag_before_the_backend_starts():
 
 
 def test_leaf_jit_takes_numbers_as_inputs_and_keys_on_everything_else():
-    """The driver's dispatch (granjax._dispatch.leaf_jit): a Python number, a NumPy
+    """The driver's dispatch (granjax._jit.leaf_jit): a Python number, a NumPy
     scalar and a jax array of one shape are one input; a string or another structure is a
     new program."""
     import equinox as eqx
 
-    from granjax._dispatch import leaf_jit
+    from granjax._jit import leaf_jit
 
     class Box(eqx.Module):
         a: object
@@ -218,7 +218,7 @@ def test_a_number_in_a_users_law_stays_static_configuration():
     static under eqx.filter_jit and stays so under the driver's leaf_jit)."""
     import equinox as eqx
 
-    from granjax._dispatch import leaf_jit
+    from granjax._jit import leaf_jit
 
     class Law(eqx.Module):
         n: int = 3

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax import _driver
+from granjax.driver import _simulate
 
 LAW = gj.EvesqueIsotropic()
 PARAMS = LAW.default_params()
@@ -190,7 +190,7 @@ def test_user_nu_law_equals_builtin():
 
 def test_dissipation_rowe_equals_rowe_and_sw_characteristic():
     params = dict(PARAMS, M=2.0)
-    rd, sw = gj.RoweDissipation(), gj.SchofieldWroth()
+    rd, sw = gj.rowe_by_dissipation(), gj.schofield_wroth()
     for r in (1.0, 1.7, 3.0, 4.2):
         sigma = jnp.array([r * 100.0, 100.0, 100.0])
         assert float(rd.nu(params, sigma)) == pytest.approx(float(gj.Rowe().nu(params, sigma)), rel=1e-12)

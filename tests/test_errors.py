@@ -9,7 +9,7 @@ import pytest
 
 import granjax as gj
 from granjax._cli import main
-from granjax._config import parse_program
+from granjax.driver._program_toml import parse_program
 
 LAW = gj.EvesqueIsotropic()
 P = LAW.default_params()

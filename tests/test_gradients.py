@@ -89,7 +89,7 @@ def test_gradients_other_presets_and_laws():
 def test_gradient_of_nu_laws():
     """d nu / d params of every nu-law (dissipation through the Newton solve) vs FD."""
     sigma = jnp.array([260.0, 100.0, 100.0])
-    for law, names in ((gj.Rowe(), ("M",)), (gj.SchofieldWroth(), ("M",)),
+    for law, names in ((gj.Rowe(), ("M",)), (gj.schofield_wroth(), ("M",)),
                        (gj.PowerNu(), ("M", "beta_lo", "beta_hi"))):
         theta = jnp.array([2.0, 1.1, 0.8][: len(names)])
         f = lambda th: law.nu({k: th[i] for i, k in enumerate(names)}, sigma)  # noqa: E731

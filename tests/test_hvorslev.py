@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax._hvorslev import drained_arrival_rowe, hvorslev_roscoe, incremental_plane
-from granjax._stiffness import critical_specific_volume
+from granjax.paper._hvorslev import drained_arrival_rowe, hvorslev_roscoe, incremental_plane
+from granjax.laws._stiffness import critical_specific_volume
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax import _parameters as prm
-from granjax._calibrate import Space, fit_bounds
-from granjax._calibration_job import comparison_start
-from granjax._registry import make_law
+from granjax.laws import _parameters as prm
+from granjax.calibration._fit import Space, fit_bounds
+from granjax.calibration._job import comparison_start
+from granjax.laws._registry import make_law
 
 LAWS = [make_law(n) for n in ("evesque", "evesque_anisotropic", "evesque_induced", "mcc", "occ")]
 LAWS += [make_law("evesque", nu=nu) for nu in ("power", "broken_rowe", "schofield_wroth")]
@@ -57,7 +57,7 @@ def test_every_domain_is_checked_with_the_name_and_the_value(law):
 
 def test_constraints_between_parameters_stay_with_their_component():
     with pytest.raises(ValueError, match="kappa = 0.2 must be < lam = 0.1"):
-        gj.ModifiedCamClay().check_param_values(dict(gj.ModifiedCamClay().default_params(), kappa=0.2))
+        gj.modified_cam_clay().check_param_values(dict(gj.modified_cam_clay().default_params(), kappa=0.2))
     law = make_law("evesque", nu="broken_rowe")
     with pytest.raises(ValueError, match=r"x_break = 0.3 must be in \[1/\(1\+M\), 1\)"):
         law.check_param_values(dict(law.default_params(), x_break=0.3))
@@ -66,7 +66,7 @@ def test_constraints_between_parameters_stay_with_their_component():
 def test_meaning_decides_what_a_comparison_copies():
     """Rowe's M and Cam-clay's M are different quantities; the critical state line's
     Gamma and lam are the same in both."""
-    evesque, mcc = gj.EvesqueIsotropic(), gj.ModifiedCamClay()
+    evesque, mcc = gj.EvesqueIsotropic(), gj.modified_cam_clay()
     te, tm = evesque.parameter_table(), mcc.parameter_table()
     assert not prm.same_meaning(te["M"], tm["M"])
     assert prm.same_meaning(te["Gamma"], tm["Gamma"]) and prm.same_meaning(te["lam"], tm["lam"])

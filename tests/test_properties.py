@@ -91,13 +91,13 @@ def test_power_nu_is_monotone_and_half_at_characteristic(M, lo, hi, x1, x2):
 def test_dissipation_laws(M, r):
     params = {"M": M}
     sigma = jnp.array([r * 100.0, 100.0, 100.0])
-    assert abs(float(gj.RoweDissipation().nu(params, sigma)) - float(gj.Rowe().nu(params, sigma))) < 1e-11
-    K = 2 * float(gj.SchofieldWroth().nu(params, sigma)) - 1
+    assert abs(float(gj.rowe_by_dissipation().nu(params, sigma)) - float(gj.Rowe().nu(params, sigma))) < 1e-11
+    K = 2 * float(gj.schofield_wroth().nu(params, sigma)) - 1
     D = float(gj.schofield_wroth_dissipation(params, sigma[0], sigma[2], K))
     assert abs(float(sigma[0] - sigma[2] * (1 + K)) - D) < 1e-9 * float(sigma[0])
     # same characteristic state r = 1 + M for both
     s_c = jnp.array([(1 + M) * 100.0, 100.0, 100.0])
-    assert abs(float(gj.SchofieldWroth().nu(params, s_c)) - 0.5) < 1e-12
+    assert abs(float(gj.schofield_wroth().nu(params, s_c)) - 0.5) < 1e-12
 
 
 @SETTINGS

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax import _calibration_job as job
-from granjax._errors import ConfigError
+from granjax.calibration import _job as job
+from granjax._status import ConfigError
 
 HEADER = "eps1,epsv,q,p,e"
 
@@ -35,7 +35,7 @@ def test_csv_with_a_byte_order_mark_reads_like_without(tmp_path):
 
 
 def test_meta_file_with_a_byte_order_mark(tmp_path):
-    from granjax._data import read_meta
+    from granjax.calibration._labdata import read_meta
 
     (tmp_path / "meta.csv").write_text("\ufefftest_id,p0_kPa,e0\nT1,100,0.7\n", encoding="utf-8")
     assert read_meta(tmp_path / "meta.csv")["T1"]["e0"] == "0.7"
@@ -148,7 +148,7 @@ def _quadratic(target):
 def test_levenberg_marquardt_reports_why_it_stopped():
     import jax.numpy as jnp
 
-    from granjax._calibrate import STOP_REASONS, levenberg_marquardt
+    from granjax.calibration._fit import STOP_REASONS, levenberg_marquardt
 
     r_and_J = _quadratic(jnp.array([1.0, 2.0, 3.5]))  # inconsistent: a nonzero minimum
     th, loss, hist, _, reason = levenberg_marquardt(r_and_J, jnp.zeros(2), max_iter=100)
@@ -169,7 +169,7 @@ def test_levenberg_marquardt_damps_until_a_step_descends():
     as they stopped issue 15's Cam-clay fit at a relative gradient of 6 %)."""
     import jax.numpy as jnp
 
-    from granjax._calibrate import levenberg_marquardt
+    from granjax.calibration._fit import levenberg_marquardt
 
     def r_and_J(th):  # r = theta^3 - 1: the Gauss-Newton step from 0.1 is +33
         return jnp.array([th[0] ** 3 - 1.0]), jnp.array([[3.0 * th[0] ** 2]])
@@ -215,7 +215,7 @@ def test_standard_errors_hold_a_parameter_on_its_bound():
     the fit with it held: before, the saturated bounded map (dphi/dtheta = 0) put a
     non-finite column into J and every standard error came out NaN (issue 15's
     hyperbolic fit with n on its bound 1)."""
-    from granjax._calibrate import standard_errors
+    from granjax.calibration._fit import standard_errors
 
     rng = np.random.default_rng(3)
     J = rng.standard_normal((50, 3))

@@ -115,7 +115,7 @@ def test_user_law_gradients_match_finite_differences(user_file):
 
 
 def test_user_law_in_calibration_and_sweep(user_file):
-    from granjax._sweep_job import parse_sweep
+    from granjax.sweep._job import parse_sweep
 
     law = _load(user_file).law
     P = law.default_params()
@@ -292,7 +292,7 @@ def test_induced_anisotropy_singular_point_is_the_characteristic_state_below_thr
     """The undrained mixed-system determinant (the driver's bifurcation watch) keeps its sign
     from the origin up to r* = 1 + M and changes it there, for any delta < 3/4; for
     3/4 < delta <= 1 it changes sign before r* (the fold the bound excludes)."""
-    from granjax._driver import increments
+    from granjax.driver._simulate import increments
 
     P = {k: jnp.asarray(v) for k, v in dict(LOOSE, k_delta=0.0).items()}
     stage = gj.undrained(1e-3, "eps1 >= 0.05")
@@ -352,7 +352,7 @@ def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
     parameters held, two Levenberg-Marquardt steps on the anisotropy (forward-mode
     Jacobians through the characteristic switch) take the undrained loss below half the
     isotropic law's (delta_inf = 0, the same residual function)."""
-    from granjax._calibrate import Space, fit_bounds, levenberg_marquardt
+    from granjax.calibration._fit import Space, fit_bounds, levenberg_marquardt
 
     ex = _load(ROOT / "examples" / "induced_anisotropy.py")
     with warnings.catch_warnings():

@@ -92,7 +92,7 @@ def test_loose_undrained_sample_reaches_the_characteristic_line(e0):
     must reach q = M'' p (r = 1 + M), not stall below it (before issue 14 it stopped at
     eta = 1.064 < M'' = 1.2 for e0 = 0.95, from eps1 = 4 % to 20 %). Past the loose knee
     the residual stiffness carries it on; E and 1 - 2 nu vanish together on the line."""
-    from granjax._stiffness import state_parameter
+    from granjax.laws._stiffness import state_parameter
 
     s0 = gj.initial_state(p=100.0, e=e0)
     assert float(state_parameter(PARAMS, s0.sigma, s0.v)) > 0.04
@@ -125,7 +125,7 @@ def test_loose_drained_sample_keeps_its_properties():
     contracting sample hardening to r = 1 + M with vanishing dilatancy (the critical state
     at large strain). How far it contracts towards psi = 0 depends on k_res (k_res -> 0:
     all the way, as before issue 14, at the price of the undrained stall)."""
-    from granjax._stiffness import state_parameter
+    from granjax.laws._stiffness import state_parameter
 
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.4"))
     tr = gj.check(gj.simulate(LAW, PARAMS, prog, gj.initial_state(p=100.0, e=0.95)), prog)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax._stiffness import critical_specific_volume
+from granjax.laws._stiffness import critical_specific_volume
 
 STATE = gj.EvesqueIsotropic(nu_law=gj.StateRowe())
 ROWE = gj.EvesqueIsotropic()

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax._paper import oedometric_K0
-from granjax._stiffness import signed_power
+from granjax.paper._claims import oedometric_K0
+from granjax.laws._stiffness import signed_power
 
 TIGHT = gj.Options(rtol=1e-12, atol=1e-12)
 HYP = gj.EvesqueIsotropic(stiffness=gj.HyperbolicStiffness())

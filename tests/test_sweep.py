@@ -15,12 +15,12 @@ import pytest
 
 import granjax as gj
 from granjax import _cli
-from granjax import _designs as ds
-from granjax import _sweep as sw
-from granjax._errors import ConfigError
-from granjax._qoi import Run, parse_quantity
-from granjax._sensitivity import ishigami, ishigami_indices, sobol_indices
-from granjax._sweep_job import parse_sweep, run_sweep
+from granjax.sweep import _designs as ds
+from granjax.sweep import _sweep as sw
+from granjax._status import ConfigError
+from granjax.sweep._quantities import Run, parse_quantity
+from granjax.sweep._sobol import ishigami, ishigami_indices, sobol_indices
+from granjax.sweep._job import parse_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 LAW = gj.EvesqueIsotropic()
@@ -156,7 +156,7 @@ def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
 def test_sharded_over_four_devices_equals_one_device():
     script = textwrap.dedent("""
         import numpy as np, jax
-        from granjax import _sweep as sw
+        from granjax.sweep import _sweep as sw
         from _sweep_case import case
         assert jax.local_device_count() == 4, jax.local_device_count()
         s, x = case()
@@ -276,7 +276,7 @@ def test_sweep_command_oedometric_K0_is_controlled_by_M(tmp_path, monkeypatch):
 
 
 def sw_from(cfg):
-    from granjax._sweep_job import load_sweep
+    from granjax.sweep._job import load_sweep
 
     return load_sweep(cfg)
 

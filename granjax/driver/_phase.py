@@ -16,10 +16,17 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from . import _errors as err
-from ._conventions import deviator, deviatoric_strain, mean_stress, volumetric_strain
+from .._status import Status
+from .._conventions import deviator, deviatoric_strain, mean_stress, volumetric_strain
 from ._mixed import Reduction, phase_reduction, zone_response
 from ._stage import QUANTITIES, Stage
+
+
+# Internal markers between the phases of one stage (never a returned status, so never a
+# member of Status): the phase ended at the undrained bifurcation (the characteristic
+# phase follows), or at a law switch (e.g. elastic -> plastic; the next phase follows).
+_BIFURCATED = 7
+_SWITCHED = 9
 
 
 def quantities(y, t, u_ref, q_kind):
@@ -170,13 +177,13 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     ran_ok = (res == dfx.RESULTS.successful) | (res == dfx.RESULTS.event_occurred)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y_end)]))
     status = jnp.where(
-        stop_hit, err.OK,
-        jnp.where(dom_hit, err.LEFT_DOMAIN, jnp.where(zone_lost, err.NO_ZONE,
-                  jnp.where(bif_hit, err._BIFURCATED, jnp.where(switch_hit, err._SWITCHED,
-                            jnp.where(ran_ok, err.T_MAX,
-                                      jnp.where(res == dfx.RESULTS.max_steps_reached, err.MAX_STEPS,
-                                                err.SOLVER_FAILURE)))))))
-    status = jnp.where(finite, status, err.SOLVER_FAILURE)
+        stop_hit, Status.OK.code,
+        jnp.where(dom_hit, Status.LEFT_DOMAIN.code, jnp.where(zone_lost, Status.NO_ZONE.code,
+                  jnp.where(bif_hit, _BIFURCATED, jnp.where(switch_hit, _SWITCHED,
+                            jnp.where(ran_ok, Status.T_MAX.code,
+                                      jnp.where(res == dfx.RESULTS.max_steps_reached, Status.MAX_STEPS.code,
+                                                Status.SOLVER_FAILURE.code)))))))
+    status = jnp.where(finite, status, Status.SOLVER_FAILURE.code)
     return grid, ys, y_end, t_last, status
 
 
@@ -249,10 +256,10 @@ def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif
         status = jnp.where(go, st_j, status).astype(status.dtype)
         y = jax.tree_util.tree_map(lambda a, b_: jnp.where(go, a, b_), y_last, y)
         t = jnp.where(go, t_last, t)
-        go = go & (st_j == err._SWITCHED)
+        go = go & (st_j == _SWITCHED)
         return (y, t, go, status, jnp.asarray(False)), piece
 
-    init = (y, jnp.asarray(t, dtype=float), go, jnp.asarray(err.SKIPPED, dtype=jnp.int32), jnp.asarray(True))
+    init = (y, jnp.asarray(t, dtype=float), go, jnp.asarray(Status.SKIPPED.code, dtype=jnp.int32), jnp.asarray(True))
     (y, t, _, status, _), pieces = scan_outputs(one, init, None, 1 + law.max_switches)
-    status = jnp.where(status == err._SWITCHED, err.MAX_SWITCHES, status).astype(jnp.int32)
+    status = jnp.where(status == _SWITCHED, Status.MAX_SWITCHES.code, status).astype(jnp.int32)
     return pieces, status, y, t

@@ -18,16 +18,16 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from . import _stage as st
-from ._cache import release_if_near_map_limit
-from ._camclay import CamClay, oedometric_eta_limit
-from ._conventions import M_triaxial, rowe_M_from_phi
-from ._driver import Options, check, initial_state, response, simulate
-from ._evesque import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic
+from ..driver import _stage as st
+from .._runtime._cache import release_if_near_map_limit
+from ..laws._camclay import CamClay, oedometric_eta_limit
+from .._conventions import M_triaxial, rowe_M_from_phi
+from ..driver._simulate import Options, check, initial_state, response, simulate
+from ..laws._evesque import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic
 from ._hvorslev import drained_end, hvorslev_roscoe
-from ._nu import StateRowe
-from ._io import write_json
-from ._stiffness import PowerStiffness
+from ..laws._nu import StateRowe
+from .._io import write_json
+from ..laws._stiffness import PowerStiffness
 
 
 def _row(rows, id, claim, paper, expected, computed, tol, backed_by, note="", relative=False):
@@ -87,8 +87,8 @@ def oedometric_K0(law, params, ratio=100.0):
 
 def remarks(rows, P):
     """The paper's remarks 1-5 on the oedometric K0 and the anisotropic response."""
-    from ._evesque import EvesqueInducedAnisotropy
-    from ._nu import BrokenRowe, PowerNu
+    from ..laws._evesque import EvesqueInducedAnisotropy
+    from ..laws._nu import BrokenRowe, PowerNu
 
     law = EvesqueIsotropic()
 
@@ -240,7 +240,7 @@ def _hvorslev_rows(rows, hr, law, P, M, M2):
 
 def _hvorslev_figure(plt, hr, curves, P):
     """Paths of one critical state in (p, q, v) and in (p, v) with the critical state line."""
-    from ._stiffness import critical_specific_volume
+    from ..laws._stiffness import critical_specific_volume
 
     cs = hr["critical_state"]
     colors = {("drained", "dense"): "C0", ("drained", "loose"): "C3", ("undrained", "dense"): "C1",
@@ -271,7 +271,7 @@ def _hvorslev_figure(plt, hr, curves, P):
 def claims_and_figures(out: Path, log=print):
     import time
 
-    from ._plot import pyplot
+    from .._plot import pyplot
 
     plt = pyplot()
 
@@ -505,7 +505,7 @@ def claims_and_figures(out: Path, log=print):
 
 def paper(outdir="granjax-paper", log=print):
     """Run every claim, write ``claims.json``, ``comparison.json`` and the figures."""
-    from ._plot import pyplot
+    from .._plot import pyplot
 
     plt = pyplot()
 

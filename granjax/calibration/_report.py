@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ._calibrate import COMPARED, scores
-from ._io import write_json
-from ._parameters import describe
-from ._plot import pyplot
+from ._fit import COMPARED, scores
+from .._io import write_json
+from ..laws._parameters import describe
+from .._plot import pyplot
 
 
 def _versions():
@@ -26,7 +26,7 @@ def _versions():
 
 def convergence(res):
     """Why the fit stopped and how well it converged (``fit.json``, the console)."""
-    from ._calibrate import STOP_REASONS
+    from ._fit import STOP_REASONS
 
     reason = res.stop_reason
     return dict({"stop_reason": reason, "message": STOP_REASONS.get(reason, reason),
@@ -67,7 +67,7 @@ def _curves(law, params, tests):
     """``(test, columns)`` per test, from the batched (vmapped, jitted) group runs."""
     import jax
 
-    from ._calibrate import FIT_OPTIONS, group_trajectories_jit, prepare
+    from ._fit import FIT_OPTIONS, group_trajectories_jit, prepare
 
     by_id = {}
     for g in prepare(tests):
@@ -126,7 +126,7 @@ def plot_fit(res, tests, path, curves, title=None, compare=None):
 
 def sampled_model(res):
     """The fitted law at each fit group's sampled points, ``[(group, values)]``."""
-    from ._calibrate import FIT_OPTIONS, group_model_jit
+    from ._fit import FIT_OPTIONS, group_model_jit
 
     return [(g, group_model_jit(res.law, res.params, g, FIT_OPTIONS)[0]) for g in res.groups]
 

@@ -39,12 +39,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _stage as st
-from ._aot import call_exported, trajectory_unflatten
-from ._data import LabTest
-from ._errors import Status
-from ._driver import MaterialState, Options, simulate
-from ._state import as_leaves
+from ..driver import _stage as st
+from .._runtime._export import call_exported, trajectory_unflatten
+from ._labdata import LabTest
+from .._status import Status
+from ..driver._simulate import MaterialState, Options, simulate
+from .._state import as_leaves
 
 # --- parameter spaces ------------------------------------------------------------------
 def fit_bounds(law, overrides=None) -> dict:

@@ -23,8 +23,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._dispatch import per_instance
-from ._state import array_module
+from .._jit import per_instance
+from .._state import array_module
 
 QUANTITIES = (
     "t", "eps1", "eps2", "eps3", "sig1", "sig2", "sig3", "p", "q", "eta", "r",

@@ -38,7 +38,7 @@ from typing import ClassVar
 import equinox as eqx
 import jax.numpy as jnp
 
-from ._law import AbstractLaw, Zones
+from ._base import AbstractLaw, Zones
 from ._nu import AbstractNuLaw, Rowe
 from ._parameters import (
     ALPHA, CSL_GAMMA, CSL_LAM, DELTA_INF, K_DELTA, K_U, NU_DPRIME, NU_PRIME, NU_U, P_REF, XI0, user_parameters,

@@ -7,8 +7,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _errors as err
-from ._conventions import mean_stress, volumetric_strain
+from .._status import SimulationError, Status
+from .._conventions import mean_stress, volumetric_strain
 
 COLUMNS = (
     "stage", "t", "eps1", "eps2", "eps3", "sig1", "sig2", "sig3", "p", "q", "eta",
@@ -20,7 +20,7 @@ class Trajectory(eqx.Module):
     """Saved points of a whole program (fixed shape; ``valid`` marks real points).
 
     Per point: ``stage, t, sigma (.,3), eps (.,3), v, zone, n_admissible, branch,
-    u_excess, q, eta, epsq, valid``. Per stage: ``status`` (see ``granjax._errors``),
+    u_excess, q, eta, epsq, valid``. Per stage: ``status`` (a :class:`granjax.Status` code),
     ``t_end``, ``branch_taken``.
     """
 
@@ -79,7 +79,7 @@ class Trajectory(eqx.Module):
         return self.column(name)[idx]
 
     def ok(self):
-        return jnp.all(self.status == err.OK)
+        return jnp.all(self.status == Status.OK.code)
 
 
 
@@ -87,24 +87,24 @@ def check(trajectory: Trajectory, program=None) -> Trajectory:
     """Raise :class:`SimulationError` if any stage failed (keeps the partial trajectory)."""
     status = np.asarray(trajectory.status)
     if status.ndim != 1:
-        bad = np.argwhere(status != err.OK)
+        bad = np.argwhere(status != Status.OK.code)
         if bad.size:
-            raise err.SimulationError(
+            raise SimulationError(
                 f"{bad.shape[0]} stage run(s) failed in the batch (first: batch index {bad[0][:-1].tolist()}, "
-                f"stage {bad[0][-1]}: {err.Status.describe(status[tuple(bad[0])])})",
+                f"stage {bad[0][-1]}: {Status.describe(status[tuple(bad[0])])})",
                 trajectory, status=status,
             )
         return trajectory
     for k, s in enumerate(status):
-        if s != err.OK:
+        if s != Status.OK.code:
             cols = trajectory.columns()
             name = program.stages[k].name if program is not None else f"#{k}"
             until = f" (until {program.stages[k].until})" if program is not None else ""
             last = {c: float(cols[c][-1]) for c in ("t", "eps1", "sig1", "sig3", "p", "q", "v")} if len(cols["t"]) else {}
             where = ", ".join(f"{c}={val:.6g}" for c, val in last.items())
-            msg = f"stage {k} ({name}){until} failed: {err.Status.describe(s)}"
-            if s == err.LEFT_DOMAIN:
+            msg = f"stage {k} ({name}){until} failed: {Status.describe(s)}"
+            if s == Status.LEFT_DOMAIN.code:
                 msg += " (sigma_i > 0 required)"
             msg += f"; state reached: {where}"
-            raise err.SimulationError(msg, trajectory, stage=k, status=int(s))
+            raise SimulationError(msg, trajectory, stage=k, status=int(s))
     return trajectory

@@ -30,8 +30,8 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from . import _parameters
-from ._conventions import mean_stress
-from ._dispatch import per_instance
+from .._conventions import mean_stress
+from .._jit import per_instance
 
 
 class Zones(eqx.Module):

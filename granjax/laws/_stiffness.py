@@ -13,7 +13,7 @@ from typing import Callable
 import equinox as eqx
 import jax.numpy as jnp
 
-from ._conventions import mean_stress
+from .._conventions import mean_stress
 from ._parameters import A_E, CSL_GAMMA, CSL_LAM, E_REF, K_E, K_P, K_RES, N_EXP, P_REF, ROWE_M, user_parameters
 
 

@@ -40,8 +40,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._conventions import mean_stress
-from ._law import AbstractLaw, Zones
+from .._conventions import mean_stress
+from ._base import AbstractLaw, Zones
 from ._parameters import CAMCLAY_GAMMA, CAMCLAY_LAM, CAMCLAY_M, KAPPA, NU_E, P_REF
 
 # A state with f (normalised) >= -_TOL counts as "on the yield surface" in phases that do
@@ -150,7 +150,7 @@ class CamClay(AbstractLaw):
     def initial_state(self, params, p=None, sigma=None, OCR=1.0, p_c=None):
         """A consistent :class:`~granjax.MaterialState`: ``p_c = OCR * p_y(sigma)`` (or
         ``p_c`` given), ``v`` on the swelling line from the normal consolidation line."""
-        from ._driver import MaterialState
+        from .._state import MaterialState
 
         if (p is None) == (sigma is None):
             raise ValueError("initial: give exactly one of p or sigma")
@@ -204,12 +204,12 @@ class CamClay(AbstractLaw):
         return eqx.tree_at(lambda z: z.active, zones, jnp.array([True, False, False]))
 
 
-def ModifiedCamClay():
+def modified_cam_clay():
     """Modified Cam-clay (elliptical yield surface)."""
     return CamClay(variant="modified")
 
 
-def OriginalCamClay():
+def original_cam_clay():
     """Original Cam-clay (Eq. 11)."""
     return CamClay(variant="original")
 

@@ -1,4 +1,4 @@
-"""The one XLA setting granjax applies on import: XLA:CPU's classic kernel emitters.
+"""The one XLA setting the command line applies: XLA:CPU's classic kernel emitters.
 
 A driver program is one diffrax while loop whose body holds a few hundred tiny fused
 kernels (3-vectors, 3x3 solves, event conditions). On XLA:CPU with jaxlib 0.10 the new
@@ -13,6 +13,10 @@ the kernels they produce are no faster here. Measured on an Intel Xeon, 2 cores,
 
 (The fusion emitters' compile cost on XLA:CPU is a known upstream problem, e.g.
 openxla/xla#41173.)
+
+``import granjax`` leaves ``XLA_FLAGS`` alone (it would change how XLA compiles a host
+program's own computations); the command line and the test suite apply the flag, and a
+library user opts in with :func:`granjax.configure_runtime`.
 
 XLA reads ``XLA_FLAGS`` once, when JAX creates its CPU backend (the first computation,
 not ``import jax``). So :func:`prefer_classic_cpu_emitters` appends the flag only

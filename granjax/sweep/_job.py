@@ -18,11 +18,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from . import _errors as err
-from ._config import _number, parse_program, read_toml
+from .._status import Status
+from ..driver._program_toml import _number, parse_program, read_toml
 from ._designs import DESIGNS, Variable, make_design
-from ._errors import ConfigError
-from ._sensitivity import complete_rows, restrict, sobol_indices
+from .._status import ConfigError
+from ._sobol import complete_rows, restrict, sobol_indices
 from ._sweep import ChunkStore, SweepResult, evaluate, local_sensitivities, make_sweep, sweep_key, tornado
 
 _SWEEP_KEYS = {"design", "n", "seed", "chunk", "devices", "quantities", "variables", "bootstrap",
@@ -172,9 +172,9 @@ def _jsonable(a):
 
 def _failures(result):
     out = {}
-    codes, counts = np.unique(result.status[result.status != err.OK], return_counts=True)
-    out["status"] = {err.Status(int(c)).name: int(n) for c, n in zip(codes, counts)}
-    out["status_messages"] = {err.Status(int(c)).name: err.Status(int(c)).message for c in codes}
+    codes, counts = np.unique(result.status[result.status != Status.OK.code], return_counts=True)
+    out["status"] = {Status(int(c)).name: int(n) for c, n in zip(codes, counts)}
+    out["status_messages"] = {Status(int(c)).name: Status(int(c)).message for c in codes}
     nan = ~np.isfinite(result.quantities) & result.ok[:, None]
     out["undefined_in_successful_runs"] = {
         lab: int(nan[:, j].sum()) for j, lab in enumerate(result.labels) if nan[:, j].any()}
@@ -209,7 +209,7 @@ def _write_json(path, result, settings):
         loc = result.local
         doc["local"] = {"x0": dict(zip(result.design.names, loc["x0"].tolist())),
                         "q0": dict(zip(result.labels, _jsonable(loc["q0"]))),
-                        "status": err.Status(int(loc["status"])).name,
+                        "status": Status(int(loc["status"])).name,
                         "jacobian": {lab: dict(zip(result.design.names, _jsonable(loc["jacobian"][j])))
                                      for j, lab in enumerate(result.labels)},
                         "elasticity": {lab: dict(zip(result.design.names, _jsonable(loc["elasticity"][j])))
@@ -224,7 +224,7 @@ def _write_json(path, result, settings):
 
 
 def _plots(folder, result):
-    from ._plot import pyplot
+    from .._plot import pyplot
 
     plt = pyplot()
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._errors import ConfigError
+from .._status import ConfigError
 
 KINDS = ("drained", "undrained", "oedometric")
 NEEDED = {"drained": ("eps1", "epsv", "q", "p"), "undrained": ("eps1", "q", "p"), "oedometric": ("sig1", "eps1")}

@@ -19,7 +19,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._conventions import M_triaxial
+from .._conventions import M_triaxial
 from ._stiffness import state_parameter
 from ._parameters import BETA_HI, BETA_LO, CSL_GAMMA, CSL_LAM, M_D, P_REF, ROWE_M, X_BREAK, user_parameters
 
@@ -146,12 +146,12 @@ class Dissipation(AbstractNuLaw):
         return 0.5 * (1.0 + self.dilatancy(params, sigma))
 
 
-def SchofieldWroth() -> Dissipation:
+def schofield_wroth() -> Dissipation:
     """The Schofield-Wroth stress-dilatancy law as a :class:`Dissipation` nu-law."""
     return Dissipation(D=schofield_wroth_dissipation)
 
 
-def RoweDissipation() -> Dissipation:
+def rowe_by_dissipation() -> Dissipation:
     """Rowe's law through the generic dissipation solve (equal to :class:`Rowe`)."""
     return Dissipation(D=rowe_dissipation)
 
@@ -237,19 +237,3 @@ def dilatancy_at_origin(nu_law: AbstractNuLaw, params, p=100.0):
     """``depsv/deps1 = 1 - 2 nu`` at an isotropic state (drained, constant s3)."""
     sigma = jnp.full((3,), p, dtype=jnp.result_type(float))
     return 1.0 - 2.0 * nu_law.nu(params, sigma)
-
-
-__all__ = [
-    "AbstractNuLaw",
-    "Rowe",
-    "Dissipation",
-    "SchofieldWroth",
-    "RoweDissipation",
-    "PowerNu",
-    "BrokenRowe",
-    "StateRowe",
-    "CallableNu",
-    "rowe_dissipation",
-    "schofield_wroth_dissipation",
-    "dilatancy_at_origin",
-]

@@ -36,16 +36,18 @@ import jax
 import numpy as np
 
 from ._checks import mode as checks_mode
-from ._driver import _simulate, validate
-from ._state import Options, as_leaves
-from ._trajectory import Trajectory
+from ..driver._simulate import _simulate, validate
+from .._state import as_leaves
+from ..driver._options import Options
+from ..driver._trajectory import Trajectory
 
 
 @functools.lru_cache(maxsize=1)
 def _source_hash() -> str:
     h = hashlib.sha256()
-    for p in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(p.name.encode())
+    root = Path(__file__).resolve().parents[1]  # the granjax package, every subpackage
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
@@ -198,7 +200,7 @@ def simulate_exported(law, params, program, state0, options: Options | None = No
     with the same structure exists (written there otherwise). ``folder=None``: the
     compilation cache's folder; no folder (cache disabled): plain ``simulate``."""
     from ._cache import cache_dir
-    from ._driver import simulate
+    from ..driver._simulate import simulate
 
     options = Options() if options is None else options
     folder = cache_dir() if folder is None else Path(folder)

@@ -19,8 +19,8 @@ import math
 
 import numpy as np
 
-from ._calibrate import COMPARED
-from ._plot import pyplot
+from ._fit import COMPARED
+from .._plot import pyplot
 
 #: The axis label of each compared quantity, and the control each kind is plotted against.
 _Y_LABEL = {"q": "q [kPa]", "p": "p [kPa]", "epsv": "εv [%] (compression +)", "e": "e [-]"}

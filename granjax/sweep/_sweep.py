@@ -32,11 +32,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _errors as err
+from .._status import Status
 from ._designs import Design
-from ._driver import Options, _simulate, initial_state, validate
-from ._state import as_leaves
-from ._qoi import Run, parse_quantity
+from ..driver._simulate import Options, _simulate, initial_state, validate
+from .._state import as_leaves
+from ._quantities import Run, parse_quantity
 
 _INITIAL = ("p", "e", "v", "OCR", "p_c")
 
@@ -122,8 +122,8 @@ class Sweep(eqx.Module):
         traj = _simulate(self.law, params, program, state0, self.options)
         run = Run(self.law, params, program, state0)
         qs = jnp.stack([q(traj, run) for q in self.quantities])
-        bad = traj.status != err.OK
-        status = jnp.where(jnp.any(bad), traj.status[jnp.argmax(bad)], err.OK)
+        bad = traj.status != Status.OK.code
+        status = jnp.where(jnp.any(bad), traj.status[jnp.argmax(bad)], Status.OK.code)
         return qs, status
 
     def check(self, x):
@@ -227,7 +227,7 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
     device_list = jax.local_devices()[:n_dev] if n_dev > 1 else [None]
     n_chunks = -(-len(x) // chunk)
     qs = np.full((len(x), len(sweep.quantities)), np.nan)
-    status = np.full((len(x),), err.SKIPPED, dtype=np.int32)
+    status = np.full((len(x),), Status.SKIPPED.code, dtype=np.int32)
     n_proc, rank = jax.process_count(), jax.process_index()
     if n_proc > 1 and store is None:
         raise ValueError("sweep: a multi-host run (jax.distributed) needs an output folder shared by all hosts")
@@ -256,7 +256,7 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
         n_again = 0
         for (c, lo, hi), (q, s), d in zip(group, outs, device_list):
             q, s = np.array(q)[: hi - lo], np.array(s)[: hi - lo]
-            again = np.flatnonzero(s == err.MAX_STEPS) if first is not full else np.zeros(0, int)
+            again = np.flatnonzero(s == Status.MAX_STEPS.code) if first is not full else np.zeros(0, int)
             if again.size:  # the runs that ran out of the first pass's steps
                 q2, s2 = run(full[d], _padded(x[lo:hi][again], chunk), d)
                 q[again], s[again] = np.asarray(q2)[: again.size], np.asarray(s2)[: again.size]
@@ -268,7 +268,7 @@ def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=No
         if progress:
             rate = done / (time.perf_counter() - t0)
             left = sum(hi - lo for _, lo, hi in todo[g + n_dev:]) / rate if rate > 0 else float("nan")
-            n_bad = int(sum((status[lo:hi] != err.OK).sum() for _, lo, hi in group))
+            n_bad = int(sum((status[lo:hi] != Status.OK.code).sum() for _, lo, hi in group))
             print(f"[sweep] chunks {g + len(group)}/{len(todo)}: {done} runs, {rate:.0f} runs/s (incl. compile), "
                   f"{n_bad} failed, ETA {left:.0f} s", file=sys.stderr, flush=True)
         if first is not full and n_again > sum(hi - lo for _, lo, hi in group) // 2:
@@ -386,4 +386,4 @@ class SweepResult:
 
     @property
     def ok(self):
-        return self.status == err.OK
+        return self.status == Status.OK.code

@@ -8,25 +8,25 @@ import inspect
 import sys
 from pathlib import Path
 
-from ._errors import ConfigError
-from ._camclay import CamClay, ModifiedCamClay, OriginalCamClay
+from .._status import ConfigError
+from ._camclay import CamClay, modified_cam_clay, original_cam_clay
 from ._evesque import EvesqueAnisotropic, EvesqueInducedAnisotropy, EvesqueIsotropic
-from ._law import AbstractLaw
-from ._nu import AbstractNuLaw, BrokenRowe, CallableNu, PowerNu, Rowe, RoweDissipation, SchofieldWroth, StateRowe
+from ._base import AbstractLaw
+from ._nu import AbstractNuLaw, BrokenRowe, CallableNu, PowerNu, Rowe, rowe_by_dissipation, schofield_wroth, StateRowe
 from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, HyperbolicStiffness, PowerStiffness
 
 LAWS = {
     "evesque": EvesqueIsotropic,
     "evesque_anisotropic": EvesqueAnisotropic,
     "evesque_induced": EvesqueInducedAnisotropy,
-    "mcc": ModifiedCamClay,
-    "occ": OriginalCamClay,
+    "mcc": modified_cam_clay,
+    "occ": original_cam_clay,
     "camclay": CamClay,
 }
 NU_LAWS = {
     "rowe": Rowe,
-    "rowe_dissipation": RoweDissipation,
-    "schofield_wroth": SchofieldWroth,
+    "rowe_dissipation": rowe_by_dissipation,
+    "schofield_wroth": schofield_wroth,
     "power": PowerNu,
     "broken_rowe": BrokenRowe,
     "state_rowe": StateRowe,

@@ -50,13 +50,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _errors as err
-from ._dispatch import leaf_jit
-from ._law import AbstractLaw
+from .._status import Status
+from .._jit import leaf_jit
+from ..laws._base import AbstractLaw
 from ._mixed import increments as increments, response as response
-from ._phase import characteristic_rows, run_rows, scan_outputs, stop_residual
+from ._phase import _BIFURCATED, characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
-from ._state import MaterialState as MaterialState, Options as Options, _is_traced, initial_state as initial_state
+from .._state import MaterialState as MaterialState, _is_traced, initial_state as initial_state
+from ._options import Options as Options
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
 
 
@@ -74,7 +75,7 @@ def _run_stage(law, params, stage, k, y, t, alive, u_ref, options):
     # The first phase is always output (a zero-length one for a skipped stage).
     pieces, status, y_last, t_last = run_rows(
         law, params, stage, stage.S, stage.E, y, t, t, u_ref, go, False, False, label, k, options, valid0=alive)
-    status = jnp.where(alive, jnp.where(already, err.ALREADY_MET, status), err.SKIPPED).astype(jnp.int32)
+    status = jnp.where(alive, jnp.where(already, Status.ALREADY_MET.code, status), Status.SKIPPED.code).astype(jnp.int32)
     return pieces, status, y_last, t_last
 
 
@@ -115,7 +116,7 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
             stage, j = xs
             u_ref = jnp.where(jnp.where(j == 0, reset_first, drained), y[0][2], u_ref)
             pcs, status, y, t = _run_stage(law, params, stage, k0 + j, y, t, alive, u_ref, options)
-            return (y, t, alive & (status == err.OK), u_ref), (pcs, status, t)
+            return (y, t, alive & (status == Status.OK.code), u_ref), (pcs, status, t)
 
         stacked = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(b) for b in a]), *run)
         (y, t, alive, u_ref), outs = scan_outputs(
@@ -140,13 +141,13 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
         first = j == 0
         pcs, st, y_last, t_last = run_rows(
             law, params, stage, S, E, y, t, t_stage0, u_ref, go, first, True, j, k, options, valid0=valid0)
-        status = jnp.where(first, jnp.where(alive, jnp.where(already, err.ALREADY_MET, st), err.SKIPPED),
+        status = jnp.where(first, jnp.where(alive, jnp.where(already, Status.ALREADY_MET.code, st), Status.SKIPPED.code),
                            jnp.where(go, st, status)).astype(jnp.int32)
-        bif = first & alive & (status == err._BIFURCATED)
+        bif = first & alive & (status == _BIFURCATED)
         S2, E2 = characteristic_rows(stage.S, stage.E, stage.bif_row, y_last[0][0] / y_last[0][2])
         return (S2, E2, y_last, t_last, bif, status, bif), pcs
 
-    init = (stage.S, stage.E, y, jnp.asarray(t, dtype=float), go, jnp.asarray(err.SKIPPED, dtype=jnp.int32),
+    init = (stage.S, stage.E, y, jnp.asarray(t, dtype=float), go, jnp.asarray(Status.SKIPPED.code, dtype=jnp.int32),
             alive)
     (_, _, y_last, t_last, _, status, _), outs = scan_outputs(rowset, init, jnp.arange(2), 2)
     return [pc for pcs in outs for pc in pcs], status, y_last, t_last

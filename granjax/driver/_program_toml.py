@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from . import _stage as st
-from ._driver import MaterialState, Options, initial_state
-from ._errors import ConfigError
-from ._law import AbstractLaw
-from ._registry import make_law
+from ._simulate import MaterialState, Options, initial_state
+from .._status import ConfigError
+from ..laws._base import AbstractLaw
+from ..laws._registry import make_law
 
 _STAGE_KEYS = {
     "isotropic": {"rate", "until", "control", "t_max"},

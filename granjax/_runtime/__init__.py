@@ -1,0 +1,48 @@
+"""The command line's runtime: the settings of a whole process that make granjax's
+programs cheap to get, which the library itself never applies.
+
+* XLA:CPU's classic kernel emitters (:mod:`._xla`): about a third less compile time;
+* JAX's persistent compilation cache (:mod:`._cache`): a program compiled once is read
+  back by every later process;
+* exported programs (:mod:`._export`): a program traced once is read back too;
+* equinox's run-time checks as NaN instead of host callbacks (:mod:`._checks`): the
+  derivatives of driver runs can then be cached and exported.
+
+The command line (``granjax ...``) and the test suite call :func:`configure_runtime`;
+a library user opts in with the same call.
+"""
+
+from __future__ import annotations
+
+from ._cache import enable_compilation_cache
+from ._checks import prefer_nan_checks
+from ._export import enable_exports
+from ._xla import prefer_classic_cpu_emitters
+
+
+def configure_runtime(compilation_cache=True, exports=True, xla_flags=True, nan_checks=True) -> dict:
+    """Apply the command line's process-wide settings to this process.
+
+    Call it first, before any JAX computation: XLA reads its flags when JAX starts its
+    CPU backend, and equinox reads its error mode when a check is traced. A setting the
+    user already chose in the environment (``XLA_FLAGS`` naming the flag,
+    ``EQX_ON_ERROR``, ``GRANJAX_CACHE_DIR=off``, ``GRANJAX_COMPILATION_CACHE=0``,
+    ``GRANJAX_XLA_DEFAULTS=0``) wins.
+
+    Args:
+        compilation_cache: keep compiled programs on disk (``~/.cache/granjax`` or
+            ``GRANJAX_CACHE_DIR``).
+        exports: keep the exported (traced) programs of simulations and fits there too.
+        xla_flags: XLA:CPU's classic kernel emitters (on the jaxlib versions measured).
+        nan_checks: equinox's run-time checks return NaN instead of raising through a
+            host callback, so that derivatives can be cached and exported.
+
+    Returns:
+        What was applied: ``{"compilation_cache": folder or None, "exports": folder or
+        None, "xla_flags": bool, "nan_checks": bool}``.
+    """
+    applied = {"xla_flags": prefer_classic_cpu_emitters() if xla_flags else False,
+               "nan_checks": prefer_nan_checks() if nan_checks else False}
+    applied["compilation_cache"] = enable_compilation_cache() if compilation_cache else None
+    applied["exports"] = enable_exports() if exports and applied["compilation_cache"] is not None else None
+    return applied

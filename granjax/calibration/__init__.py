@@ -1,0 +1,23 @@
+"""Calibration: lab-data readers, the fit (parameter space, measured paths as programs,
+residuals, optimisers, standard errors, scores), the calibration job (recipes, the
+embedded demo) and the report (``fit.json``, figures, ``report.html``).
+"""
+
+from ._fit import (
+    FitResult as FitResult,
+    fit as fit,
+    prediction as prediction,
+    prepare as prepare_tests,
+    residuals as residuals,
+    scores as scores,
+    simulate_test as simulate_test,
+)
+from ._labdata import (
+    DataWarning as DataWarning,
+    LabTest as LabTest,
+    load_kfs as load_kfs,
+    read_csv_tests as read_csv_tests,
+    read_kfs as read_kfs,
+    read_kfs_dir as read_kfs_dir,
+)
+from ._report import write_report as write_report

@@ -1,0 +1,49 @@
+"""Laws: the zone interface, parameter tables, nu-laws, stiffness laws, Evesque's
+incremental laws, Cam-clay, and the registry that builds a law from its name.
+
+Everything here is below the driver: a law maps a state and an increment direction to
+zones (linear incremental relations with their admissibility), and knows nothing of
+loading programs.
+"""
+
+from ._base import AbstractLaw as AbstractLaw, Zones as Zones
+from ._camclay import (
+    CamClay as CamClay,
+    modified_cam_clay as modified_cam_clay,
+    oedometric_eta as camclay_oedometric_eta,
+    oedometric_eta_limit as camclay_oedometric_eta_limit,
+    original_cam_clay as original_cam_clay,
+)
+from ._evesque import (
+    EvesqueAnisotropic as EvesqueAnisotropic,
+    EvesqueInducedAnisotropy as EvesqueInducedAnisotropy,
+    EvesqueIsotropic as EvesqueIsotropic,
+    anisotropic_N as anisotropic_N,
+    isotropic_N as isotropic_N,
+    oedometric_K0_rowe as oedometric_K0_rowe,
+    undrained_slope_anisotropic as undrained_slope_anisotropic,
+)
+from ._nu import (
+    AbstractNuLaw as AbstractNuLaw,
+    BrokenRowe as BrokenRowe,
+    CallableNu as CallableNu,
+    Dissipation as Dissipation,
+    PowerNu as PowerNu,
+    Rowe as Rowe,
+    StateRowe as StateRowe,
+    dilatancy_at_origin as dilatancy_at_origin,
+    rowe_by_dissipation as rowe_by_dissipation,
+    rowe_dissipation as rowe_dissipation,
+    schofield_wroth as schofield_wroth,
+    schofield_wroth_dissipation as schofield_wroth_dissipation,
+)
+from ._parameters import Parameter as Parameter
+from ._registry import make_law as make_law, register_law as register_law
+from ._stiffness import (
+    AbstractStiffness as AbstractStiffness,
+    CallableStiffness as CallableStiffness,
+    DensityStiffness as DensityStiffness,
+    HyperbolicStiffness as HyperbolicStiffness,
+    PowerStiffness as PowerStiffness,
+    state_parameter as state_parameter,
+)
