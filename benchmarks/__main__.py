@@ -298,7 +298,7 @@ def kfs_benchmark(quick):
 
     import granjax as gj
     from granjax.calibration import _fit as cal
-    from granjax.calibration._job import kfs_dir
+    from granjax.calibration._labdata import kfs_dir
     from granjax.calibration._labdata import read_kfs_dir
 
     with warnings.catch_warnings():
@@ -311,7 +311,7 @@ def kfs_benchmark(quick):
     t_gj = time.perf_counter() - t0
     base = dict(law.default_params())
     space = cal.Space(res.free, cal.fit_bounds(law))
-    groups = cal.prepare(tests, 30, quantity_weights=qw)
+    groups = cal.prepare_tests(tests, 30, quantity_weights=qw)
     r = jax.jit(cal.residual_fn(law, base, space, groups, cal.FIT_OPTIONS))
     th0 = np.asarray(space.to_theta(base))
     np.asarray(r(th0))

@@ -38,7 +38,9 @@ from ._runtime import configure_runtime as configure_runtime  # noqa: E402
 from ._status import ConfigError as ConfigError, SimulationError as SimulationError, Status as Status  # noqa: E402
 from .calibration import (  # noqa: E402
     DataWarning as DataWarning,
+    Evaluation as Evaluation,
     FitResult as FitResult,
+    evaluate_fit as evaluate_fit,
     LabTest as LabTest,
     fit as fit,
     load_kfs as load_kfs,

@@ -1,4 +1,4 @@
-"""The one convention of granjax (SPEC §1), and the invariants built on it.
+"""The one convention of granjax, and the invariants built on it.
 
 * **Compression positive** for stresses and strains (soil mechanics); stresses are
   effective stresses.
@@ -84,7 +84,7 @@ def stress_ratio(sigma):
 
 
 def rowe_M_from_phi(phi_deg):
-    """Rowe's ``1 + M = tan^2(pi/4 + phi/2) = (1 + sin phi) / (1 - sin phi)`` (SPEC §2)."""
+    """Rowe's ``1 + M = tan^2(pi/4 + phi/2) = (1 + sin phi) / (1 - sin phi)``."""
     s = jnp.sin(jnp.deg2rad(phi_deg))
     return (1.0 + s) / (1.0 - s) - 1.0
 

@@ -12,6 +12,6 @@ from _sweep_case import case  # noqa: E402
 
 assert jax.process_count() == 2
 s, x = case()
-q, st = sw.evaluate(s, x, chunk=3, store=sw.ChunkStore(folder, "mh"), timeout=300)
+q, st = sw.evaluate_sweep(s, x, chunk=3, store=sw.ChunkStore(folder, "mh"), timeout=300)
 np.save(f"{folder}/q{rank}.npy", q)
 print("rank", rank, "done", np.isfinite(q).all())

@@ -33,7 +33,7 @@ def test_exported_program_equals_simulate_and_a_second_structure_twin_traces_not
 
 
 def test_a_damaged_entry_is_exported_afresh(tmp_path):
-    from granjax._runtime import _export
+    from granjax._runtime import _export as _aot
 
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.01"))
     simulate_exported(LAW, P, prog, S0, OPT, folder=tmp_path)
@@ -58,12 +58,12 @@ def test_a_fit_groups_trajectories_from_an_exported_program(tmp_path):
     """The report's and the scores' batched trajectories (granjax.calibration._fit) come from
     an exported program where the command line enabled exports: the same numbers, and a
     second call of that structure traces nothing."""
-    from granjax._runtime import _export
-    from granjax.calibration._fit import FIT_OPTIONS, group_trajectories_jit, prepare
-    from granjax.calibration._job import demo_dir
+    from granjax._runtime import _export as _aot
+    from granjax.calibration._fit import FIT_OPTIONS, group_trajectories_jit, prepare_tests
+    from granjax.calibration._demo import demo_dir
 
     tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
-    (g,) = prepare(tests)
+    (g,) = prepare_tests(tests)
     ref = group_trajectories_jit(LAW, P, g, FIT_OPTIONS)
     try:
         _aot.enable_exports(tmp_path)
@@ -116,8 +116,8 @@ def test_a_fits_residual_jacobian_is_exported_and_a_second_fit_traces_nothing(tm
     compiled it afresh. Traced with equinox's checks as NaN (granjax/_runtime/_checks.py) it is
     exported where the command line enables exports; a second fit of that structure
     traces nothing, and the numbers are a plain fit's."""
-    from granjax._runtime import _export
-    from granjax.calibration._job import demo_dir
+    from granjax._runtime import _export as _aot
+    from granjax.calibration._demo import demo_dir
 
     tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
     kw = dict(free=("M",), max_iter=2, log=None)

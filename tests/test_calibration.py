@@ -9,6 +9,9 @@ import pytest
 import granjax as gj
 from granjax.calibration import _fit as cal
 from granjax.calibration import _job as job
+from granjax.calibration import _recipe as recipe
+from granjax.calibration._residuals import residual_fn
+from _images import assert_is_a_figure
 from granjax.calibration._labdata import DataWarning, LabTest, log_strain, read_csv_tests, read_kfs, read_kfs_dir
 
 # --- readers -------------------------------------------------------------------------------
@@ -140,7 +143,7 @@ def test_config_errors(tmp_path):
         ({**base, "weights": {"stage": {}}}, "weights.stage: unknown table"),
     ]:
         with pytest.raises(gj.ConfigError, match=msg):
-            job.parse_config(doc, base=tmp_path)
+            recipe.parse_config(doc, base=tmp_path)
 
 
 # --- fitting -------------------------------------------------------------------------------
@@ -178,8 +181,8 @@ def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights():
     c = gj.check(gj.simulate(law, TRUE, prog, gj.initial_state(p=100.0, e=0.76), cal.FIT_OPTIONS)).columns()
     und = LabTest(id="U", kind="undrained", data={"eps1": c["eps1"], "q": c["q"], "p": c["p"]}, p0=100.0, e0=0.76)
     tests = drained + [und]
-    plain = {g.kind: g for g in cal.prepare(tests, 20)}
-    weighted = {g.kind: g for g in cal.prepare(tests, 20, kind_weights={"undrained": 0.25})}
+    plain = {g.kind: g for g in cal.prepare_tests(tests, 20)}
+    weighted = {g.kind: g for g in cal.prepare_tests(tests, 20, kind_weights={"undrained": 0.25})}
     for q in ("q", "p"):
         np.testing.assert_allclose(weighted["undrained"].weight[q], 0.25 * plain["undrained"].weight[q], rtol=1e-15)
     for q in ("q", "epsv"):
@@ -209,9 +212,9 @@ def test_residuals_and_jacobian_match_finite_differences():
     tests = _synthetic(TRUE, CASES[:2])
     law = gj.EvesqueIsotropic()
     free = ("M", "E_ref", "k_p")
-    groups = cal.prepare(tests, 15)
+    groups = cal.prepare_tests(tests, 15)
     tight = gj.Options(rtol=1e-11, atol=1e-11, n_save=201, adjoint="forward")
-    r = cal.residual_fn(law, TRUE, free, groups, tight)
+    r = residual_fn(law, TRUE, free, groups, tight)
     th = jnp.array([2.2, 30_000.0, 3.0])
     J = np.asarray(jax.jacfwd(r)(th))
     for i in range(3):
@@ -226,7 +229,7 @@ def test_residuals_and_jacobian_match_finite_differences():
 def test_kfs_drained_calibration(kfs, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DataWarning)
-        cfg = job.load_config(job.CALIBRATION_DIR / "kfs.toml")
+        cfg = recipe.load_config(recipe.CALIBRATION_DIR / "kfs.toml")
     assert len(cfg["data"]) == 16 and all(t.kind == "drained" for t in cfg["data"])
     cfg["validate"] = [t for t in cfg["validate"] if t.kind == "undrained"][:1]
     cfg["compare"] = "none"
@@ -240,8 +243,9 @@ def test_kfs_drained_calibration(kfs, tmp_path):
     assert set(fitdoc["fit"]) == {t.id for t in cfg["data"]} and "validation" in fitdoc
     assert all(v["q"]["R2"] > 0.3 for v in fitdoc["fit"].values())
     for name in ("fit.png", "stress_dilatancy.png", "residuals.png", "tests_drained.png", "tests_undrained.png",
-                 "summary.png", "report.html"):
-        assert (tmp_path / name).stat().st_size > 1000
+                 "summary.png"):
+        assert_is_a_figure(tmp_path / name)
+    assert "<img src='tests_undrained.png'" in (tmp_path / "report.html").read_text()
     summary = (tmp_path / "summary.csv").read_text()
     assert "TMU" in summary and ",predicted," in summary
 
@@ -253,7 +257,7 @@ def test_kfs_hyperbolic_stiffness_fits_the_drained_tests(kfs):
     a median R^2(q) the density law does not reach (0.86 with kfs.toml: README there)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DataWarning)
-        cfg = job.load_config(job.CALIBRATION_DIR / "kfs_hyperbolic.toml")
+        cfg = recipe.load_config(recipe.CALIBRATION_DIR / "kfs_hyperbolic.toml")
     res = cal.fit(cfg["law"], cfg["data"], free=cfg["free"], start=cfg["params"], n_points=cfg["n_points"],
                   quantity_weights=cfg["quantity_weights"], log=None)
     assert res.stop_reason in ("ftol", "xtol", "gtol") and not res.diagnostics["on_bound"]
@@ -305,7 +309,8 @@ def test_calibrate_files_on_the_command_line(tmp_path):
     assert {c.split(",")[0] for c in curves[1:]} == {"evesque", "evesque (comparison)"}
     page = (out / "report.html").read_text()
     for name in ("summary.png", "fit.png", "tests_drained.png", "stress_dilatancy.png", "residuals.png"):
-        assert f"src='{name}'" in page and (out / name).stat().st_size > 1000
+        assert f"src='{name}'" in page
+        assert_is_a_figure(out / name)
     assert "stop reason" in page and "Comparison: evesque" in page and all(i in page for i in ids)
     assert main(["calibrate", str(f), "-o", str(out)]) == 2  # a CSV needs --kind
 
@@ -313,7 +318,8 @@ def test_calibrate_files_on_the_command_line(tmp_path):
 def test_two_step_config_params_from_and_predicted_comparison(tmp_path):
     """``[law] params_from`` takes the start values of an earlier report (explicit
     ``[law.params]`` win); ``[compare] free = []`` predicts with them instead of refitting."""
-    from granjax.calibration._job import CALIBRATION_DIR, _compare_fit, parse_config
+    from granjax.calibration._recipe import CALIBRATION_DIR, parse_config
+    from granjax.calibration._job import _compare_fit
     from granjax._status import ConfigError
 
     earlier = tmp_path / "step1" / "fit.json"

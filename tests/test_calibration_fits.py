@@ -9,7 +9,7 @@ import pytest
 
 import granjax as gj
 from granjax.calibration import _fit as cal
-from granjax.calibration import _job as job
+from granjax.calibration import _demo as demo
 
 from test_calibration import CASES, TRUE, _synthetic
 
@@ -50,7 +50,7 @@ def test_default_job_is_the_demo_calibration(tmp_path):
 
     assert main(["-o", str(tmp_path)]) == 0
     doc = json.loads((tmp_path / "fit.json").read_text())
-    for k, v in job.DEMO_TRUE.items():
+    for k, v in demo.DEMO_TRUE.items():
         p = doc["parameters"][k]
         assert abs(p["value"] - v) <= 2 * p["se"], (k, p, v)
     assert set(doc["validation"]) == {"U1", "U2"}

@@ -7,6 +7,7 @@ import pytest
 
 import granjax as gj
 from granjax._cli import main
+from _images import assert_is_a_figure
 
 ALL_TOML = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.toml"))
 SWEEPS = [p for p in ALL_TOML if "\n[sweep]" in p.read_text()]
@@ -21,7 +22,7 @@ def test_every_example_program_runs(path, tmp_path):
     data = gj.read_csv(out)
     assert set(gj.COLUMNS) <= set(data)
     assert len(data["t"]) >= 2 and all(np.all(np.isfinite(v)) for v in data.values())
-    assert png.stat().st_size > 10_000
+    assert_is_a_figure(png)
     cfg = gj.load_program(path)
     last = cfg.program.stages[-1].until
     assert data[last.quantity][-1] == pytest.approx(float(last.value), abs=1e-9 * max(1, abs(float(last.value))))
@@ -83,7 +84,7 @@ def test_a_constant_p_path_plots_without_a_singular_axis_warning(tmp_path):
     assert np.ptp(p) <= 1e-9 * p[0]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert plot_trajectory(tr, tmp_path / "p.png").stat().st_size > 10_000
+        assert_is_a_figure(plot_trajectory(tr, tmp_path / "p.png"))
 
 
 def test_one_run_commands_compile_without_llvm_passes_and_restore_the_setting(monkeypatch):

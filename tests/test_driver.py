@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax.driver import _simulate
+from granjax.driver import _simulate as _driver
 
 LAW = gj.EvesqueIsotropic()
 PARAMS = LAW.default_params()
@@ -85,7 +85,7 @@ def test_stop_condition_hit_exactly(runs, name):
     stage, tr = runs[name]
     value = float(tr.final(stage.until.quantity)) if stage.until.quantity != "q" else float(tr.final("q"))
     assert value == pytest.approx(float(stage.until.value), abs=1e-9 * max(1.0, abs(float(stage.until.value))))
-    assert int(tr.status[0]) == gj.results.OK
+    assert int(tr.status[0]) == gj.Status.OK
 
 
 def test_true_triaxial_keeps_b_and_p(runs):

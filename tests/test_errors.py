@@ -130,7 +130,7 @@ def test_condition_already_met_and_skipped_stages():
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.01"), gj.isotropic(1.0, "p >= 50"),
                       gj.drained_triaxial(1e-3, "eps1 >= 0.02"))
     tr = gj.simulate(LAW, P, prog, gj.initial_state(p=100.0, e=0.8))
-    assert list(np.asarray(tr.status)) == [gj.results.OK, gj.results.ALREADY_MET, gj.results.SKIPPED]
+    assert list(np.asarray(tr.status)) == [gj.Status.OK, gj.Status.ALREADY_MET, gj.Status.SKIPPED]
     with pytest.raises(gj.SimulationError, match="stage 1 .*already holds"):
         gj.check(tr, prog)
 
@@ -160,7 +160,7 @@ def test_cli_failure_writes_partial_csv(tmp_path):
     )
     out = tmp_path / "bad.csv"
     assert main(["simulate", str(prog), "-o", str(out)]) == 1
-    data = gj._io.read_csv(out)
+    data = gj.read_csv(out)
     assert len(data["t"]) > 10 and np.all(np.isfinite(data["q"]))
 
 
@@ -176,7 +176,7 @@ def test_toml_syntax_error(tmp_path):
     prog = tmp_path / "bad.toml"
     prog.write_text("[law\nname=")
     with pytest.raises(gj.ConfigError, match="not valid TOML"):
-        gj._config.load_program(prog)
+        gj.load_program(prog)
 
 
 def test_python_m_granjax_help():

@@ -93,7 +93,7 @@ def _one_line_naming(exc, pattern):
 def test_random_programs_parse_or_name_the_field(doc):
     try:
         cfg = gj.parse_program(doc)
-        gj._driver.validate(cfg.law, cfg.params, cfg.program, cfg.state0)
+        gj.driver._simulate.validate(cfg.law, cfg.params, cfg.program, cfg.state0)
     except ConfigError as exc:
         event("ConfigError")
         _one_line_naming(exc, FIELD)
@@ -127,6 +127,8 @@ def test_random_valid_programs_run_finite_and_honour_their_rows(p, e, M, preset,
     status = int(tr.status[0])
     event(gj.Status(status).name)
     assert status in {s.value for s in gj.Status}
+    if sign > 0:  # loading in the direction of each preset's stop condition: it must be reached
+        assert status == gj.Status.OK, gj.Status.describe(status)
     if status == gj.Status.OK:
         stage = cfg.program.stages[0]
         dsig = np.diff(np.asarray(tr.sigma)[np.asarray(tr.valid)], axis=0)

@@ -17,6 +17,8 @@ def _outputs(theta, prog, options, law=LAW, names=NAMES, base=BASE):
     params = dict(base, **{k: theta[i] for i, k in enumerate(names)})
     p0, e0 = theta[len(names)], theta[len(names) + 1]
     tr = gj.simulate(law, params, prog, gj.initial_state(p=p0, e=e0), options)
+    if not isinstance(tr.status, jax.core.Tracer):  # a failed run's derivative can match FD too
+        assert bool(tr.ok()), [gj.Status.describe(s) for s in np.asarray(tr.status)]
     mid = tr.sigma.shape[0] // 3
     return jnp.stack([tr.final("q"), tr.final("p"), tr.final("epsv"), tr.final("t"), tr.sigma[mid, 0]])
 

@@ -22,19 +22,33 @@ def test_granjax_paper_command(tmp_path):
     energy = next(r for r in doc["claims"] if r["id"] == "branch_dissipation")
     assert energy["note"].startswith("NOT REPRODUCED") and energy["computed"] > 0  # characteristic takes more work
     root = Path(__file__).resolve().parent.parent
+    # the numbers of the claims, against closed forms written here (not granjax's own
+    # pass/fail formula): M = 2 (phi = 30 degrees) for the Evesque law
+    by_id = {r["id"]: r for r in doc["claims"]}
+    assert abs(by_id["origin_contraction"]["computed"] - 2.0 / 3.0) < 1e-10  # M/(1+M)
+    assert abs(by_id["eq3_sign_slip"]["computed"] + 2.0 / 3.0) < 1e-10  # the printed sign: -M/(1+M)
+    assert abs(by_id["K0_phi30"]["computed"] - 0.5) < 1e-4  # Jaky: 1 - sin 30
+    assert abs(by_id["K0_paper_35"]["computed"] - (1 - 0.573576)) < 0.02  # 1 - sin 35, to the paper's 2 %
+    assert abs(by_id["camclay_critical_state"]["computed"] - 1.2) < 1e-3  # q/p -> M = 1.2
     for row in doc["claims"]:
-        err = abs(row["computed"] - row["expected"]) / (abs(row["expected"]) if row["relative"] else 1.0)
-        assert row["passed"] and err <= row["tolerance"], row
+        assert row["passed"], row
         assert row["backed_by"], row["id"]
         for ref in row["backed_by"]:
             path, name = ref.split("::")
             assert re.search(rf"^def {name}\(", (root / path).read_text(), re.M), ref
-    slips = [r for r in doc["claims"] if r["note"].startswith("SLIP")]
-    assert {r["id"] for r in slips} == {"eq3_sign_slip", "aniso_undrained_slope", "mcc_oedometric"}
-    not_reproduced = {r["id"] for r in doc["claims"] if r["note"].startswith("NOT REPRODUCED")}
-    assert not_reproduced == {"branch_dissipation", "hvorslev_one_plane", "hvorslev_loose_side"}
-    for name in ("fig2_undrained.png", "fig4_camclay.png", "k0_jaky.png", "hvorslev_roscoe.png", "comparison.json"):
-        assert (tmp_path / name).stat().st_size > 1000
+    # what each row says of the paper's claim, apart from whether the check passed
+    verdicts = {v: {r["id"] for r in doc["claims"] if r["verdict"] == v} for v in doc["verdicts"]}
+    assert verdicts["corrected"] == {"eq3_sign_slip", "aniso_undrained_slope", "mcc_oedometric"}
+    assert verdicts["not_reproduced"] == {"branch_dissipation", "hvorslev_one_plane", "hvorslev_loose_side"}
+    assert verdicts["extension"] == {"hvorslev_loose_state_rowe"}
+    assert all(by_id[i]["note"].startswith("SLIP") for i in verdicts["corrected"])
+    assert all(by_id[i]["note"].startswith("NOT REPRODUCED") for i in verdicts["not_reproduced"])
+    counts = doc["counts"]
+    assert counts["reproduced"] == len(doc["claims"]) - 7 and counts["checks_passed"] == counts["checks"]
+    from _images import assert_is_a_figure
+
+    for name in ("fig2_undrained.png", "fig4_camclay.png", "k0_jaky.png", "hvorslev_roscoe.png"):
+        assert_is_a_figure(tmp_path / name)
     comp = json.loads((tmp_path / "comparison.json").read_text())
     evesque, mcc, occ = comp["comparison"]
     assert "original" in occ["model"] and "modified" in mcc["model"]

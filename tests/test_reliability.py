@@ -10,6 +10,8 @@ import pytest
 
 import granjax as gj
 from granjax.calibration import _job as job
+from granjax.calibration import _demo as demo
+from granjax.calibration import _recipe as recipe
 from granjax._status import ConfigError
 
 HEADER = "eps1,epsv,q,p,e"
@@ -71,23 +73,23 @@ def test_e_range_in_a_calibration_config(tmp_path):
     _write(tmp_path / "peat.csv", rows)
     spec = {"format": "csv", "path": "peat.csv", "kind": "drained"}
     with pytest.raises(ConfigError, match="outside the plausible range"):
-        job.load_tests([spec], tmp_path)
-    assert job.load_tests([dict(spec, e_range=[0.5, 5.0])], tmp_path)[0].e0 == 3.1
+        recipe.load_tests([spec], tmp_path)
+    assert recipe.load_tests([dict(spec, e_range=[0.5, 5.0])], tmp_path)[0].e0 == 3.1
     with pytest.raises(ConfigError, match=r"data\[0\]\.e_range"):
-        job.load_tests([dict(spec, e_range=[5.0, 0.5])], tmp_path)
+        recipe.load_tests([dict(spec, e_range=[5.0, 0.5])], tmp_path)
 
 
 def test_demo_data_come_from_the_package_or_are_generated_into_the_output(tmp_path, monkeypatch):
     """In a wheel the demo data ship as granjax/_demo; in a checkout they are read from
     calibration/demo; with neither, they are generated into the output folder. Nothing is
     written next to the code."""
-    assert job.demo_dir() in (job.SHIPPED_DEMO, job.CALIBRATION_DIR / "demo")
+    assert demo.demo_dir() in (demo.SHIPPED_DEMO, recipe.CALIBRATION_DIR / "demo")
     monkeypatch.setattr(job, "SHIPPED_DEMO", tmp_path / "none")
     monkeypatch.setattr(job, "CALIBRATION_DIR", tmp_path / "nothing")
-    assert job.demo_dir() is None
+    assert demo.demo_dir() is None
     calls = []
     monkeypatch.setattr(job, "generate_demo", lambda folder, seed=0: calls.append(folder) or _fake_demo(folder))
-    cfg = job.demo_config(out=tmp_path / "report")
+    cfg = demo.demo_config(out=tmp_path / "report")
     assert calls == [tmp_path / "report" / "demo-data"]
     assert {t.id for t in cfg["data"]} == {"D1"}
 
@@ -118,7 +120,7 @@ def test_status_codes_are_one_documented_enumeration():
     assert gj.Status.OK == 0 and gj.Status(4) is gj.Status.LEFT_DOMAIN
     for s in gj.Status:
         assert s.message and s.name in gj.Status.describe(int(s))
-    internal = {gj.results._BIFURCATED, gj.results._SWITCHED}
+    internal = {gj.Status._BIFURCATED, gj.Status._SWITCHED}
     assert not internal & {int(s) for s in gj.Status}  # internal markers stay off the public surface
     assert "unknown status" in gj.Status.describe(99)
 

@@ -44,7 +44,7 @@ def design():
 @pytest.fixture(scope="module")
 def full(design):
     """The reference: the whole design in one chunk."""
-    return sw.evaluate(_sweep(), design.x, chunk=6)
+    return sw.evaluate_sweep(_sweep(), design.x, chunk=6)
 
 
 # --- designs and estimators ---------------------------------------------------------------
@@ -115,14 +115,14 @@ def test_vmapped_equals_loop_of_single_simulations(design, full):
 
 
 def test_chunked_equals_unchunked(design, full):
-    q, s = sw.evaluate(_sweep(), design.x, chunk=4)  # 4 + 2 (padded)
+    q, s = sw.evaluate_sweep(_sweep(), design.x, chunk=4)  # 4 + 2 (padded)
     np.testing.assert_allclose(q, full[0], rtol=1e-12, atol=1e-15)
     assert np.array_equal(s, full[1])
 
 
 def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
     sweep = _sweep()
-    ref = sw.evaluate(sweep, design.x, chunk=2)
+    ref = sw.evaluate_sweep(sweep, design.x, chunk=2)
     store = sw.ChunkStore(tmp_path, "k1")
     calls = []
     real_save = sw.ChunkStore.save
@@ -138,13 +138,13 @@ def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
 
     monkeypatch.setattr(sw.ChunkStore, "save", save_then_stop)
     with pytest.raises(Interrupted):
-        sw.evaluate(sweep, design.x, chunk=2, store=store)
+        sw.evaluate_sweep(sweep, design.x, chunk=2, store=store)
     monkeypatch.setattr(sw.ChunkStore, "save", real_save)
     assert sorted(p.name for p in (tmp_path / "chunks").glob("*.npz")) == ["00000.npz", "00001.npz"]
     computed = []
     orig = sw._BATCH
     monkeypatch.setattr(sw, "_BATCH", lambda s, x: computed.append(1) or orig(s, x))
-    q, s = sw.evaluate(sweep, design.x, chunk=2, store=store)
+    q, s = sw.evaluate_sweep(sweep, design.x, chunk=2, store=store)
     assert len(computed) == 1  # only the unfinished chunk ran
     assert np.array_equal(q, ref[0]) and np.array_equal(s, ref[1])
     # another sweep's chunks are never reused
@@ -160,8 +160,8 @@ def test_sharded_over_four_devices_equals_one_device():
         from _sweep_case import case
         assert jax.local_device_count() == 4, jax.local_device_count()
         s, x = case()
-        q1, s1 = sw.evaluate(s, x, chunk=3, devices=1)
-        q4, s4 = sw.evaluate(s, x, chunk=3, devices=4)
+        q1, s1 = sw.evaluate_sweep(s, x, chunk=3, devices=1)
+        q4, s4 = sw.evaluate_sweep(s, x, chunk=3, devices=4)
         assert np.array_equal(q1, q4) and np.array_equal(s1, s4), np.max(np.abs(q1 - q4))
         assert np.all(s1 == 0) and np.all(np.isfinite(q1))
         print("identical", q1.shape)
@@ -178,7 +178,7 @@ def test_user_quantity_and_bad_names():
         return traj.final("q") / traj.final("p")
 
     s = sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["M"], [q_over_p_end, "final(column='eta')"], OPTS)
-    q, st = sw.evaluate(s, np.array([[2.0]]), chunk=1)
+    q, st = sw.evaluate_sweep(s, np.array([[2.0]]), chunk=1)
     assert st[0] == 0 and abs(q[0, 0] - q[0, 1]) < 1e-12
     with pytest.raises(ValueError, match="not a parameter of law 'evesque'"):
         sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["Mx"], ["peak_eta"])
@@ -264,7 +264,7 @@ def test_sweep_command_oedometric_K0_is_controlled_by_M(tmp_path, monkeypatch):
     J = np.array([[doc["local"]["jacobian"][lab][n] for n in design.names] for lab in ("K0", "s3_end")])
     h = 1e-6 * np.abs(x0)
     rows = np.concatenate([x0 + np.diag(h), x0 - np.diag(h)])
-    q, _ = sw.evaluate(sweep, rows, chunk=128)
+    q, _ = sw.evaluate_sweep(sweep, rows, chunk=128)
     fd = ((q[:3] - q[3:]) / (2 * h[:, None])).T
     q0 = np.array([doc["local"]["q0"][lab] for lab in ("K0", "s3_end")])
     scale = 1e-8 * np.abs(q0)[:, None] / np.abs(x0)[None, :]  # below the solver's own noise
@@ -303,7 +303,7 @@ def test_two_host_sweep_equals_one_process(tmp_path):
     from _sweep_case import case
 
     s, x = case()
-    q, _ = sw.evaluate(s, x, chunk=3)
+    q, _ = sw.evaluate_sweep(s, x, chunk=3)
     if jax.config.read("jax_disable_most_optimizations"):
         # this process compiles without XLA's passes (tests/conftest.py), the two hosts with
         # them: the same programs, equal to round-off (bitwise with GRANJAX_TEST_XLA_OPT=1)
@@ -321,13 +321,13 @@ def test_the_first_pass_with_a_small_step_budget_changes_no_result(monkeypatch):
     s = sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["stages.0.until"], ["peak_eta"], opts)
     x = np.array([[0.15], [0.12], [0.002], [0.004], [0.13], [0.003]])  # long, long, short, ...
     monkeypatch.setattr(sw, "FIRST_PASS_STEPS", 10**9)
-    ref = sw.evaluate(s, x, chunk=2)
+    ref = sw.evaluate_sweep(s, x, chunk=2)
     assert np.all(ref[1] == 0)
     budgets = []
     batch = sw._BATCH
     monkeypatch.setattr(sw, "_BATCH", lambda sweep, xs: budgets.append(sweep.options.max_steps) or batch(sweep, xs))
     monkeypatch.setattr(sw, "FIRST_PASS_STEPS", 8)  # the short paths take fewer, the long ones more
-    q, st = sw.evaluate(s, x, chunk=2)
+    q, st = sw.evaluate_sweep(s, x, chunk=2)
     assert np.array_equal(q, ref[0]) and np.array_equal(st, ref[1])
     # chunk 1: both runs ran out (8, then 64); from there on, one pass at 64
     assert budgets == [8, 64, 64, 64]

@@ -4,10 +4,12 @@ embedded demo) and the report (``fit.json``, figures, ``report.html``).
 """
 
 from ._fit import (
+    Evaluation as Evaluation,
     FitResult as FitResult,
+    evaluate_fit as evaluate_fit,
     fit as fit,
     prediction as prediction,
-    prepare as prepare_tests,
+    prepare_tests as prepare_tests,
     residuals as residuals,
     scores as scores,
     simulate_test as simulate_test,

@@ -1,6 +1,6 @@
 """The calibration report's per-test figures and summary table (issue 15).
 
-Everything here formats what :func:`granjax._report.write_report` computed once: the
+Everything here formats what the fits computed (:func:`granjax.write_report`): the
 scores of ``fit.json`` (``doc``) and the model curves of each law on each test
 (``curves[law_role][test_id]``, also written to ``model_curves.csv``). Nothing here runs a
 model.
@@ -19,14 +19,13 @@ import math
 
 import numpy as np
 
-from ._fit import COMPARED
+from ._kinds import COMPARED, TEST_KINDS
 from .._plot import pyplot
 
 #: The axis label of each compared quantity, and the control each kind is plotted against.
 _Y_LABEL = {"q": "q [kPa]", "p": "p [kPa]", "epsv": "εv [%] (compression +)", "e": "e [-]"}
-_CONTROL = {"drained": "eps1", "undrained": "eps1", "oedometric": "sig1"}
-#: The panels of each kind: what it is scored on (``_calibrate.COMPARED``) against its control.
-PANELS = {kind: tuple((q, _CONTROL[kind], _Y_LABEL[q]) for q in qs) for kind, qs in COMPARED.items()}
+#: The panels of each kind: what it is scored on against its control (the kinds' table).
+PANELS = {kind: tuple((q, TEST_KINDS[kind].control, _Y_LABEL[q]) for q in qs) for kind, qs in COMPARED.items()}
 _X_LABEL = {"eps1": "ε1 [%]", "sig1": "σ1 [kPa]"}
 _PERCENT = {"eps1", "epsv"}
 

@@ -1,6 +1,6 @@
-"""Lab data readers: the Karlsruhe fine sand (KFS) ``.dat`` format and generic CSV (SPEC §6).
+"""Lab data readers: the Karlsruhe fine sand (KFS) ``.dat`` format and generic CSV.
 
-Every reader returns :class:`LabTest` objects in granjax's convention (SPEC §1):
+Every reader returns :class:`LabTest` objects in granjax's convention:
 compression positive, kPa, **logarithmic** strain (engineering strains are converted with
 ``eps_log = -ln(1 - eps_eng)``, per component and for the volumetric strain), void ratio
 ``e``. Errors name the file, the line and the column; suspicious data gives a
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import re
 import warnings
 from dataclasses import dataclass, field
@@ -24,15 +25,29 @@ from pathlib import Path
 import numpy as np
 
 from .._status import ConfigError
+from ._kinds import KINDS, OEDOMETER_SEATING_STRESS, TEST_KINDS
 
-KINDS = ("drained", "undrained", "oedometric")
-NEEDED = {"drained": ("eps1", "epsv", "q", "p"), "undrained": ("eps1", "q", "p"), "oedometric": ("sig1", "eps1")}
+NEEDED = {name: k.needed for name, k in TEST_KINDS.items()}
+
+#: Where the Karlsruhe fine sand database is read from when ``GRANJAX_KFS_DIR`` is not
+#: set (relative to the working directory: a checkout beside the data's folder).
+KFS_DEFAULT = "../shared/data/kfs"
+
+
+def kfs_dir() -> Path:
+    """The KFS data folder: ``$GRANJAX_KFS_DIR``, else :data:`KFS_DEFAULT`."""
+    return Path(os.environ.get("GRANJAX_KFS_DIR", KFS_DEFAULT))
 STRAINS = ("eps1", "epsv", "eps3", "epsq")
 STRESSES = ("q", "p", "sig1", "sig3", "u")
 UNITS = {
     "%": ("strain", 0.01), "percent": ("strain", 0.01), "-": ("strain", 1.0), "fraction": ("strain", 1.0),
     "kpa": ("stress", 1.0), "mpa": ("stress", 1000.0), "pa": ("stress", 1e-3),
 }
+
+
+class ExtensionTestError(ConfigError):
+    """An undrained extension test (``eps1 < 0``): only compression tests are compared;
+    :func:`read_kfs_dir` leaves such files out."""
 
 
 class DataWarning(UserWarning):
@@ -60,7 +75,7 @@ class LabTest:
     @property
     def control(self):
         """The controlling variable the model is compared on."""
-        return "sig1" if self.kind == "oedometric" else "eps1"
+        return TEST_KINDS[self.kind].control
 
 
 def _fail(where, msg):
@@ -250,7 +265,7 @@ def read_kfs(path, meta: dict | None = None, e0=None, strain="engineering", e_ra
     else:
         e_start = e0
     if kind == "oedometric":
-        p0 = max(float(data["sig1"][0]), 1.0)
+        p0 = max(float(data["sig1"][0]), OEDOMETER_SEATING_STRESS)  # where the model starts
     else:
         p0 = float(data["p"][0])
     test = LabTest(id=test_id, kind=kind, data=data, p0=p0, e0=e_start, source=where, meta=dict(m),
@@ -258,7 +273,8 @@ def read_kfs(path, meta: dict | None = None, e0=None, strain="engineering", e_ra
     if kind == "undrained" and e_start is None:
         _fail(where, "undrained KFS files hold no void ratio: give a tests_meta.csv (meta=) or e0")
     if kind == "undrained" and np.all(data["eps1"] <= 0):
-        _fail(where, "an extension test (eps1 < 0): only compression tests are compared (flip the sign to use it)")
+        raise ExtensionTestError(f"{where}: an extension test (eps1 < 0): only compression tests are compared "
+                                 "(flip the sign to use it)")
     _check_columns(test, where, check_e_range(e_range))
     return test
 
@@ -282,8 +298,8 @@ def read_kfs_dir(folder, kinds=KINDS, pattern="*.dat", skip_extension=True, e_ra
     for p in sorted(folder.rglob(pattern), key=lambda q: (q.parent.name, _natural(q.stem))):
         try:
             t = read_kfs(p, meta=meta, e_range=e_range)
-        except ConfigError as exc:
-            if skip_extension and "extension test" in str(exc):
+        except ExtensionTestError:
+            if skip_extension:
                 continue
             raise
         if t.kind in kinds:
@@ -402,10 +418,7 @@ def load_kfs(*folders, quiet=True):
     """The KFS tests of the sub-folders ``folders`` (``"TMD"``, ``"TMU"``, ``"OE"``) of
     ``$GRANJAX_KFS_DIR`` (default ``../shared/data/kfs``), one list per folder;
     ``quiet`` silences the readers' :class:`DataWarning` (logger noise)."""
-    import os
-    import warnings
-
-    root = Path(os.environ.get("GRANJAX_KFS_DIR", "../shared/data/kfs"))
+    root = kfs_dir()
     with warnings.catch_warnings():
         if quiet:
             warnings.simplefilter("ignore", DataWarning)

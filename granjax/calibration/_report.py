@@ -1,4 +1,6 @@
-"""Calibration report folder: ``fit.json``, the summary table, figures and ``report.html`` (SPEC §6)."""
+"""The calibration report folder: ``fit.json``, the summary table, the figures and
+``report.html``, formatted from what a :class:`~granjax.FitResult` holds (its
+:class:`~granjax.calibration._fit.Evaluation`). Nothing here runs a model."""
 
 from __future__ import annotations
 
@@ -7,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._fit import COMPARED, scores
+from ._kinds import COMPARED
 from .._io import write_json
 from ..laws._parameters import describe
 from .._plot import pyplot
@@ -18,15 +20,19 @@ def _versions():
     import jax
     import optax
 
-    from . import __version__
+    from importlib.metadata import PackageNotFoundError, version
 
-    return {"granjax": __version__, "jax": jax.__version__, "diffrax": diffrax.__version__,
+    try:
+        granjax_version = version("granjax")
+    except PackageNotFoundError:  # a source tree on sys.path, not installed
+        granjax_version = "0+unknown"
+    return {"granjax": granjax_version, "jax": jax.__version__, "diffrax": diffrax.__version__,
             "optax": optax.__version__, "numpy": np.__version__, "python": platform.python_version()}
 
 
 def convergence(res):
     """Why the fit stopped and how well it converged (``fit.json``, the console)."""
-    from ._fit import STOP_REASONS
+    from ._optimise import STOP_REASONS
 
     reason = res.stop_reason
     return dict({"stop_reason": reason, "message": STOP_REASONS.get(reason, reason),
@@ -34,8 +40,17 @@ def convergence(res):
                  "iterations": max(len(res.history) - 1, 0)}, **res.diagnostics)
 
 
-def fit_summary(res, tests, validate=(), settings=None):
-    """The ``fit.json`` document of a :class:`~granjax._calibrate.FitResult`."""
+def _evaluation(res):
+    if res.evaluation is None:
+        raise ValueError(f"write_report: the {res.law.name} result holds no evaluation; fit with predict=[...] "
+                         "or call granjax.evaluate_fit(result, tests, predicted) first")
+    return res.evaluation
+
+
+def fit_summary(res, settings=None):
+    """The ``fit.json`` document of a :class:`~granjax.FitResult` (its evaluation's
+    scores: ``fit`` for the fitted tests, ``validation`` for the predicted ones)."""
+    ev = _evaluation(res)
     free = list(res.free)
     on_bound = set(res.diagnostics.get("on_bound", ()))
     doc = {
@@ -53,28 +68,14 @@ def fit_summary(res, tests, validate=(), settings=None):
         "seconds": res.seconds,
         "starts": res.starts,
         "history": res.history,
-        "fit": scores(res.law, res.params, tests),
-        "tests": [{"id": t.id, "kind": t.kind, "p0": t.p0, "e0": t.e0, "source": t.source} for t in tests],
+        "fit": ev.scores_of("fitted"),
+        "tests": [{"id": t.id, "kind": t.kind, "p0": t.p0, "e0": t.e0, "source": t.source} for t in ev.fitted],
         "settings": settings or {},
         "versions": _versions(),
     }
-    if validate:
-        doc["validation"] = scores(res.law, res.params, list(validate))
+    if ev.predicted:
+        doc["validation"] = ev.scores_of("predicted")
     return doc
-
-
-def _curves(law, params, tests):
-    """``(test, columns)`` per test, from the batched (vmapped, jitted) group runs."""
-    import jax
-
-    from ._fit import FIT_OPTIONS, group_trajectories_jit, prepare
-
-    by_id = {}
-    for g in prepare(tests):
-        tr = group_trajectories_jit(law, params, g, FIT_OPTIONS)
-        for i, t in enumerate(g.tests):
-            by_id[id(t)] = jax.tree_util.tree_map(lambda a, i=i: a[i], tr).columns()
-    return [(t, by_id[id(t)]) for t in tests]
 
 
 def plot_fit(res, tests, path, curves, title=None, compare=None):
@@ -124,15 +125,9 @@ def plot_fit(res, tests, path, curves, title=None, compare=None):
     return path
 
 
-def sampled_model(res):
-    """The fitted law at each fit group's sampled points, ``[(group, values)]``."""
-    from ._fit import FIT_OPTIONS, group_model_jit
-
-    return [(g, group_model_jit(res.law, res.params, g, FIT_OPTIONS)[0]) for g in res.groups]
-
-
 def plot_residuals(sampled, path):
-    """Weighted residuals of the fit per test (``sampled``: :func:`sampled_model`)."""
+    """Weighted residuals of the fit per test (``sampled``: the evaluation's model values
+    at the fit's sampled points, ``[(group, values)]``)."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for g, vals in sampled:
@@ -180,32 +175,54 @@ def write_rows_csv(path, rows):
     return path
 
 
-def write_report(out, res, tests, validate=(), settings=None, compare=None, log=print):
-    """Write the report folder ``out``: ``fit.json``, ``summary.csv``/``summary.png``,
-    ``model_curves.csv``, the figures and ``report.html``.
+def _same_tests(role, given, held):
+    if given is not None and [t.id for t in given] != [t.id for t in held]:
+        raise ValueError(f"write_report: {role} tests {[t.id for t in given]} are not those the result was evaluated "
+                         f"on ({[t.id for t in held]}); call granjax.evaluate_fit(result, tests, predicted) first")
 
-    The models run once, in the first block (scores, curves, sampled residuals); every
-    file after it formats those results."""
+
+def write_report(out, res, tests=None, validate=None, settings=None, compare=None, log=print):
+    """Write the report folder ``out`` from what the fits computed.
+
+    Args:
+        out: the folder (created).
+        res: the main :class:`~granjax.FitResult`, with its evaluation (:func:`granjax.fit`
+            and :func:`granjax.prediction` compute it; :func:`granjax.evaluate_fit` adds
+            it to a result that has none).
+        tests: the fitted tests, checked against the evaluation's (default: those).
+        validate: the predicted tests, checked likewise.
+        settings: the recipe's settings, stored in ``fit.json``.
+        compare: a comparison :class:`~granjax.FitResult` with an evaluation on the
+            same tests, drawn dashed beside the main law.
+        log: where the list of written files goes (``None``: nowhere).
+
+    Returns:
+        The ``fit.json`` document.
+
+    Raises:
+        ValueError: a result holds no evaluation, or not of these tests.
+    """
     from ._figures import plot_stress_dilatancy, plot_summary, plot_tests, summary_rows
     from ._html import write_html
 
+    ev = _evaluation(res)
+    _same_tests("fitted", tests, ev.fitted)
+    _same_tests("predicted", validate, ev.predicted)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    validate = list(validate)
-    everything = list(tests) + validate
-    roles = dict({t.id: "fitted" for t in tests}, **{t.id: "predicted" for t in validate})
-    # --- computed once -------------------------------------------------------------------
-    doc = fit_summary(res, tests, validate, settings)
-    curves = {"main": {t.id: c for t, c in _curves(res.law, res.params, everything)}}
+    tests, everything = list(ev.fitted), list(ev.fitted) + list(ev.predicted)
+    roles = dict({t.id: "fitted" for t in ev.fitted}, **{t.id: "predicted" for t in ev.predicted})
+    doc = fit_summary(res, settings)
+    curves = {"main": dict(ev.curves)}
     if compare is not None:
         try:
-            doc["comparison"] = fit_summary(compare, tests, validate, settings)
-            curves["compare"] = {t.id: c for t, c in _curves(compare.law, compare.params, everything)}
-        except Exception as exc:  # noqa: BLE001 - the comparison must not lose the main report
+            other = _evaluation(compare)
+            _same_tests("comparison's", everything, list(other.fitted) + list(other.predicted))
+            doc["comparison"] = fit_summary(compare, settings)
+            curves["compare"] = dict(other.curves)
+        except ValueError as exc:  # the comparison must not lose the main report
             doc["comparison"] = {"law": compare.law.name, "error": str(exc)}
             compare = None
-    sampled = sampled_model(res)
-    # --- formatted -----------------------------------------------------------------------
     write_json(doc, out / "fit.json")
     write_model_curves(out / "model_curves.csv", doc, curves)
     rows = summary_rows(doc, everything, roles)
@@ -217,7 +234,7 @@ def write_report(out, res, tests, validate=(), settings=None, compare=None, log=
     M = res.params.get("M") if res.law.name.startswith("evesque") else None
     if plot_stress_dilatancy(doc, everything, roles, curves, out / "stress_dilatancy.png", M=M):
         figures.append("stress_dilatancy.png")
-    plot_residuals(sampled, out / "residuals.png")
+    plot_residuals(ev.sampled, out / "residuals.png")
     files = ["fit.json", "summary.csv", "summary.png", "model_curves.csv", "fit.png", *figures, "residuals.png"]
     write_html(out / "report.html", doc, rows, figures=["summary.png", "fit.png", *figures, "residuals.png"])
     files.append("report.html")

@@ -1,4 +1,4 @@
-"""The mixed system of one zone, reduced to 3x3 once per stage phase (SPEC §4-5).
+"""The mixed system of one zone, reduced to 3x3 once per stage phase.
 
 A stage imposes three control rows on the increment ``z = (dsig, deps)`` and a zone
 three constitutive rows:

@@ -1,4 +1,4 @@
-"""The mixed-control driver: ``simulate(law, params, program, state0)`` (SPEC §4-5, §8).
+"""The mixed-control driver: ``simulate(law, params, program, state0)``.
 
 Each stage of a program imposes three control rows ``S dsig + E deps = b(t)``; the
 law's zones add three rows ``A dsig + B deps = 0`` each. At every right-hand side the

@@ -1,4 +1,4 @@
-"""Loading programs: stages of three mixed-control rows (SPEC §4).
+"""Loading programs: stages of three mixed-control rows.
 
 A stage imposes three linear rows on the increments (Niemunis' ``*ObeyRestrictions``)
 
@@ -115,7 +115,7 @@ class Stage(eqx.Module):
       the condition is not met by then).
     * ``bifurcation``: ``None``, ``"characteristic"`` or ``"through"``. When set, the
       driver watches the mixed system for singularity (the undrained transcritical
-      bifurcation, SPEC §2); at it, ``"characteristic"`` replaces row ``bif_row`` by
+      bifurcation); at it, ``"characteristic"`` replaces row ``bif_row`` by
       ``ds1 - r* ds3 = 0`` (follow the line ``s1/s3 = r*`` reached, ``q = M s3`` for
       Rowe) and ``"through"`` keeps the rows (carry on vertically).
     * ``drained``: ``False`` for undrained stages (the excess pore pressure ``-Δs3`` is
@@ -256,7 +256,7 @@ def undrained(rate, until, branch="characteristic", t_max=None):
     Rows ``deps1 = rate``, ``deps2 - deps3 = 0``, ``depsv = 0``; for the shipped
     (transversely isotropic) laws ``ds2 = ds3`` follows. At the transcritical
     bifurcation (``nu = 1/2``) the row ``depsv = 0`` becomes degenerate; the default
-    ``branch="characteristic"`` replaces it by ``ds1 - r* ds3 = 0`` (SPEC §2).
+    ``branch="characteristic"`` replaces it by ``ds1 - r* ds3 = 0``.
     """
     if branch not in BRANCHES:
         raise ValueError(f"stage 'undrained': branch = {branch!r}; use 'characteristic' or 'through'")

@@ -10,8 +10,8 @@ from ._base import AbstractLaw as AbstractLaw, Zones as Zones
 from ._camclay import (
     CamClay as CamClay,
     modified_cam_clay as modified_cam_clay,
-    oedometric_eta as camclay_oedometric_eta,
-    oedometric_eta_limit as camclay_oedometric_eta_limit,
+    camclay_oedometric_eta as camclay_oedometric_eta,
+    camclay_oedometric_eta_limit as camclay_oedometric_eta_limit,
     original_cam_clay as original_cam_clay,
 )
 from ._evesque import (

@@ -1,4 +1,4 @@
-"""The zone interface every law implements (SPEC §3).
+"""The zone interface every law implements.
 
 A law maps (stress, specific volume, internal state, parameters) to one or more
 **zones**. A zone is a linear incremental relation

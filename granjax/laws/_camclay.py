@@ -1,4 +1,4 @@
-"""Original and modified Cam-clay in the zone interface (paper appendix; SPEC §2-3).
+"""Original and modified Cam-clay in the zone interface (paper appendix).
 
 Stress invariants ``p = tr(sigma)/3`` and the von Mises ``q`` (the yield surfaces are
 circles in the deviatoric plane; in triaxial compression ``q = s1 - s3``). ``M`` is the
@@ -214,16 +214,16 @@ def original_cam_clay():
     return CamClay(variant="original")
 
 
-def oedometric_eta_limit(M, variant="modified"):
+def camclay_oedometric_eta_limit(M, variant="modified"):
     """Rigid-plastic (``kappa/lam -> 0``) oedometric stress ratio: MCC
-    ``(-3 + sqrt(9 + 4 M^2)) / 2``, OCC ``M - 3/2`` (``M > 3/2``; SPEC §2, with the 2/3
+    ``(-3 + sqrt(9 + 4 M^2)) / 2``, OCC ``M - 3/2`` (``M > 3/2``, with the 2/3
     in ``deps_q`` that the printed appendix drops)."""
     if variant == "modified":
         return (-3.0 + jnp.sqrt(9.0 + 4.0 * M**2)) / 2.0
     return M - 1.5
 
 
-def oedometric_eta(M, lam, kappa, nu_e, variant="modified"):
+def camclay_oedometric_eta(M, lam, kappa, nu_e, variant="modified"):
     """Asymptotic oedometric ``eta`` for finite ``kappa/lam`` (a normally consolidated
     ray at constant ``eta``): the root of ``[eta kappa c + (lam - kappa) g(eta)] / lam = 2/3``
     with ``c = 2 (1 + nu_e) / (9 (1 - 2 nu_e))`` and the plastic strain ratio

@@ -1,10 +1,10 @@
-"""Evesque's incremental laws (paper Eqs. 1-2; SPEC §2-3).
+"""Evesque's incremental laws (paper Eqs. 1-2).
 
 Isotropic (Eq. 2): ``deps = C0 N(nu) dsig`` with
 ``N = [[1, -nu, -nu], [-nu, 1, -nu], [-nu, -nu, 1]]``;
 anisotropic (Eq. 1): ``N = [[1, -nu', -nu'], [-nu, alpha, -nu''], [-nu, -nu'', alpha]]``.
 (The printed equations carry a leading minus sign from the paper's tension-positive
-increments; with compression positive, SPEC §1, the compliance is positive.)
+increments; with compression positive, the compliance is positive.)
 
 Each law has three zones, written in stiffness form ``N dsig - E deps = 0`` so that
 the peak (``E = 1/C0 = 0``) and the characteristic state (``nu = 1/2``, ``N``
@@ -181,7 +181,7 @@ class EvesqueAnisotropic(_EvesqueBase):
 
     ``nu`` still follows the nu-law (only ``C0`` and ``nu`` enter a drained test at
     constant ``s3``); ``alpha = 1, nu_prime = nu_dprime = nu`` recovers Eq. (2). The
-    undrained path before the characteristic line has (SPEC §2, derived from Eq. 1)
+    undrained path before the characteristic line has
     ``3 dp [(1-2nu) + 2(alpha-nu'-nu'')] + 2 dq [(1-2nu) - (alpha-nu'-nu'')] = 0``.
     """
 
@@ -214,7 +214,7 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
       law's, whatever ``delta``. (The earlier form ``nu' = nu'' = nu + delta (1 - 2 nu)``
       had ``alpha - nu'' != 1 - nu`` and moved K0 from 0.500 to 0.571 at
       ``delta = 0.5``; issue 14.)
-    * **Undrained** (SPEC §2 with ``alpha - nu' - nu'' = (1 - 2 nu)(1 - 2 delta)``) the
+    * **Undrained**(1 - 2 delta)``) the
       factor ``1 - 2 nu`` cancels: ``dq/dp = -3 (3 - 4 delta) / (4 delta)``. Vertical
       for ``delta = 0``; for ``0 < delta < 3/4`` the mean pressure falls as ``q``
       rises, as loose sands do.
@@ -266,7 +266,7 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
 
 
 def undrained_slope_anisotropic(nu, nu_prime, nu_dprime, alpha):
-    """``dq/dp`` of the undrained path from Eq. (1) (SPEC §2; the printed Eq. 7 slips)."""
+    """``dq/dp`` of the undrained path from Eq. (1)."""
     a = alpha - nu_prime - nu_dprime
     return -3.0 * ((1.0 - 2.0 * nu) + 2.0 * a) / (2.0 * ((1.0 - 2.0 * nu) - a))
 

@@ -1,4 +1,4 @@
-"""Pseudo-Poisson-ratio laws ``nu(sigma)`` (SPEC §2, §3).
+"""Pseudo-Poisson-ratio laws ``nu(sigma)``.
 
 In a drained test at constant ``s3`` the isotropic law (Eq. 2) gives
 ``depsv/deps1 = 1 - 2 nu`` and so the dilatancy ``K = -depsv/deps1 = 2 nu - 1``. Any
@@ -8,7 +8,7 @@ then fixes ``nu = (1 + K) / 2``.
 **Sign of Eq. (3).** The printed Eq. (3), ``nu = 1 - s1 / (2 (1+M) s2)``, flips the
 sign of K: it would make the sample dilate at the isotropic origin (against the paper's
 point i) and does not give the oedometric Jaky result the paper reports. granjax
-implements the sign-consistent law ``nu = s1 / (2 (1+M) s3)`` (SPEC §2).
+implements the sign-consistent law ``nu = s1 / (2 (1+M) s3)``.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ class AbstractNuLaw(eqx.Module):
 class Rowe(AbstractNuLaw):
     """Rowe's law in its sign-consistent form: ``nu = s1 / (2 (1+M) s3)``.
 
-    From ``s1/s3 = (1+M)(1+K)`` and ``K = 2 nu - 1`` (SPEC §2, corrected Eq. 3).
+    From ``s1/s3 = (1+M)(1+K)`` and ``K = 2 nu - 1``.
     ``nu = 1/2`` at the characteristic state ``s1/s3 = 1+M``; at the isotropic origin
     ``depsv/deps1 = 1 - 2 nu = M/(1+M)`` whatever ``s3`` and density (point v).
     """

@@ -1,4 +1,4 @@
-"""Parameter tables: every law component declares its parameters once (SPEC §3).
+"""Parameter tables: every law component declares its parameters once.
 
 A :class:`Parameter` holds what granjax knows about one parameter: its default, the values
 the law admits (checked on concrete inputs, with a message naming the parameter and the

@@ -1,4 +1,4 @@
-"""Stiffness laws ``E = 1/C0`` for the Evesque zones (SPEC §3).
+"""Stiffness laws ``E = 1/C0`` for the Evesque zones.
 
 The paper leaves the compliance ``C0`` to be read off the drained test. The laws
 return the tangent stiffness ``E = 1/C0`` (kPa), which may pass through zero (the peak)
@@ -58,7 +58,7 @@ def state_parameter(params, sigma, v):
 
 
 class DensityStiffness(AbstractStiffness):
-    """Peak, softening and critical state from density (SPEC §3).
+    """Peak, softening and critical state from density.
 
     ``E = E_ref (s3/p_ref)^n (r_p - r) / (r_p - 1)`` with ``r = s1/s3``,
     ``r_p = 1 + M exp(-k_p psi)`` and ``psi = v - Gamma + lam ln(p/p_ref)``.

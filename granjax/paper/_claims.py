@@ -20,7 +20,7 @@ import numpy as np
 
 from ..driver import _stage as st
 from .._runtime._cache import release_if_near_map_limit
-from ..laws._camclay import CamClay, oedometric_eta_limit
+from ..laws._camclay import CamClay, camclay_oedometric_eta_limit
 from .._conventions import M_triaxial, rowe_M_from_phi
 from ..driver._simulate import Options, check, initial_state, response, simulate
 from ..laws._evesque import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic
@@ -30,13 +30,39 @@ from .._io import write_json
 from ..laws._stiffness import PowerStiffness
 
 
+#: What a row says of the paper's claim, apart from whether granjax's own check passed
+#: (``passed``): the check of a claim that is not reproduced passes when granjax computes
+#: what the note says instead.
+VERDICTS = {
+    "reproduced": "the paper's claim holds as printed",
+    "corrected": "the claim holds once a slip of the printed paper is corrected (the note says which)",
+    "not_reproduced": "the claim does not hold for the paper's law; the check asserts what holds instead",
+    "extension": "not a claim of the paper: what granjax's extension of the law does on the same question",
+}
+#: The rows whose verdict is not "reproduced".
+_VERDICT_OF = {
+    "eq3_sign_slip": "corrected", "aniso_undrained_slope": "corrected", "mcc_oedometric": "corrected",
+    "branch_dissipation": "not_reproduced", "hvorslev_one_plane": "not_reproduced",
+    "hvorslev_loose_side": "not_reproduced", "hvorslev_loose_state_rowe": "extension",
+}
+
+
 def _row(rows, id, claim, paper, expected, computed, tol, backed_by, note="", relative=False):
     err = abs(computed - expected) / (abs(expected) if relative else 1.0)
+    verdict = _VERDICT_OF.get(id, "reproduced")
     rows.append(dict(
         id=id, claim=claim, paper=paper, expected=float(expected), computed=float(computed),
         tolerance=float(tol), relative=relative, error=float(err), passed=bool(err <= tol),
-        backed_by=list(backed_by), note=note,
+        verdict=verdict, verdict_meaning=VERDICTS[verdict], backed_by=list(backed_by), note=note,
     ))
+
+
+def verdict_counts(rows) -> dict:
+    """How many rows of each verdict, and how many of granjax's checks passed."""
+    out = {v: sum(r["verdict"] == v for r in rows) for v in VERDICTS}
+    out["checks_passed"] = sum(r["passed"] for r in rows)
+    out["checks"] = len(rows)
+    return out
 
 
 def _dilatancy(law, params, stage, sigma, v):
@@ -238,42 +264,14 @@ def _hvorslev_rows(rows, hr, law, P, M, M2):
          + ": a fourth variable (b) decides the plane and the critical state.")
 
 
-def _hvorslev_figure(plt, hr, curves, P):
-    """Paths of one critical state in (p, q, v) and in (p, v) with the critical state line."""
-    from ..laws._stiffness import critical_specific_volume
+def claims(log=print):
+    """Every claim recomputed: ``(rows, comparison, hvorslev, figure_data)``.
 
-    cs = hr["critical_state"]
-    colors = {("drained", "dense"): "C0", ("drained", "loose"): "C3", ("undrained", "dense"): "C1",
-              ("undrained", "loose"): "C2", ("constant_p", "critical"): "C4"}
-    fig = plt.figure(figsize=(12, 5.2))
-    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
-    ax = fig.add_subplot(1, 2, 2)
-    for path in hr["paths"]:
-        c = curves[path["label"]]
-        color = colors[(path["kind"], path["side"])]
-        label = f"{path['label']} ({path['side']}){'' if path['reaches'] else ', stops'}"
-        ax3.plot(c["p"], c["q"], c["v"], color=color, label=label)
-        ax.plot(c["p"], c["v"], color=color, label=label)
-        ax.plot(c["p"][-1:], c["v"][-1:], "o" if path["reaches"] else "x", color=color, ms=5)
-    ax3.scatter([cs["p"]], [cs["q"]], [cs["v"]], color="k", s=30)
-    ax3.set(xlabel="p [kPa]", ylabel="q [kPa]", zlabel="v")
-    ax3.set_title("paths of one critical state (black)", fontsize=10)
-    p = np.geomspace(40.0, 500.0, 50)
-    ax.plot(p, critical_specific_volume(P, p), ":", color="0.3", label="critical state line")
-    ax.plot([cs["p"]], [cs["v"]], "ko")
-    ax.set(xlabel="p [kPa]", ylabel="v", xscale="log",
-           title=f"det of arrivals = {hr['arrival_triple_product']:.3f} (0 for one tangent plane)")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    return fig
-
-
-def claims_and_figures(out: Path, log=print):
+    ``rows``: one dict per claim (``claims.json``); ``comparison``: the appendix's
+    incremental model against Cam-clay, path by path; ``hvorslev``: the Hvorslev-Roscoe
+    analysis; ``figure_data``: the curves the figures draw (:mod:`._figures`), computed
+    here once."""
     import time
-
-    from .._plot import pyplot
-
-    plt = pyplot()
 
     t_start = time.perf_counter()
 
@@ -281,7 +279,7 @@ def claims_and_figures(out: Path, log=print):
         log(f"  [{time.perf_counter() - t_start:6.1f} s] {what}")
         release_if_near_map_limit()  # many programs in one process (granjax/_cache.py)
 
-    rows, comparison, figs = [], [], {}
+    rows, comparison, data = [], [], {}
     law = EvesqueIsotropic()
     P = law.default_params()
     M = P["M"]
@@ -310,26 +308,17 @@ def claims_and_figures(out: Path, log=print):
          "characteristic state, nu = 1/2", 0.0, d_char, 1e-12, ["tests/test_claims.py::test_characteristic_state_zero_volume_change"])
 
     # --- undrained, isotropic: Fig. 2 --------------------------------------------------
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     bif, curves = {}, {}
-    for e0, color in ((0.70, "C0"), (0.75, "C1")):
-        for branch, ls in (("characteristic", "-"), ("through", "--")):
+    for e0 in (0.70, 0.75):
+        for branch in ("characteristic", "through"):
             prog = st.program(st.undrained(1e-3, "eps1 >= 0.05", branch=branch))
             c = check(simulate(law, P, prog, initial_state(p=100.0, e=e0)), prog).columns()
             curves[(e0, branch)] = c
-            ax[0].plot(c["p"], c["q"], ls=ls, color=color, label=f"e0 = {e0:.2f}, {branch}")
-            ax[1].plot(c["eps1"] * 100, c["q"], ls=ls, color=color)
             if branch == "characteristic":
                 pre = c["branch"] == 0
                 bif[e0] = dict(dp=float(np.max(np.abs(c["p"][pre] - 100.0))), eta=float(c["eta"][pre][-1]),
                                p_end=float(c["p"][-1]), on_line=float(np.max(np.abs(c["eta"][~pre] - M2))))
-    pmax = ax[0].get_xlim()[1]
-    ax[0].plot([0, pmax], [0, M2 * pmax], ":", color="0.4", label="q = M'' p")
-    ax[0].set(xlabel="p [kPa]", ylabel="q [kPa]", title="undrained, dense: vertical, then along q = M s3")
-    ax[1].set(xlabel="ε1 [%]", ylabel="q [kPa]")
-    ax[0].legend(fontsize=7)
-    fig.tight_layout()
-    figs["fig2_undrained.png"] = fig
+    data["fig2_undrained.png"] = {"curves": curves, "M2": M2}
     b = bif[0.70]
     _row(rows, "undrained_vertical", "undrained (isotropic law): dp = 0 before the characteristic line",
          "dp = 0 until eta = M''", 0.0, max(v["dp"] for v in bif.values()), 1e-8,
@@ -366,19 +355,13 @@ def claims_and_figures(out: Path, log=print):
          ["tests/test_claims.py::test_oedometric_K0"])
     for phi, paper in ((35.0, 0.442), (40.0, 0.3885)):
         _row(rows, f"K0_paper_{phi:.0f}",
-             f"closed-form K0 at phi = {phi:g}° (from the corrected derivation, SPEC §2: the paper itself "
+             f"closed-form K0 at phi = {phi:g}° (from the corrected derivation: the paper itself "
              "states only K0 ~ 1 - sin phi)",
              f"K0 = {paper} (close to Jaky 1 - sin phi = {1 - np.sin(np.deg2rad(phi)):.4f})", paper,
              float(oedometric_K0_rowe(rowe_M_from_phi(phi))), 6e-4, ["tests/test_claims.py::test_K0_near_jaky"])
-    fig, axk = plt.subplots(figsize=(6, 4.5))
     grid = np.linspace(20, 45, 101)
-    axk.plot(grid, [float(oedometric_K0_rowe(rowe_M_from_phi(f))) for f in grid], label="Rowe law (Eq. 9 limit)")
-    axk.plot(grid, 1 - np.sin(np.deg2rad(grid)), "--", label="Jaky 1 - sin φ")
-    axk.plot(list(K0s), list(K0s.values()), "o", label="simulated, s1 = 100 s1,0")
-    axk.set(xlabel="φ [°]", ylabel="K0 = σ3/σ1", title="oedometric K0")
-    axk.legend()
-    axk.grid(alpha=0.3)
-    figs["k0_jaky.png"] = fig
+    data["k0_jaky.png"] = {"phi": grid, "rowe": np.array([float(oedometric_K0_rowe(rowe_M_from_phi(f))) for f in grid]),
+                           "simulated": dict(K0s)}
 
     lap("K0")
     remarks(rows, P)
@@ -409,7 +392,7 @@ def claims_and_figures(out: Path, log=print):
         tr = check(simulate(law_c, Pk, st.program(st.oedometric(10.0, "sig1 >= 1e5")), law_c.initial_state(Pk, p=100.0),
                             Options(max_steps=20_000)))
         eta_m[variant] = float(tr.final("eta"))
-    lim = float(oedometric_eta_limit(1.2, "modified"))
+    lim = float(camclay_oedometric_eta_limit(1.2, "modified"))
     _row(rows, "mcc_oedometric", "MCC oedometric eta as kappa/lam -> 0 (computed at kappa/lam = 1e-3), M = 1.2",
          "appendix: eta = M'' - 1, K0 ~ 0.82", lim, eta_m["modified"], 5e-3,
          ["tests/test_camclay.py::test_oedometric_stress_ratio", "tests/test_camclay.py::test_oedometric_limit_is_approached_linearly_in_kappa_over_lam"],
@@ -424,28 +407,27 @@ def claims_and_figures(out: Path, log=print):
     c = tr.columns()
     pred = 200.0 * (1.44 / (1.44 + c["eta"] ** 2)) ** (1 - Pc["kappa"] / Pc["lam"])
     _row(rows, "mcc_undrained_nc", "MCC undrained, normally consolidated: p/p0 = (M^2/(M^2+eta^2))^(1-kappa/lam)",
-         "closed form (SPEC §9)", 0.0, float(np.max(np.abs(c["p"] / pred - 1))), 1e-6,
+         "closed form", 0.0, float(np.max(np.abs(c["p"] / pred - 1))), 1e-6,
          ["tests/test_camclay.py::test_mcc_undrained_normally_consolidated_closed_form"])
 
     lap("camclay claims")
     # Fig. 4a-c: drained, undrained, oedometric Cam-clay paths
-    fig, ax4 = plt.subplots(1, 3, figsize=(15, 4.5))
-    csl_err = 0.0
-    for variant, law_c, ls in (("MCC", mcc, "-"), ("OCC", occ, "--")):
-        for OCR, color in ((1.0, "C0"), (2.0, "C1"), (8.0, "C2")):
+    csl_err, fig4 = 0.0, {"drained": [], "undrained": [], "oedometric": []}
+    for variant, law_c in (("MCC", mcc), ("OCC", occ)):
+        for OCR in (1.0, 2.0, 8.0):
             c = check(simulate(law_c, Pc, st.program(st.drained_triaxial(1e-3, "eps1 >= 1.0")),
                                law_c.initial_state(Pc, p=100.0, OCR=OCR))).columns()
             csl_err = max(csl_err, abs(c["eta"][-1] / 1.2 - 1),
                           abs(c["v"][-1] - (Pc["Gamma"] - Pc["lam"] * np.log(c["p"][-1] / Pc["p_ref"]))))
-            ax4[0].plot(c["eps1"] * 100, c["q"], ls=ls, color=color, label=f"{variant} OCR {OCR:g}")
-        for p0, color in ((100.0, "C0"), (300.0, "C3")):
+            fig4["drained"].append((variant, f"OCR {OCR:g}", c))
+        for p0 in (100.0, 300.0):
             c = check(simulate(law_c, Pc, st.program(st.undrained(1e-3, "eps1 >= 0.3", branch="through")),
                                law_c.initial_state(Pc, p=p0))).columns()
-            ax4[1].plot(c["p"], c["q"], ls=ls, color=color, label=f"{variant} p0 = {p0:g}")
+            fig4["undrained"].append((variant, f"p0 = {p0:g}", c))
         if variant == "MCC":  # OCC at M = 1.2 < 3/2 has no oedometric ray: the path sits at its vertex q = 0
             c = check(simulate(law_c, Pc, st.program(st.oedometric(10.0, "sig1 >= 5000")),
                                law_c.initial_state(Pc, p=100.0))).columns()
-            ax4[2].plot(c["p"], c["q"], ls=ls, label=f"{variant}")
+            fig4["oedometric"].append((variant, "", c))
     _row(rows, "camclay_critical_state", "drained MCC and OCC from OCR 1, 2, 8 end on eta = M and v = Gamma - lam ln(p/p_ref)",
          "critical state line", 0.0, csl_err, 1e-4, ["tests/test_camclay.py::test_drained_reaches_critical_state_line"])
     # appendix: over-consolidated undrained paths turn left on the wet (loose) side of the
@@ -464,14 +446,7 @@ def claims_and_figures(out: Path, log=print):
     _row(rows, "camclay_elastic_oedometric_slope", "Cam-clay inside the yield surface (OCR 4), oedometric dq/dp",
          "appendix: the elastic oedometric slope 3(1 - 2 nu)/(1 + nu)", 3 * (1 - 2 * nu_e) / (1 + nu_e), slope, 1e-10,
          ["tests/test_camclay.py::test_elastic_oedometric_slope"], relative=True)
-    ax4[0].set(xlabel="ε1 [%]", ylabel="q [kPa]", title="(a) drained")
-    ax4[1].set(xlabel="p [kPa]", ylabel="q [kPa]", title="(b) undrained, normally consolidated")
-    ax4[2].set(xlabel="p [kPa]", ylabel="q [kPa]", title="(c) oedometric (OCC: none for M < 3/2)")
-    for a_ in ax4:
-        a_.grid(alpha=0.3)
-        a_.legend(fontsize=7)
-    fig.tight_layout()
-    figs["fig4_camclay.png"] = fig
+    data["fig4_camclay.png"] = fig4
 
     lap("fig 4")
     # --- the appendix's comparison, as numbers -----------------------------------------
@@ -498,34 +473,35 @@ def claims_and_figures(out: Path, log=print):
     # --- Hvorslev-Roscoe: how trajectories arrive at one critical state -----------------
     hr, hr_curves = hvorslev_roscoe(law, P)
     _hvorslev_rows(rows, hr, law, P, M, M2)
-    figs["hvorslev_roscoe.png"] = _hvorslev_figure(plt, hr, hr_curves, P)
+    data["hvorslev_roscoe.png"] = {"hr": hr, "curves": hr_curves, "params": P}
     lap("Hvorslev-Roscoe")
-    return rows, comparison, hr, figs
+    return rows, comparison, hr, data
 
 
 def paper(outdir="granjax-paper", log=print):
     """Run every claim, write ``claims.json``, ``comparison.json`` and the figures."""
-    from .._plot import pyplot
-
-    plt = pyplot()
+    from ._figures import draw
 
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    rows, comparison, hr, figs = claims_and_figures(out, log=log)
-    for name, fig in figs.items():
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
-    write_json({"claims": rows, "all_passed": all(r["passed"] for r in rows)}, out / "claims.json")
+    rows, comparison, hr, data = claims(log=log)
+    figs = draw(data, out)
+    counts = verdict_counts(rows)
+    write_json({"claims": rows, "all_passed": all(r["passed"] for r in rows), "counts": counts,
+                "verdicts": VERDICTS}, out / "claims.json")
     write_json({"comparison": comparison, "hvorslev_roscoe": hr}, out / "comparison.json")
     w = max(len(r["id"]) for r in rows)
-    log(f"{'claim':<{w}}  {'expected':>12}  {'computed':>14}  {'tol':>7}  result")
+    log(f"{'claim':<{w}}  {'expected':>12}  {'computed':>14}  {'tol':>7}  check  paper's claim")
     for r in rows:
         log(f"{r['id']:<{w}}  {r['expected']:12.6g}  {r['computed']:14.8g}  {r['tolerance']:7.0e}  "
-            f"{'pass' if r['passed'] else 'FAIL'}")
+            f"{'pass ' if r['passed'] else 'FAIL '}  {r['verdict'].replace('_', ' ')}")
         if r["note"]:
             log(f"{'':<{w}}  {r['note']}")
     log("\nincremental model vs Cam-clay:")
     for c in comparison:
         log("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in c.items()))
-    log(f"\nwrote {out}/ (claims.json, comparison.json, {', '.join(figs)})")
+    log(f"\ngranjax's checks: {counts['checks_passed']} of {counts['checks']} passed. The paper's claims: "
+        f"{counts['reproduced']} reproduced, {counts['corrected']} reproduced after a correction, "
+        f"{counts['not_reproduced']} not reproduced; {counts['extension']} row(s) on granjax's extension.")
+    log(f"wrote {out}/ (claims.json, comparison.json, {', '.join(figs)})")
     return rows

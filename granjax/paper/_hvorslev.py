@@ -1,4 +1,4 @@
-"""Hvorslev-Roscoe: how trajectories arrive at a critical state (paper p. 6; SPEC §9).
+"""Hvorslev-Roscoe: how trajectories arrive at a critical state (paper p. 6).
 
 The paper's argument: with two independent increments ``(dsig1, dsig3)`` the incremental
 matrix maps the increments onto a plane of directions ``(dp, dq, dv)``; at the critical

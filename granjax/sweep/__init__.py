@@ -19,7 +19,7 @@ from ._sweep import (
     ChunkStore as ChunkStore,
     Sweep as Sweep,
     SweepResult as SweepResult,
-    evaluate as evaluate_sweep,
+    evaluate_sweep as evaluate_sweep,
     local_sensitivities as local_sensitivities,
     make_sweep as make_sweep,
 )

@@ -23,7 +23,7 @@ from ..driver._program_toml import _number, parse_program, read_toml
 from ._designs import DESIGNS, Variable, make_design
 from .._status import ConfigError
 from ._sobol import complete_rows, restrict, sobol_indices
-from ._sweep import ChunkStore, SweepResult, evaluate, local_sensitivities, make_sweep, sweep_key, tornado
+from ._sweep import ChunkStore, SweepResult, evaluate_sweep, local_sensitivities, make_sweep, sweep_key, tornado
 
 _SWEEP_KEYS = {"design", "n", "seed", "chunk", "devices", "quantities", "variables", "bootstrap",
                "confidence", "local", "tornado"}
@@ -110,7 +110,7 @@ def run_sweep(sweep, design, settings, folder, progress=True) -> SweepResult:
     key = sweep_key(design, sweep, settings["chunk"])
     store = ChunkStore(folder, key)
     _write_samples(folder / "samples.csv", design)
-    q, status = evaluate(sweep, design.x, chunk=settings["chunk"], devices=settings["devices"], progress=progress,
+    q, status = evaluate_sweep(sweep, design.x, chunk=settings["chunk"], devices=settings["devices"], progress=progress,
                          store=store)
     result = SweepResult(design, sweep.labels, q, status)
     result.info = {"wall_s": time.perf_counter() - t0, "n_runs": len(design), "key": key}

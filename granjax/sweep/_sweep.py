@@ -197,7 +197,7 @@ def _padded(xc, chunk):
     return xc if n == chunk else np.concatenate([xc, np.repeat(xc[-1:], chunk - n, axis=0)])
 
 
-def evaluate(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=None, timeout=86400.0):
+def evaluate_sweep(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=None, timeout=86400.0):
     """Quantities ``(N, k)`` and status codes ``(N,)`` of every row of ``x`` (N, d).
 
     ``chunk``: rows per vmapped call (the last chunk is padded, so there is one compiled
@@ -366,7 +366,7 @@ def tornado(sweep: Sweep, design: Design, chunk=1024, devices=None):
             r = x0.copy()
             r[j] = val
             rows.append(r)
-    q, s = evaluate(sweep, np.stack(rows), chunk=chunk, devices=devices)
+    q, s = evaluate_sweep(sweep, np.stack(rows), chunk=chunk, devices=devices)
     return {"x0": x0, "nominal": q[0], "low": q[1::2], "high": q[2::2], "status": s}
 
 

@@ -1,0 +1,49 @@
+"""The kinds of lab test a calibration reads, fits and scores, in one table.
+
+Each kind says what drives the test (its *control*: the model is compared with the data
+at the control's measured values), which quantities a test of that kind is scored on
+(residuals, R², the report's panels) and which columns a data file of that kind must
+hold. Everything else (the readers, the residuals, the report, the recipes' weights)
+reads this table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class KindSpec:
+    """One kind of lab test.
+
+    Attributes:
+        name: ``drained``, ``undrained`` or ``oedometric``.
+        control: the driving variable, at whose measured values the model is compared.
+        compared: the quantities a test of this kind is scored on.
+        needed: the columns a data file of this kind must hold.
+    """
+
+    name: str
+    control: str
+    compared: tuple[str, ...]
+    needed: tuple[str, ...]
+
+
+TEST_KINDS: dict[str, KindSpec] = {k.name: k for k in (
+    KindSpec("drained", control="eps1", compared=("q", "epsv"), needed=("eps1", "epsv", "q", "p")),
+    KindSpec("undrained", control="eps1", compared=("q", "p"), needed=("eps1", "q", "p")),
+    KindSpec("oedometric", control="sig1", compared=("e",), needed=("sig1", "eps1")),
+)}
+KINDS = tuple(TEST_KINDS)
+#: what each kind is scored on, by kind
+COMPARED = {name: k.compared for name, k in TEST_KINDS.items()}
+#: every quantity some kind is scored on, in table order
+COMPARED_QUANTITIES = tuple(dict.fromkeys(q for k in TEST_KINDS.values() for q in k.compared))
+#: compared quantities scaled by their largest |value| (the others by their range)
+STRESS_LIKE = frozenset({"q", "p", "sig1", "sig3"})
+
+#: kPa. Where the modelled (and scored) part of an oedometer curve starts: the laws need
+#: every principal stress > 0, and oedometer records start at sigma1 = 0 with a bedding
+#: phase. The simulation starts at sigma1 = max(first measured sigma1, this), and the
+#: measured points below it are compared at it.
+OEDOMETER_SEATING_STRESS = 5.0

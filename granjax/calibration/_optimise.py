@@ -1,0 +1,110 @@
+"""The optimisers of a fit, on host arrays: Levenberg-Marquardt on exact residual
+Jacobians (the default), and optax's Adam on the gradient of the sum of squares
+(followed by a short LM polish in :func:`granjax.fit`)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+
+#: Why an optimiser stopped (``FitResult.stop_reason``, ``fit.json``).
+STOP_REASONS = {
+    "ftol": "the relative loss change fell below ftol",
+    "xtol": "the step fell below xtol (relative to |theta|)",
+    "gtol": "the gradient norm |J^T r| fell below gtol |r|^2",
+    "no_improvement": "no damped step lowered the loss, down to steps below xtol (a local minimum to round-off)",
+    "max_iter": "the iteration cap was reached before convergence (the fit is not converged)",
+    "non_finite": "the loss or its gradient became non-finite",
+    "prediction": "nothing fitted (a prediction with given parameters)",
+}
+
+
+def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=1e-7, lam0=1e-3, log=None,
+                        on_iter=None):
+    """Levenberg-Marquardt with Marquardt scaling; ``r_and_J(theta) -> (r, J)``.
+
+    Stops on the first of: relative loss change ``< ftol``, step ``< xtol (1 + |theta|)``,
+    gradient ``|J^T r|_inf < gtol |r|^2`` (a stationary point, in the unbounded
+    coordinates), no damped step lowering the loss, ``max_iter``. Returns
+    ``(theta, loss, history, n_eval, stop_reason)``. ``on_iter(theta, loss, history)``
+    is called after every accepted step (the calibration job's checkpoint).
+    """
+    r, J = r_and_J(theta)
+    loss = float(r @ r)
+    if not np.isfinite(loss):
+        return theta, loss, [loss], 1, "non_finite"
+    lam = lam0
+    history = [loss]
+    n_eval = 1
+    reason = "max_iter"
+    for it in range(max_iter):
+        A = J.T @ J
+        g = J.T @ r
+        if float(jnp.max(jnp.abs(g))) < gtol * max(loss, 1e-300):
+            reason = "gtol"
+            break
+        D = jnp.diag(jnp.maximum(jnp.diag(A), 1e-12))
+        improved = False
+        # Raise the damping until a step lowers the loss or the step is negligible: only
+        # then is there no descent left (a fixed number of tries from a small lambda stops
+        # short, with the step still nearly Gauss-Newton's: issue 15's Cam-clay fit). A
+        # non-finite step (a NaN in J) ends it too: no damping makes it finite.
+        while True:
+            step = -jnp.linalg.solve(A + lam * D, g)
+            size = float(jnp.linalg.norm(step))
+            if not np.isfinite(size) or size < xtol * (1.0 + float(jnp.linalg.norm(theta))):
+                break
+            theta_new = theta + step
+            r_new, J_new = r_and_J(theta_new)
+            n_eval += 1
+            loss_new = float(r_new @ r_new)
+            if np.isfinite(loss_new) and loss_new < loss:
+                improved = True
+                break
+            lam *= 4.0
+        if not improved:
+            reason = "no_improvement"
+            break
+        rel = (loss - loss_new) / max(loss, 1e-300)
+        small_step = float(jnp.linalg.norm(step)) < xtol * (1.0 + float(jnp.linalg.norm(theta)))
+        theta, r, J, loss = theta_new, r_new, J_new, loss_new
+        lam = max(lam / 3.0, 1e-12)
+        history.append(loss)
+        if log:
+            log(f"    LM {it + 1:3d}  loss {loss:.6e}  lambda {lam:.1e}  |step| {float(jnp.linalg.norm(step)):.2e}")
+        if on_iter is not None:
+            on_iter(theta, loss, history)
+        if rel < ftol:
+            reason = "ftol"
+            break
+        if small_step:
+            reason = "xtol"
+            break
+    if log:
+        log(f"    LM stopped: {reason} ({STOP_REASONS[reason]})")
+    return theta, loss, history, n_eval, reason
+
+
+def adam(loss_and_grad, theta, steps=200, lr=0.05, log=None, on_iter=None):
+    import optax
+
+    opt = optax.adam(lr)
+    state = opt.init(theta)
+    best = (np.inf, theta)
+    history = []
+    for i in range(steps):
+        loss, g = loss_and_grad(theta)
+        loss = float(loss)
+        history.append(loss)
+        if np.isfinite(loss) and loss < best[0]:
+            best = (loss, theta)
+            if on_iter is not None:
+                on_iter(theta, loss, history)
+        if not np.all(np.isfinite(np.asarray(g))):
+            return best[1], best[0], history, i + 1, "non_finite"
+        upd, state = opt.update(g, state)
+        theta = optax.apply_updates(theta, upd)
+        if log and (i % 20 == 0 or i == steps - 1):
+            log(f"    Adam {i:4d}  loss {loss:.6e}")
+    return best[1], best[0], history, steps, "max_iter"

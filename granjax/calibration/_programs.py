@@ -1,0 +1,153 @@
+"""Measured paths as programs: each lab test is simulated along its own path (drained at
+its cell pressure, undrained, oedometric with its loading / unloading / reloading
+segments) and compared at ``n_points`` measured values of its control (the kinds' table,
+:mod:`._kinds`). Tests of one kind and one segment count form a **group** that is
+simulated in one ``vmap`` (one compilation, whatever the number of tests).
+
+A residual is ``w_test w_qty w_kind (model - data) / (scale sqrt(n_points))``; ``scale``
+is the test's largest |value| for stresses and the group's largest range for strains and
+void ratios, so tests of very different length and stress level count alike."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from .._state import MaterialState
+from ..driver import _stage as st
+from ..driver._options import Options
+from ._kinds import COMPARED, OEDOMETER_SEATING_STRESS, STRESS_LIKE
+from ._labdata import LabTest
+
+
+def _segments(x):
+    """Monotone segments of an oedometer's sig1: list of (start, end, direction)."""
+    d = np.sign(np.diff(x))
+    d[d == 0] = 1
+    cuts = [0] + [i + 1 for i in range(1, len(d)) if d[i] != d[i - 1]] + [len(x) - 1]
+    return [(cuts[j], cuts[j + 1], int(d[cuts[j]])) for j in range(len(cuts) - 1) if cuts[j + 1] > cuts[j]]
+
+
+class Prepared(eqx.Module):
+    """A group of tests simulated in one vmap: arrays are leaves, the rest static."""
+
+    kind: str = eqx.field(static=True)
+    n_seg: int = eqx.field(static=True)
+    program: st.Program
+    state0: MaterialState          # batched over tests
+    stops: jnp.ndarray             # (n_tests, n_seg)
+    x: jnp.ndarray                 # (n_tests, N) measured control values
+    seg: jnp.ndarray               # (n_tests, N) segment index of each point
+    data: dict                     # quantity -> (n_tests, N)
+    weight: dict                   # quantity -> (n_tests,)
+    tests: tuple = eqx.field(static=True, default=())
+
+
+FIT_OPTIONS = Options(rtol=1e-6, atol=1e-8, n_save=201, adjoint="forward")
+
+
+
+def initial_sigma(test: LabTest):
+    """Initial principal stresses of a test's simulation: isotropic ``p0`` (oedometer:
+    ``sig1 = max(first sig1, 5 kPa)``, ``sig3 = sig1 / 2``)."""
+    if test.kind == "oedometric":
+        s1 = max(float(test.data["sig1"][0]), OEDOMETER_SEATING_STRESS)
+        return jnp.array([s1, 0.5 * s1, 0.5 * s1])
+    return jnp.full((3,), float(test.p0))
+
+
+def program_for(test: LabTest, rate=1e-3):
+    if test.kind == "drained":
+        return st.program(st.drained_triaxial(rate, f"eps1 >= {float(test.data['eps1'][-1])}")), 1
+    if test.kind == "undrained":
+        return st.program(st.undrained(rate, f"eps1 >= {float(test.data['eps1'][-1])}")), 1
+    sig = np.maximum(test.data["sig1"], OEDOMETER_SEATING_STRESS * 1.001)
+    stages = []
+    for a, b, d in _segments(sig):
+        stages.append(st.oedometric(d * 1.0, f"sig1 {'>=' if d > 0 else '<='} {float(sig[b])}"))
+    return st.program(stages), len(stages)
+
+
+def _stops_of(test):
+    if test.kind != "oedometric":
+        return [float(test.data["eps1"][-1])]
+    sig = np.maximum(test.data["sig1"], OEDOMETER_SEATING_STRESS * 1.001)
+    return [float(sig[b]) for a, b, d in _segments(sig)]
+
+
+def _pick(test: LabTest, n_points):
+    ctrl = test.data[test.control]
+    if test.kind == "oedometric":
+        idx = np.unique(np.round(np.linspace(0, len(ctrl) - 1, n_points)).astype(int))
+        idx = np.resize(idx, n_points)
+        return np.sort(idx)
+    targets = np.linspace(ctrl[0], ctrl[-1], n_points)
+    return np.clip(np.searchsorted(ctrl, targets), 0, len(ctrl) - 1)
+
+
+def prepare_tests(tests, n_points=40, weights=None, quantity_weights=None, law=None, params=None, kind_weights=None):
+    """Group tests (kind, segment count) and sample ``n_points`` per test. A residual's
+    weight is ``weights[test id] * quantity_weights[quantity] * kind_weights[kind]``
+    (each 1 where not given): ``kind_weights`` balance a joint fit of drained, undrained
+    and oedometric tests."""
+    weights = weights or {}
+    quantity_weights = quantity_weights or {}
+    kind_weights = kind_weights or {}
+    groups = {}
+    for t in tests:
+        prog, n_seg = program_for(t)
+        groups.setdefault((t.kind, n_seg), []).append((t, prog))
+    out = []
+    for (kind, n_seg), items in groups.items():
+        qtys = COMPARED[kind]
+        xs, segs, stops, sigmas, vs = [], [], [], [], []
+        data = {q: [] for q in qtys}
+        for t, _ in items:
+            idx = _pick(t, n_points)
+            ctrl = t.data[t.control]
+            if kind == "oedometric":
+                sig = np.maximum(t.data["sig1"], OEDOMETER_SEATING_STRESS * 1.001)
+                seg_of = np.zeros(len(sig), dtype=int)
+                for j, (a, b, d) in enumerate(_segments(sig)):
+                    seg_of[a + (1 if j else 0): b + 1] = j
+                xs.append(sig[idx])
+                segs.append(seg_of[idx])
+            else:
+                xs.append(ctrl[idx])
+                segs.append(np.zeros(n_points, dtype=int))
+            for q in qtys:
+                if q not in t.data:
+                    raise ValueError(f"test {t.id}: no column {q!r} to compare for a {kind} test")
+                data[q].append(t.data[q][idx])
+            stops.append(_stops_of(t))
+            sigmas.append(initial_sigma(t))
+            vs.append(1.0 + t.e0)
+        w = {}
+        for q in qtys:
+            arr = np.asarray(data[q])
+            if q in STRESS_LIKE:
+                scale = np.max(np.abs(arr), axis=1)
+            else:
+                scale = np.full(len(items), np.max(np.ptp(arr, axis=1)))
+            scale = np.where(scale > 0, scale, 1.0)
+            w[q] = jnp.asarray(
+                np.array([weights.get(t.id, 1.0) for t, _ in items]) * quantity_weights.get(q, 1.0)
+                * kind_weights.get(kind, 1.0)
+                / (scale * np.sqrt(n_points))
+            )
+        state0 = MaterialState(sigma=jnp.asarray(np.stack(sigmas)), eps=jnp.zeros((len(items), 3)),
+                               v=jnp.asarray(vs), x=None)
+        out.append(Prepared(kind=kind, n_seg=n_seg, program=items[0][1].structural(), state0=state0,
+                             stops=jnp.asarray(stops), x=jnp.asarray(np.stack(xs)), seg=jnp.asarray(np.stack(segs)),
+                             data={q: jnp.asarray(np.stack(v)) for q, v in data.items()}, weight=w,
+                             tests=tuple(t for t, _ in items)))
+    return out
+
+
+def _with_stops(program, stops):
+    return st.Program(stages=tuple(_replace_stop(s, stops[k]) for k, s in enumerate(program.stages)))
+
+
+def _replace_stop(stage, value):
+    return eqx.tree_at(lambda s: s.until.value, stage, jnp.asarray(value, dtype=float))

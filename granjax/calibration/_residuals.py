@@ -1,0 +1,127 @@
+"""The loss: every group's model values at its sampled points (one vmapped simulation per
+group), the weighted residual vector, and its Jacobian in one forward-mode pass."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._state import MaterialState, as_leaves
+from .._runtime._export import call_exported, trajectory_unflatten
+from ..driver._simulate import simulate
+from ._programs import FIT_OPTIONS, Prepared, _with_stops
+from ._space import Space
+
+
+def _interp_column(tr, x, seg, kind, quantity, n_seg):
+    """Model ``quantity`` at measured control values ``x`` (segment ``seg``)."""
+    valid = tr.valid
+    col = tr.e if quantity == "e" else tr.column(quantity)
+    if kind != "oedometric":
+        xp = jax.lax.cummax(jnp.where(valid, tr.eps[:, 0], -jnp.inf))
+        xp = jnp.where(jnp.isfinite(xp), xp, tr.eps[0, 0])
+        return jnp.interp(x, xp, col)
+    out = jnp.zeros_like(x)
+    s1 = tr.sigma[:, 0]
+    for k in range(n_seg):
+        in_k = valid & (tr.stage == k)
+        # loading segments have increasing s1, unloading decreasing: interpolate on +-s1
+        sign = jnp.where(jnp.sum(jnp.where(in_k, jnp.sign(jnp.gradient(s1)), 0.0)) >= 0, 1.0, -1.0)
+        xp = jax.lax.cummax(jnp.where(in_k, sign * s1, -1e30))
+        out = jnp.where(seg == k, jnp.interp(sign * x, xp, col), out)
+    return out
+
+
+def group_trajectories(law, params, g: Prepared, options):
+    """Trajectories of every test of a group along its measured path (one vmap)."""
+
+    def one(sigma, v, stops):
+        prog = _with_stops(g.program, stops)
+        return simulate(law, params, prog, MaterialState(sigma=sigma, eps=jnp.zeros(3), v=v, x=None), options)
+
+    return jax.vmap(one)(g.state0.sigma, g.state0.v, g.stops)
+
+
+def model_values(tr, g: Prepared):
+    """Model values of every compared quantity at the sampled points (batched trajectories)."""
+    def one(tr_i, x, seg):
+        return {q: _interp_column(tr_i, x, seg, g.kind, q, g.n_seg) for q in g.data}
+
+    return jax.vmap(one)(tr, g.x, g.seg)
+
+
+def group_model(law, params, g: Prepared, options):
+    """``(values, status)`` of a group: model values at the sampled points, stage status."""
+    tr = group_trajectories(law, params, g, options)
+    return model_values(tr, g), tr.status
+
+
+def jit_key(groups):
+    """Groups without what must not key a compilation: the tests themselves (objects,
+    compared by identity) leave, their arrays stay leaves."""
+    return [dataclasses.replace(g, tests=()) for g in groups]
+
+
+_group_trajectories = eqx.filter_jit(group_trajectories)
+
+
+def group_trajectories_jit(law, params, g: Prepared, options):
+    """:func:`group_trajectories` under one ``filter_jit`` (reused by scores, plots,
+    reports), from an exported program where the command line enabled them
+    (:func:`granjax._aot.call_exported`)."""
+    params, options = as_leaves(({k: np.asarray(v, dtype=float) for k, v in params.items()}, options))
+    x0 = jax.eval_shape(law.init_internal, params, g.state0.sigma[0], g.state0.v[0])  # its structure
+    return call_exported("group_trajectories", _group_trajectories, (law, params, jit_key([g])[0], options),
+                         trajectory_unflatten(x0))
+
+
+def group_model_jit(law, params, g: Prepared, options):
+    tr = group_trajectories_jit(law, params, g, options)
+    return model_values(tr, g), tr.status
+
+
+def residual_fn(law, base_params, space, groups, options):
+    """Residual vector as a function of ``theta`` (``space``: a :class:`Space`, or a tuple
+    of names for physical coordinates)."""
+    to_phys = space.to_phys if isinstance(space, Space) else (lambda th: {k: th[i] for i, k in enumerate(space)})
+
+    def r(theta):
+        return residuals(law, dict(base_params, **to_phys(theta)), groups, options)
+
+    return r
+
+
+def residuals(law, params, groups, options=FIT_OPTIONS):
+    """The weighted residual vector of prepared test ``groups`` (:func:`~granjax.prepare_tests`): model
+    minus data at every sampled point, scaled per test and quantity. A pure JAX function
+    of ``law`` and ``params``: differentiate it with respect to the parameters, or to a
+    law's own arrays (a neural nu-law) with ``eqx.filter_grad`` (use
+    ``Options(adjoint="reverse")`` for many parameters)."""
+    parts = []
+    for g in groups:
+        vals, _ = group_model(law, params, g, options)
+        for q in g.data:
+            parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
+    return jnp.concatenate(parts)
+
+
+@eqx.filter_jit
+def _residuals_and_jacobian(law, base, space, groups, options, theta):
+    """``(r, dr/dtheta)`` in one forward-mode pass (the value rides along as ``aux``):
+    one compilation per problem structure, reused by every start, iteration and fit."""
+
+    def r(th):
+        res = residuals(law, dict(base, **space.to_phys(th)), groups, options)
+        return res, res
+
+    J, res = jax.jacfwd(r, has_aux=True)(theta)
+    return res, J
+
+
+@eqx.filter_jit
+def _loss_and_grad(law, base, space, groups, options, theta):
+    return jax.value_and_grad(lambda th: jnp.sum(residuals(law, dict(base, **space.to_phys(th)), groups, options) ** 2))(theta)

@@ -1,0 +1,238 @@
+"""The package's shape: a library that changes no process-wide setting on import, layers
+that import only downwards, a report that formats and runs no model, and a command line
+that checks where it writes before it works."""
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import granjax as gj
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "granjax"
+
+
+def _fresh(code: str, env_drop=("XLA_FLAGS", "EQX_ON_ERROR")) -> dict:
+    """Run ``code`` in a fresh interpreter (without the suite's settings); it prints JSON."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k not in env_drop}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_import_granjax_leaves_xla_flags_equinox_and_jax_cache_classes_alone():
+    got = _fresh(
+        "import os, json\n"
+        "from equinox import _errors\n"
+        "from jax._src import lru_cache\n"
+        "before = (os.environ.get('XLA_FLAGS'), _errors.EQX_ON_ERROR, lru_cache.LRUCache._evict_if_needed)\n"
+        "import granjax, jax\n"
+        "after = (os.environ.get('XLA_FLAGS'), _errors.EQX_ON_ERROR, lru_cache.LRUCache._evict_if_needed)\n"
+        "print(json.dumps({'flags': [before[0], after[0]], 'mode': [before[1], after[1]],\n"
+        "                  'evict_same': before[2] is after[2], 'cache_dir': jax.config.values['jax_compilation_cache_dir'],\n"
+        "                  'x64': jax.config.values['jax_enable_x64']}))")
+    assert got["flags"] == [None, None]
+    assert got["mode"][0] == got["mode"][1] == "raise"
+    assert got["evict_same"] and not got["cache_dir"]
+    assert got["x64"]  # the one documented exception
+
+
+def test_a_users_float32_program_still_runs_in_float32_beside_granjax():
+    got = _fresh(
+        "import json, jax, jax.numpy as jnp\n"
+        "import granjax as gj\n"
+        "f = jax.jit(lambda x: jnp.sin(x) * 2.0)\n"
+        "y = f(jnp.ones(4, dtype=jnp.float32))\n"
+        "law = gj.EvesqueIsotropic()\n"
+        "tr = gj.simulate(law, law.default_params(), gj.program(gj.drained_triaxial(1e-3, 'eps1 >= 0.01')),\n"
+        "                 gj.initial_state(p=100.0, e=0.7))\n"
+        "print(json.dumps({'user': str(y.dtype), 'granjax': str(tr.sigma.dtype), 'ok': bool(tr.ok())}))")
+    assert got == {"user": "float32", "granjax": "float64", "ok": True}
+
+
+def test_configure_runtime_is_the_one_opt_in(tmp_path):
+    got = _fresh(
+        "import json, os\n"
+        f"os.environ['GRANJAX_CACHE_DIR'] = {str(tmp_path)!r}\n"
+        "import granjax, jax\n"
+        "from equinox import _errors\n"
+        "applied = granjax.configure_runtime()\n"
+        "print(json.dumps({'flags': os.environ.get('XLA_FLAGS'), 'mode': _errors.EQX_ON_ERROR,\n"
+        "                  'cache': jax.config.values['jax_compilation_cache_dir'],\n"
+        "                  'applied': {k: (str(v) if v is not None else None) for k, v in applied.items()}}))")
+    assert got["mode"] == "nan" and got["cache"].startswith(str(tmp_path))
+    assert got["applied"]["nan_checks"] == "True"
+    import jaxlib
+
+    if jaxlib.__version__.startswith("0.10."):  # the versions the flag was measured on
+        assert "xla_cpu_use_fusion_emitters=false" in got["flags"]
+
+
+def _imports(path: Path):
+    """The granjax modules ``path`` imports (absolute dotted names), lazily or not."""
+    tree = ast.parse(path.read_text())
+    rel = path.relative_to(ROOT).with_suffix("")
+    package = list(rel.parts[:-1]) if rel.name != "__init__" else list(rel.parts[:-1])
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = package[: len(package) - node.level + 1]
+            mod = ".".join(base + ([node.module] if node.module else []))
+            out.add(mod)
+            if not node.module:
+                out.update(f"{mod}.{a.name}" for a in node.names)
+    return out
+
+
+#: Each room and the rooms it may import (below it). The command line sits on top.
+LAYERS = {
+    "granjax._runtime": {"granjax.driver", "granjax.laws"},
+    "granjax.driver": {"granjax.laws"},
+    "granjax.laws": set(),
+    "granjax.sweep": {"granjax.driver", "granjax.laws", "granjax._runtime"},
+    "granjax.calibration": {"granjax.driver", "granjax.laws", "granjax._runtime"},
+    "granjax.paper": {"granjax.driver", "granjax.laws", "granjax._runtime"},
+}
+GROUND = {"granjax._conventions", "granjax._status", "granjax._state", "granjax._jit", "granjax._io", "granjax._plot"}
+
+
+def _room(mod: str):
+    parts = mod.split(".")
+    return ".".join(parts[:2]) if len(parts) > 1 else mod
+
+
+def test_no_module_imports_back_up_a_layer():
+    bad = []
+    for path in PKG.rglob("*.py"):
+        mine = _room(".".join(path.relative_to(ROOT).with_suffix("").parts))
+        for mod in _imports(path):
+            target = _room(mod)
+            if target in (mine, "granjax") or target in GROUND and mine != "granjax" or not mod.startswith("granjax"):
+                if target == "granjax" and mine != "granjax" and path.name != "__init__.py":
+                    bad.append((str(path.relative_to(ROOT)), mod))  # the package's surface, from inside
+                continue
+            if mine in GROUND:
+                if target not in GROUND:
+                    bad.append((str(path.relative_to(ROOT)), mod))
+                continue
+            if mine in LAYERS and target not in LAYERS[mine]:
+                bad.append((str(path.relative_to(ROOT)), mod))
+    assert not bad, bad
+
+
+def test_no_module_is_a_grab_bag_and_no_docstring_points_outside_the_package():
+    for path in PKG.rglob("*.py"):
+        text = path.read_text()
+        assert "SPEC" not in text, f"{path}: a user has no SPEC file"
+        assert len(text.splitlines()) <= 520, f"{path}: {len(text.splitlines())} lines"
+
+
+def test_every_public_name_is_exported_under_its_own_name():
+    import importlib
+
+    for sub in ("laws", "driver", "calibration", "sweep", "paper"):
+        tree = ast.parse((PKG / sub / "__init__.py").read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                for a in node.names:
+                    assert a.asname in (None, a.name), f"granjax.{sub}: {a.name} exported as {a.asname}"
+    for name in ("simulate", "fit", "evaluate_fit", "write_report", "Status", "make_sweep", "hvorslev_roscoe"):
+        assert getattr(gj, name) is not None
+    assert not hasattr(gj, "results")
+    importlib.import_module("granjax.laws")
+
+
+def test_status_is_one_enumeration_with_its_messages():
+    assert [s.name for s in gj.Status][:3] == ["OK", "T_MAX", "MAX_STEPS"]
+    assert gj.Status(2).message.endswith("raise max_steps") and gj.Status.MAX_STEPS == 2
+    assert gj.Status.describe(99) == "unknown status 99"
+    from granjax import _status
+
+    assert not hasattr(_status, "MESSAGES") and not hasattr(_status, "OK")
+
+
+def test_the_renamed_factories_warn_and_still_build():
+    with pytest.warns(DeprecationWarning, match="modified_cam_clay"):
+        law = gj.ModifiedCamClay()
+    assert isinstance(law, gj.CamClay) and law.variant == "modified"
+
+
+def test_write_report_runs_no_model(tmp_path, monkeypatch):
+    """The report formats what the fit computed: with every driver entry point made to
+    fail, it still writes the whole folder, and the scores it writes are the fit's."""
+    from granjax.calibration import _demo, _fit, _report, _residuals
+
+    cfg = _demo.demo_config(out=tmp_path / "demo")
+    law = cfg["law"]
+    drained, undrained = cfg["data"][:2], cfg["validate"][:1]
+    res = gj.prediction(law, cfg["params"], drained, n_points=10, predict=undrained)
+
+    def no_model(*args, **kwargs):
+        raise AssertionError("the report ran a model")
+
+    for mod, name in ((_residuals, "group_trajectories_jit"), (_residuals, "group_model_jit"),
+                      (_fit, "group_trajectories_jit"), (_fit, "group_model_jit"), (_fit, "scores"),
+                      (gj.driver._simulate, "simulate"), (_residuals, "simulate")):
+        monkeypatch.setattr(mod, name, no_model)
+    assert not any(hasattr(_report, n) for n in ("scores", "group_trajectories_jit", "prepare_tests"))
+    doc = gj.write_report(tmp_path / "r", res, drained, undrained, log=None)
+    assert doc["fit"] == res.evaluation.scores_of("fitted")
+    assert set(doc["validation"]) == {t.id for t in undrained}
+    for name in ("fit.json", "summary.csv", "model_curves.csv", "report.html", "residuals.png", "tests_drained.png"):
+        assert (tmp_path / "r" / name).is_file()
+    with pytest.raises(ValueError, match="evaluate_fit"):
+        gj.write_report(tmp_path / "r2", res, drained, [], log=None)  # not the tests it was evaluated on
+
+
+@pytest.mark.parametrize("command", ["simulate", "calibrate", "sweep", "paper"])
+def test_an_output_that_cannot_be_written_is_one_line_before_the_job(tmp_path, command, capsys):
+    from granjax._cli import main
+
+    blocker = tmp_path / "somefile"
+    blocker.write_text("not a folder")
+    target = str(blocker / "x.csv") if command == "simulate" else str(blocker / "out")
+    args = {"simulate": ["simulate", str(ROOT / "examples" / "drained_triaxial.toml"), "-o", target],
+            "calibrate": ["calibrate", "-o", target],
+            "sweep": ["sweep", str(ROOT / "examples" / "sweep_drained.toml"), "-o", target],
+            "paper": ["paper", "-o", target]}[command]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: cannot write") and "somefile" in err[0], err
+
+
+def test_the_demo_accepts_resume(tmp_path):
+    from granjax._cli import build_parser
+
+    args = build_parser().parse_args(["-o", str(tmp_path), "--resume"])
+    assert args.resume and args.output == str(tmp_path)
+
+
+def _index_from_readme(text: str) -> str:
+    """docs/index.md is the README with its links made relative to the docs folder."""
+    return (text.replace("](docs/figures/", "](figures/").replace("](docs/", "](")
+            .replace("[benchmarks/RESULTS.md](benchmarks/RESULTS.md)", "`benchmarks/RESULTS.md`"))
+
+
+def test_the_docs_site_builds_strict_and_lists_every_public_name(tmp_path):
+    import os
+    import re
+
+    assert (ROOT / "docs" / "index.md").read_text() == _index_from_readme((ROOT / "README.md").read_text()), \
+        "docs/index.md is the README with site-relative links: regenerate it"
+    r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, NO_MKDOCS_2_WARNING="1"))
+    assert r.returncode == 0, r.stderr[-3000:]
+    listed = set()
+    for page in (ROOT / "docs" / "reference").glob("*.md"):
+        listed |= set(re.findall(r"^\s+- (\w+)$", page.read_text(), re.M))
+        listed |= set(re.findall(r"^::: granjax\.(\w+)$", page.read_text(), re.M))
+    public = {n for n in dir(gj) if not n.startswith("_") and n not in ("laws", "driver", "calibration", "sweep",
+                                                                         "paper", "annotations")}
+    assert public <= listed, sorted(public - listed)
