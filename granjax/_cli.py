@@ -1,4 +1,4 @@
-"""``granjax`` command line.
+"""The ``granjax`` command line.
 
     granjax                         the main job (calibration) on the embedded demo
     granjax calibrate [CONFIG.toml | FILE... --law NAME --validate FILE...] [-o DIR]
@@ -184,11 +184,10 @@ def compiled_for_one_run(environ=None):
     unless the user set ``JAX_DISABLE_MOST_OPTIMIZATIONS``; the setting is restored on exit.
 
     For the commands that run each program once, for milliseconds (``simulate``: one
-    path; ``paper``: each claim's paths), compilation is the whole cost: the drained
-    example's cold command 5.7-6.1 -> 4.9-5.3 s, ``granjax paper`` 87 -> 70 s from an
-    empty cache; a path runs in about 6 instead of 3 ms, with the same results to
-    round-off (the paper's claims to 5e-8, within their solver tolerance). Fits and
-    sweeps run their programs many times and keep XLA's passes."""
+    path; ``paper``: each claim's paths), compilation is the whole cost, and a program
+    without those passes compiles faster and runs a little slower, with the same results
+    to round-off (benchmarks/RESULTS.md). Fits and sweeps run their programs many times
+    and keep XLA's passes."""
     environ = os.environ if environ is None else environ
     if "JAX_DISABLE_MOST_OPTIMIZATIONS" in environ:
         yield

@@ -1,9 +1,9 @@
 """Calling the driver from Python at the cost of its compiled program.
 
-Every eager :func:`granjax.simulate` call used to spend 2-3 ms in Python before the
-compiled program ran (under 1 ms for a drained path): ``eqx.filter_jit``'s partition of
-every argument, Python numbers turned into device arrays one eager op at a time, the
-law's parameter table rebuilt at each check. This module holds the two cures:
+An eager :func:`granjax.simulate` call should cost its compiled program, not Python:
+``eqx.filter_jit``'s partition of every argument, Python numbers turned into device
+arrays one eager op at a time, and a law's parameter table rebuilt at each check would
+cost more than a short path itself. This module holds the two cures:
 
 * :func:`leaf_jit`: a jit whose key is the arguments' pytree structure and their
   non-numeric leaves (strings, callables: what changes the program), while arrays **and

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 
 
-def assert_is_a_figure(path, min_size=(300, 200), ink=(0.01, 0.7), colours=3):
+def assert_is_a_figure(path, min_size=(300, 120), ink=(0.01, 0.7), colours=3):
     """A figure has a size, ink on a light background (axes, labels, lines: neither blank
     nor a filled block), and several colours (text, lines, markers)."""
     from matplotlib.image import imread

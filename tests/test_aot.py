@@ -59,7 +59,8 @@ def test_a_fit_groups_trajectories_from_an_exported_program(tmp_path):
     an exported program where the command line enabled exports: the same numbers, and a
     second call of that structure traces nothing."""
     from granjax._runtime import _export as _aot
-    from granjax.calibration._fit import FIT_OPTIONS, group_trajectories_jit, prepare_tests
+    from granjax.calibration._programs import FIT_OPTIONS, prepare_tests
+    from granjax.calibration._residuals import group_trajectories_jit
     from granjax.calibration._demo import demo_dir
 
     tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
@@ -80,33 +81,28 @@ def test_a_fit_groups_trajectories_from_an_exported_program(tmp_path):
     np.testing.assert_allclose(np.asarray(again.q), np.asarray(plain.q), rtol=1e-12, atol=1e-9)
 
 
-def test_the_size_limited_cache_scans_its_folder_only_near_the_limit(tmp_path, monkeypatch):
-    """JAX's size-limited cache listed the whole folder on every write (O(entries) a
-    write, O(N^2) for a process that compiles N programs). With the eviction amortised
-    it lists it once, then again only when this process's running total passes the
-    limit, and the limit still holds: the least recently used entries go."""
+def test_the_cache_is_trimmed_least_recently_used_first_and_jax_scans_nothing(tmp_path):
+    """granjax sets no JAX size limit (whose eviction scans the folder on every write)
+    and trims the folder itself when the cache is enabled: the least recently used
+    entries go, JAX's and granjax's exports alike, until it fits."""
+    import os
     import time
 
-    from jax._src import lru_cache
+    from granjax._runtime._cache import trim
 
-    from granjax._runtime._cache import amortise_eviction
-
-    assert amortise_eviction()
-    cache = lru_cache.LRUCache(str(tmp_path), max_size=10_000)
-    listings = []
-    real_glob = type(cache.path).glob
-    monkeypatch.setattr(type(cache.path), "glob", lambda self, pat: listings.append(pat) or real_glob(self, pat))
-    for i in range(8):  # 8 kB of 10 kB: one listing (the first write measures the folder)
-        cache.put(f"k{i}", bytes(1000))
-    assert len(listings) == 1
-    time.sleep(0.01)
-    assert cache.get("k0") is not None  # k0 becomes the most recently used
-    for i in range(8, 12):  # past the limit: the full eviction runs
-        cache.put(f"k{i}", bytes(1000))
-    assert len(listings) > 1
-    kept = {p.name.removesuffix("-cache") for p in real_glob(cache.path, "*-cache")}
-    assert sum((tmp_path / f"{k}-cache").stat().st_size for k in kept) <= 10_000
-    assert "k0" in kept and "k11" in kept and "k1" not in kept  # least recently used evicted first
+    now = time.time()
+    for i in range(6):
+        (tmp_path / f"k{i}-cache").write_bytes(bytes(1000))
+        (tmp_path / f"k{i}-atime").write_bytes(b"0")
+        os.utime(tmp_path / f"k{i}-cache", (now - 100 + i, now - 100 + i))
+    (tmp_path / "export-simulate-x.bin").write_bytes(bytes(1000))
+    os.utime(tmp_path / "export-simulate-x.bin", (now - 200, now - 200))  # the oldest
+    (tmp_path / "other.txt").write_text("kept: not an entry")
+    assert trim(tmp_path, 4500) == 3
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == ["k2-atime", "k2-cache", "k3-atime", "k3-cache", "k4-atime", "k4-cache", "k5-atime", "k5-cache",
+                    "other.txt"]
+    assert trim(tmp_path, 0) == 0 and trim(tmp_path, 10**9) == 0
 
 
 def test_a_fits_residual_jacobian_is_exported_and_a_second_fit_traces_nothing(tmp_path):

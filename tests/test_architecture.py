@@ -65,8 +65,10 @@ def test_configure_runtime_is_the_one_opt_in(tmp_path):
         "applied = granjax.configure_runtime()\n"
         "print(json.dumps({'flags': os.environ.get('XLA_FLAGS'), 'mode': _errors.EQX_ON_ERROR,\n"
         "                  'cache': jax.config.values['jax_compilation_cache_dir'],\n"
+        "                  'max_size': jax.config.values['jax_compilation_cache_max_size'],\n"
         "                  'applied': {k: (str(v) if v is not None else None) for k, v in applied.items()}}))")
     assert got["mode"] == "nan" and got["cache"].startswith(str(tmp_path))
+    assert got["max_size"] == -1  # no JAX limit: its eviction would scan the folder on every write
     assert got["applied"]["nan_checks"] == "True"
     import jaxlib
 

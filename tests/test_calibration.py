@@ -335,9 +335,17 @@ def test_two_step_config_params_from_and_predicted_comparison(tmp_path):
     assert cfg["params"]["delta_inf"] == 0.6  # explicit beats the earlier report
     res = _compare_fit("evesque", cfg["data"], cfg, log=None)
     assert res.free == () and res.params["M"] == 2.3 and "delta_inf" not in res.params
-    iso = gj.EvesqueIsotropic()
-    r = gj.residuals(iso, res.params, gj.prepare_tests(cfg["data"], cfg["n_points"]))
-    assert res.loss == pytest.approx(float(r @ r), rel=1e-12) and res.n_residuals == r.size
+    # the prediction's loss is its residuals' sum of squares, rebuilt here from the model
+    # values it stored (a second, jitted run) and the residual's definition: (model - data)
+    # / (the test's largest |value| sqrt(n_points)) for the stresses q and p
+    ssr, n = 0.0, 0
+    for g, vals in res.evaluation.sampled:
+        for q in ("q", "p"):
+            data = np.asarray(g.data[q])
+            scale = np.max(np.abs(data), axis=1, keepdims=True) * np.sqrt(data.shape[1])
+            ssr += float(np.sum(((np.asarray(vals[q]) - data) / scale) ** 2))
+            n += data.size
+    assert res.loss == pytest.approx(ssr, rel=1e-9) and res.n_residuals == n and res.loss > 0
     # errors name the field
     for bad, match in (({"law": dict(doc["law"], params_from="nope/fit.json")}, "law.params_from = .*no such file"),
                        ({"compare": {"law": "evesque", "free": ["phi"]}}, "compare.free"),

@@ -156,7 +156,7 @@ def test_classic_cpu_emitters_are_preferred_only_where_safe():
     assert prefer(empty, "0.10.0rc1", started=False) and empty["XLA_FLAGS"] == FLAG
 
 
-def test_importing_granjax_sets_the_flag_before_the_backend_starts():
+def test_configure_runtime_sets_the_flag_before_the_backend_starts_and_import_does_not():
     import os
     import subprocess
     import sys
@@ -165,12 +165,15 @@ def test_importing_granjax_sets_the_flag_before_the_backend_starts():
 
     from granjax._runtime._xla import FLAG, TESTED, _version
 
-    code = "import os, granjax, jax.numpy as jnp; print(float(jnp.ones(3).sum())); print(os.environ.get('XLA_FLAGS', ''))"
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "GRANJAX_XLA_DEFAULTS")}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
-    total, flags = (out.splitlines() + [""])[:2]
-    assert float(total) == 3.0
-    assert (FLAG in flags) == (TESTED[0] <= _version(jaxlib.__version__)[:2] < TESTED[1])
+    for call, expected in (("", False), ("granjax.configure_runtime(compilation_cache=False); ",
+                                         TESTED[0] <= _version(jaxlib.__version__)[:2] < TESTED[1])):
+        code = (f"import os, granjax, jax.numpy as jnp; {call}print(float(jnp.ones(3).sum())); "
+                "print(os.environ.get('XLA_FLAGS', ''))")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+        total, flags = (out.splitlines() + [""])[:2]
+        assert float(total) == 3.0
+        assert (FLAG in flags) == expected, (call, flags)
 
 
 def test_leaf_jit_takes_numbers_as_inputs_and_keys_on_everything_else():

@@ -29,7 +29,7 @@ def test_granjax_paper_command(tmp_path):
     assert abs(by_id["eq3_sign_slip"]["computed"] + 2.0 / 3.0) < 1e-10  # the printed sign: -M/(1+M)
     assert abs(by_id["K0_phi30"]["computed"] - 0.5) < 1e-4  # Jaky: 1 - sin 30
     assert abs(by_id["K0_paper_35"]["computed"] - (1 - 0.573576)) < 0.02  # 1 - sin 35, to the paper's 2 %
-    assert abs(by_id["camclay_critical_state"]["computed"] - 1.2) < 1e-3  # q/p -> M = 1.2
+    assert by_id["camclay_critical_state"]["computed"] < 1e-4  # |q/p / M - 1| and |v - CSL| at the end
     for row in doc["claims"]:
         assert row["passed"], row
         assert row["backed_by"], row["id"]

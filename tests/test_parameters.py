@@ -8,7 +8,7 @@ import pytest
 
 import granjax as gj
 from granjax.laws import _parameters as prm
-from granjax.calibration._fit import Space, fit_bounds
+from granjax.calibration._space import Space, fit_bounds
 from granjax.calibration._job import comparison_start
 from granjax.laws._registry import make_law
 

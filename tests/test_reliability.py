@@ -84,11 +84,11 @@ def test_demo_data_come_from_the_package_or_are_generated_into_the_output(tmp_pa
     calibration/demo; with neither, they are generated into the output folder. Nothing is
     written next to the code."""
     assert demo.demo_dir() in (demo.SHIPPED_DEMO, recipe.CALIBRATION_DIR / "demo")
-    monkeypatch.setattr(job, "SHIPPED_DEMO", tmp_path / "none")
-    monkeypatch.setattr(job, "CALIBRATION_DIR", tmp_path / "nothing")
+    monkeypatch.setattr(demo, "SHIPPED_DEMO", tmp_path / "none")
+    monkeypatch.setattr(demo, "CALIBRATION_DIR", tmp_path / "nothing")
     assert demo.demo_dir() is None
     calls = []
-    monkeypatch.setattr(job, "generate_demo", lambda folder, seed=0: calls.append(folder) or _fake_demo(folder))
+    monkeypatch.setattr(demo, "generate_demo", lambda folder, seed=0: calls.append(folder) or _fake_demo(folder))
     cfg = demo.demo_config(out=tmp_path / "report")
     assert calls == [tmp_path / "report" / "demo-data"]
     assert {t.id for t in cfg["data"]} == {"D1"}
@@ -120,7 +120,9 @@ def test_status_codes_are_one_documented_enumeration():
     assert gj.Status.OK == 0 and gj.Status(4) is gj.Status.LEFT_DOMAIN
     for s in gj.Status:
         assert s.message and s.name in gj.Status.describe(int(s))
-    internal = {gj.Status._BIFURCATED, gj.Status._SWITCHED}
+    from granjax.driver._phase import _BIFURCATED, _SWITCHED
+
+    internal = {_BIFURCATED, _SWITCHED}
     assert not internal & {int(s) for s in gj.Status}  # internal markers stay off the public surface
     assert "unknown status" in gj.Status.describe(99)
 
@@ -150,7 +152,7 @@ def _quadratic(target):
 def test_levenberg_marquardt_reports_why_it_stopped():
     import jax.numpy as jnp
 
-    from granjax.calibration._fit import STOP_REASONS, levenberg_marquardt
+    from granjax.calibration._optimise import STOP_REASONS, levenberg_marquardt
 
     r_and_J = _quadratic(jnp.array([1.0, 2.0, 3.5]))  # inconsistent: a nonzero minimum
     th, loss, hist, _, reason = levenberg_marquardt(r_and_J, jnp.zeros(2), max_iter=100)
@@ -171,7 +173,7 @@ def test_levenberg_marquardt_damps_until_a_step_descends():
     as they stopped issue 15's Cam-clay fit at a relative gradient of 6 %)."""
     import jax.numpy as jnp
 
-    from granjax.calibration._fit import levenberg_marquardt
+    from granjax.calibration._optimise import levenberg_marquardt
 
     def r_and_J(th):  # r = theta^3 - 1: the Gauss-Newton step from 0.1 is +33
         return jnp.array([th[0] ** 3 - 1.0]), jnp.array([[3.0 * th[0] ** 2]])

@@ -352,7 +352,8 @@ def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
     parameters held, two Levenberg-Marquardt steps on the anisotropy (forward-mode
     Jacobians through the characteristic switch) take the undrained loss below half the
     isotropic law's (delta_inf = 0, the same residual function)."""
-    from granjax.calibration._fit import Space, fit_bounds, levenberg_marquardt
+    from granjax.calibration._optimise import levenberg_marquardt
+    from granjax.calibration._space import Space, fit_bounds
 
     ex = _load(ROOT / "examples" / "induced_anisotropy.py")
     with warnings.catch_warnings():

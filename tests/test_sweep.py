@@ -33,7 +33,7 @@ OPTS = gj.Options(rtol=1e-6, atol=1e-8, max_steps=1024)
 
 
 def _sweep():
-    return sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, [v.name for v in VARS], QUANTS, OPTS)
+    return gj.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, [v.name for v in VARS], QUANTS, OPTS)
 
 
 @pytest.fixture(scope="module")
@@ -123,9 +123,9 @@ def test_chunked_equals_unchunked(design, full):
 def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
     sweep = _sweep()
     ref = sw.evaluate_sweep(sweep, design.x, chunk=2)
-    store = sw.ChunkStore(tmp_path, "k1")
+    store = gj.ChunkStore(tmp_path, "k1")
     calls = []
-    real_save = sw.ChunkStore.save
+    real_save = gj.ChunkStore.save
 
     class Interrupted(Exception):
         pass
@@ -136,10 +136,10 @@ def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
         if len(calls) == 2:
             raise Interrupted  # as a Ctrl-C would, after two finished chunks
 
-    monkeypatch.setattr(sw.ChunkStore, "save", save_then_stop)
+    monkeypatch.setattr(gj.ChunkStore, "save", save_then_stop)
     with pytest.raises(Interrupted):
         sw.evaluate_sweep(sweep, design.x, chunk=2, store=store)
-    monkeypatch.setattr(sw.ChunkStore, "save", real_save)
+    monkeypatch.setattr(gj.ChunkStore, "save", real_save)
     assert sorted(p.name for p in (tmp_path / "chunks").glob("*.npz")) == ["00000.npz", "00001.npz"]
     computed = []
     orig = sw._BATCH
@@ -148,7 +148,7 @@ def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
     assert len(computed) == 1  # only the unfinished chunk ran
     assert np.array_equal(q, ref[0]) and np.array_equal(s, ref[1])
     # another sweep's chunks are never reused
-    other = sw.ChunkStore(tmp_path, "k2")
+    other = gj.ChunkStore(tmp_path, "k2")
     assert other.load(0, 0, 2) is None
 
 
@@ -177,17 +177,17 @@ def test_user_quantity_and_bad_names():
     def q_over_p_end(traj, run):
         return traj.final("q") / traj.final("p")
 
-    s = sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["M"], [q_over_p_end, "final(column='eta')"], OPTS)
+    s = gj.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["M"], [q_over_p_end, "final(column='eta')"], OPTS)
     q, st = sw.evaluate_sweep(s, np.array([[2.0]]), chunk=1)
     assert st[0] == 0 and abs(q[0, 0] - q[0, 1]) < 1e-12
     with pytest.raises(ValueError, match="not a parameter of law 'evesque'"):
-        sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["Mx"], ["peak_eta"])
+        gj.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["Mx"], ["peak_eta"])
     with pytest.raises(ValueError, match="the program has 1 stage"):
-        sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["stages.3.until"], ["peak_eta"])
+        gj.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["stages.3.until"], ["peak_eta"])
     with pytest.raises(ValueError, match="unknown quantity 'peak'"):
         parse_quantity("peak")
     with pytest.raises(ValueError, match="duplicate label"):
-        sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["M"], ["peak_eta", "peak_eta"])
+        gj.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["M"], ["peak_eta", "peak_eta"])
 
 
 def test_config_errors_name_the_field(tmp_path):
@@ -318,7 +318,7 @@ def test_the_first_pass_with_a_small_step_budget_changes_no_result(monkeypatch):
     max_steps. Same results, bit for bit, as one pass; once most runs of a chunk needed
     the second pass, the next chunks go straight to it."""
     opts = gj.Options(rtol=1e-6, atol=1e-8, max_steps=64)
-    s = sw.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["stages.0.until"], ["peak_eta"], opts)
+    s = gj.make_sweep(LAW, PARAMS, DRAINED, {"p": 100.0, "e": 0.7}, ["stages.0.until"], ["peak_eta"], opts)
     x = np.array([[0.15], [0.12], [0.002], [0.004], [0.13], [0.003]])  # long, long, short, ...
     monkeypatch.setattr(sw, "FIRST_PASS_STEPS", 10**9)
     ref = sw.evaluate_sweep(s, x, chunk=2)

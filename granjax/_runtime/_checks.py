@@ -5,9 +5,9 @@ into the compiled program. One sits in every derivative of a driver run: optimis
 ``implicit_jvp``, which differentiates an event time through the root finder, checks its
 linear solve that way. A program that holds a host callback
 
-* is never kept by JAX's persistent compilation cache (jax 0.10), so a fit's residual
-  Jacobian was compiled afresh by every ``granjax calibrate`` (7 of the warm demo's 22 s);
-* cannot be serialized by ``jax.export``, so its tracing was repeated too (6.6 s).
+* is never kept by JAX's persistent compilation cache, so a fit's residual Jacobian
+  would be compiled afresh by every ``granjax calibrate``;
+* cannot be serialized by ``jax.export``, so its tracing would be repeated too.
 
 granjax reports failures as data, never as exceptions from inside a program (diffrax
 runs with ``throw=False``; failed runs carry status codes; a fit stops on a non-finite

@@ -108,8 +108,8 @@ def enable_exports(folder=None) -> Path | None:
 def _uncommitted(x):
     """An input as an uncommitted array. An exported program's outputs are committed to
     their device, and JAX compiles a committed and an uncommitted input separately: a
-    fit's second Jacobian (its ``theta`` computed from the first's outputs) compiled the
-    program again (6 s)."""
+    fit's second Jacobian (its ``theta`` computed from the first's outputs) would compile
+    the program again."""
     if isinstance(x, jax.Array) and x.committed and len(x.devices()) == 1:
         return np.asarray(x)
     return x

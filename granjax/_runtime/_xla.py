@@ -3,13 +3,9 @@
 A driver program is one diffrax while loop whose body holds a few hundred tiny fused
 kernels (3-vectors, 3x3 solves, event conditions). On XLA:CPU with jaxlib 0.10 the new
 fusion emitters compile each of them much more slowly than the classic emitters do, and
-the kernels they produce are no faster here. Measured on an Intel Xeon, 2 cores, jaxlib
-0.10.2 (benchmarks/RESULTS.md), with ``--xla_cpu_use_fusion_emitters=false``:
-
-* XLA compile of three example programs (drained, undrained, cyclic): 21.3 -> 14.3 s
-  (with XLA's passes), 17.1 -> 10.1 s (without them, as the test suite compiles);
-* a vmapped batch of 2000 drained paths: 523 -> 464 us per path;
-* results: the examples' sums of ``q`` equal to the last printed digit.
+the kernels they produce are no faster here: with ``--xla_cpu_use_fusion_emitters=false``
+a driver program compiles in about two thirds of the time, runs as fast or faster, and
+gives the same results (benchmarks/RESULTS.md has the measurements).
 
 (The fusion emitters' compile cost on XLA:CPU is a known upstream problem, e.g.
 openxla/xla#41173.)

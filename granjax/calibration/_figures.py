@@ -1,4 +1,4 @@
-"""The calibration report's per-test figures and summary table (issue 15).
+"""The calibration report's per-test figures and summary table.
 
 Everything here formats what the fits computed (:func:`granjax.write_report`): the
 scores of ``fit.json`` (``doc``) and the model curves of each law on each test

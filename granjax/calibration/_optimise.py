@@ -48,7 +48,7 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
         improved = False
         # Raise the damping until a step lowers the loss or the step is negligible: only
         # then is there no descent left (a fixed number of tries from a small lambda stops
-        # short, with the step still nearly Gauss-Newton's: issue 15's Cam-clay fit). A
+        # short, with the step still nearly Gauss-Newton's, as a Cam-clay fit on sand showed). A
         # non-finite step (a NaN in J) ends it too: no damping makes it finite.
         while True:
             step = -jnp.linalg.solve(A + lam * D, g)

@@ -10,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._trajectory import COLUMNS, Trajectory
-
-INT_COLUMNS = {"stage", "zone", "branch", "n_admissible"}
+from ._names import COLUMNS, INT_COLUMNS
+from ._trajectory import Trajectory
 
 
 def write_csv(trajectory: Trajectory, path, valid_only=True) -> Path:

@@ -18,6 +18,14 @@ the 6x6 mixed system is singular (``det[C; D] = det(D N) det[C; N^T]``, and the 
 factor is a nonzero constant of the phase), so the undrained bifurcation is watched on
 the 3x3 determinant; it is reported with the sign of the 6x6 determinant, scaled to
 ``[-1, 1]`` (columns, then rows of ``D N`` normalised).
+
+A **rate law** (:class:`~granjax.laws._rate.AbstractRateLaw`, ``dsig = H(deps)``
+nonlinear in ``deps``) has no zones: :func:`rate_response` solves the reduced system
+``scale z_s(w) - H(deps(w)) = 0`` for the same three unknowns ``w`` by Newton's method,
+from the solution with the law's linear part, with the exact tangent by automatic
+differentiation; its derivatives come from the implicit function theorem (one Newton
+correction whose matrix carries no derivative). :func:`law_response` picks the solve of
+the law's kind.
 """
 
 from __future__ import annotations
@@ -154,13 +162,98 @@ def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=Fal
     return dsig[zone], deps[zone], reported, n_adm, det[zone]
 
 
+def _is_rate_law(law) -> bool:
+    from ..laws._rate import AbstractRateLaw
+
+    return isinstance(law, AbstractRateLaw)
+
+
+def _newton_matrix(J):
+    """``J`` equilibrated (columns, then rows, of unit norm) and the two scalings."""
+    cn = _safe(jnp.linalg.norm(J, axis=0))
+    Jc = J / cn[None, :]
+    rn = _safe(jnp.linalg.norm(Jc, axis=1))
+    return Jc / rn[:, None], cn, rn
+
+
+def _newton_step(J, r):
+    """``J^-1 r`` (closed form, equilibrated) and the scaled determinant of ``J``."""
+    Jn, cn, rn = _newton_matrix(J)
+    u, det = solve3(Jn, r / rn)
+    return u / cn, det
+
+
+def rate_response(law, params, red: Reduction, b, sigma, v, x):
+    """Increments of a rate law ``dsig = H(deps)`` under the reduced control rows.
+
+    Newton's method on ``R(w) = z_s(w) - H(deps(w)) / scale`` (``z = P b + N w``, the
+    stress part ``z_s`` in units of ``scale``): the first iterate solves the rows with
+    the law's linear part :meth:`~granjax.laws._rate.AbstractRateLaw.tangent_guess`,
+    later ones use the exact tangent ``dR/dw``. The loop runs on values without
+    derivatives; one last correction ``w = w* - J(w*)^-1 R(w*)``, with ``J`` held
+    constant, carries the implicit function theorem's derivatives
+    ``dw/dtheta = -J^-1 dR/dtheta``.
+
+    Returns ``(dsig, deps, zone, n_admissible, det)`` as :func:`zone_response` does:
+    zone 0, ``n_admissible`` 1 where Newton converged (0 stops the phase with
+    ``Status.NOT_CONVERGED``), ``det`` the scaled determinant of ``J`` at the solution.
+    """
+    scale = red.scale
+    sg = jax.lax.stop_gradient
+    prepared = law.prepare(params, sigma, v, x)  # the state's part, once per right-hand side
+    fixed = sg(prepared)
+
+    def resid(w, prepared, b):
+        z = red.P @ b + red.N @ w
+        return z[:3] - law.rate(prepared, z[3:]) / scale
+
+    b0 = sg(b)
+    D = jnp.concatenate([jnp.eye(3), -law.tangent_of(fixed) / scale], axis=1)  # z_s - L deps / scale
+    zp = red.P @ b0
+    w0, _ = _newton_step(D @ red.N, -(D @ zp))
+    tol = law.newton_rtol
+
+    def size(w):
+        return jnp.linalg.norm(zp + red.N @ w) + 1e-300
+
+    def cond(c):
+        w, r, k = c
+        return (k < law.newton_max_iter) & (jnp.linalg.norm(r) > tol * size(w))
+
+    def body(c):
+        w, r, k = c
+        J = jax.jacfwd(resid)(w, fixed, b0)
+        dw, _ = _newton_step(J, -r)
+        w = w + dw
+        return w, resid(w, fixed, b0), k + 1
+
+    w, r, _ = jax.lax.while_loop(cond, body, (w0, resid(w0, fixed, b0), jnp.asarray(0)))
+    w = sg(w)
+    J = sg(jax.jacfwd(resid)(w, fixed, b0))
+    converged = jnp.all(jnp.isfinite(r)) & (jnp.linalg.norm(r) <= 1e3 * tol * size(w))
+    dw, det = _newton_step(J, -resid(w, prepared, b))
+    z = red.P @ b + red.N @ (w + dw)
+    return z[:3] * scale, z[3:], jnp.asarray(0), converged.astype(int), det * red.sign
+
+
+def law_response(law, params, red: Reduction, b, sigma, v, x, before_switch=False):
+    """:func:`rate_response` for a rate law, :func:`zone_response` for a zone law."""
+    if _is_rate_law(law):
+        return rate_response(law, params, red, b, sigma, v, x)
+    return zone_response(law, params, red, b, sigma, v, x, before_switch)
+
+
 def phase_reduction(law, params, S, E, sigma, v, x, reference=False) -> Reduction:
     """The reduction of rows ``S, E`` with the scale of the law's first zone at a state.
 
     ``reference=True`` adds each zone's reference sign: the sign of its determinant
     under these rows at the isotropic state ``(p, p, p)`` of the same ``v, x`` (a
     loading zone's regular side: ``nu < 1/2`` in compression, ``nu_ext > 1/2`` in
-    extension, for the Evesque laws)."""
+    extension, for the Evesque laws). A rate law's scale is that of its linear part; it
+    has no zones, so no reference signs."""
+    if _is_rate_law(law):
+        L = law.tangent_guess(params, sigma, v, x)
+        return reduce_rows(S, E, zone_scale(jnp.eye(3), -L))
     zones = law.zones(params, sigma, v, x)
     red = reduce_rows(S, E, zone_scale(zones.A[0], zones.B[0]))
     if not reference:
@@ -176,7 +269,7 @@ def increments(law, params, S, E, b, sigma, v, x, before_switch=False):
     admissible one picked. Returns ``(dsig, deps, zone, n_admissible, det)``; ``det``
     has the sign of the 6x6 mixed system's determinant and lies in ``[-1, 1]``."""
     red = phase_reduction(law, params, S, E, sigma, v, x)
-    return zone_response(law, params, red, b, sigma, v, x, before_switch)
+    return law_response(law, params, red, b, sigma, v, x, before_switch)
 
 
 def response(law, params, stage, sigma, v, x=None, tau=0.0):

@@ -18,8 +18,9 @@ import jax.numpy as jnp
 
 from .._status import Status
 from .._conventions import deviator, deviatoric_strain, mean_stress, volumetric_strain
-from ._mixed import Reduction, phase_reduction, zone_response
-from ._stage import QUANTITIES, Stage
+from ._mixed import Reduction, _is_rate_law, law_response, phase_reduction
+from ._names import STATE_QUANTITIES
+from ._stage import Stage
 
 
 # Internal markers between the phases of one stage (never a returned status, so never a
@@ -30,7 +31,7 @@ _SWITCHED = 9
 
 
 def quantities(y, t, u_ref, q_kind):
-    """Every stop-condition quantity at a state, by name."""
+    """Every quantity of :data:`~._names.STATE_QUANTITIES` at a state, by name."""
     sigma, eps, v, _ = y
     p = mean_stress(sigma)
     q = deviator(sigma, q_kind)
@@ -46,7 +47,7 @@ def quantities(y, t, u_ref, q_kind):
 def stop_residual(stage: Stage, y, t, u_ref):
     """The stop condition's residual (negative before, zero at, positive after)."""
     qs = quantities(y, t, u_ref, stage.q_kind)
-    return stage.until.residual_of(jnp.stack([jnp.asarray(qs[k], dtype=float) for k in QUANTITIES]))
+    return stage.until.residual_of(jnp.stack([jnp.asarray(qs[k], dtype=float) for k in STATE_QUANTITIES]))
 
 
 class Phase(eqx.Module):
@@ -72,7 +73,7 @@ def phase_response(law, params, phase: Phase, t, y):
     """``(dsig, deps, zone, n_admissible, det)`` of the phase at ``(t, y)``."""
     sigma, _, v, x = y
     b = phase.stage.rate(t - phase.t_stage0)
-    return zone_response(law, params, phase.red, b, sigma, v, x, phase.watch_switch)
+    return law_response(law, params, phase.red, b, sigma, v, x, phase.watch_switch)
 
 
 def _rhs(law, params):
@@ -100,7 +101,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     """One diffeqsolve from ``t0`` to at most ``t1``; returns the saved grid, the saved
     states, the final state and time, and the phase's status code."""
     # imported where a program is traced: a process that only runs exported programs
-    # (a warm ``granjax simulate``) never imports diffrax (0.4 s)
+    # (a warm ``granjax simulate``) never imports diffrax
     import diffrax as dfx
     import optimistix as optx
 
@@ -176,9 +177,10 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     res = sol.result
     ran_ok = (res == dfx.RESULTS.successful) | (res == dfx.RESULTS.event_occurred)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y_end)]))
+    lost = Status.NOT_CONVERGED.code if _is_rate_law(law) else Status.NO_ZONE.code
     status = jnp.where(
         stop_hit, Status.OK.code,
-        jnp.where(dom_hit, Status.LEFT_DOMAIN.code, jnp.where(zone_lost, Status.NO_ZONE.code,
+        jnp.where(dom_hit, Status.LEFT_DOMAIN.code, jnp.where(zone_lost, lost,
                   jnp.where(bif_hit, _BIFURCATED, jnp.where(switch_hit, _SWITCHED,
                             jnp.where(ran_ok, Status.T_MAX.code,
                                       jnp.where(res == dfx.RESULTS.max_steps_reached, Status.MAX_STEPS.code,
@@ -249,7 +251,7 @@ def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif
         y, t, go, status, first = carry
         watch_sw = (law.switch(params, y[0], y[2], y[3]) < -law.switch_tol) if law.max_switches else jnp.asarray(False)
         phase = make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_sw, watch_bif,
-                           reference=bif_event or isinstance(branch, str))
+                           reference=(bif_event or isinstance(branch, str)) and not _is_rate_law(law))
         t1 = jnp.where(go, t_stage0 + stage.t_max, t)
         grid, ys, y_last, t_last, st_j = solve_phase(law, params, phase, y, t, t1, bif_event, options)
         piece = points(law, params, phase, grid, ys, stage_index, branch, jnp.where(first, valid0, go))

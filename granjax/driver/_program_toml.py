@@ -132,37 +132,58 @@ def parse_law(spec: dict):
 def parse_initial(spec: dict, law=None, params=None) -> MaterialState:
     if not isinstance(spec, dict):
         raise ConfigError(f"initial: expected a table, got {spec!r}")
-    unknown = set(spec) - {"p", "sigma", "e", "v", "OCR", "p_c"}
+    unknown = set(spec) - {"p", "sigma", "e", "v", "OCR", "p_c", "intergranular"}
     if unknown:
         raise ConfigError(f"initial: unknown key(s) {', '.join(sorted(unknown))} (use p or sigma, e or v)")
+    if "intergranular" in spec:
+        rest = {k: v for k, v in spec.items() if k != "intergranular"}
+        return _with_intergranular(parse_initial(rest, law, params), spec["intergranular"], law, params)
     if "OCR" in spec or "p_c" in spec:
         return _consolidated_state(spec, law, params)
-    if ("p" in spec) == ("sigma" in spec):
-        raise ConfigError("initial: give exactly one of p or sigma")
-    if ("e" in spec) == ("v" in spec):
-        raise ConfigError("initial: give exactly one of e or v")
+    # the rules (exactly one of p or sigma, one of e or v) are initial_state's; here each
+    # TOML value is checked as the field it is
+    p = sigma = e = v = None
     if "p" in spec:
         p = _number(spec["p"], "initial.p")
         if p <= 0:
             raise ConfigError(f"initial.p = {p}: must be > 0 (kPa, compression positive)")
-        sigma = None
-    else:
+    if "sigma" in spec:
         sigma = spec["sigma"]
         if not (isinstance(sigma, list) and len(sigma) == 3):
             raise ConfigError(f"initial.sigma = {sigma!r}: expected three principal stresses [s1, s2, s3]")
         sigma = [_number(s, f"initial.sigma[{j}]") for j, s in enumerate(sigma)]
         if min(sigma) <= 0:
             raise ConfigError(f"initial.sigma = {sigma}: every principal stress must be > 0 (kPa)")
-        p = None
     if "e" in spec:
         e = _number(spec["e"], "initial.e")
         if e <= 0:
             raise ConfigError(f"initial.e = {e}: the void ratio must be > 0")
-        return initial_state(p=p, sigma=sigma, e=e)
-    v = _number(spec["v"], "initial.v")
-    if v <= 1:
-        raise ConfigError(f"initial.v = {v}: the specific volume must be > 1")
-    return initial_state(p=p, sigma=sigma, v=v)
+    if "v" in spec:
+        v = _number(spec["v"], "initial.v")
+        if v <= 1:
+            raise ConfigError(f"initial.v = {v}: the specific volume must be > 1")
+    try:
+        return initial_state(p=p, sigma=sigma, e=e, v=v)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+
+
+def _with_intergranular(state, value, law, params):
+    """``initial.intergranular``: ``"zero"``, or a direction ``[d1, d2, d3]`` along which
+    the intergranular strain is fully mobilised (the last loading's)."""
+    if not hasattr(law, "mobilised"):
+        raise ConfigError(f"initial.intergranular: law {getattr(law, 'name', law)!r} has no intergranular strain "
+                          "(use hypoplastic_igs)")
+    if value == "zero":
+        h = np.zeros(3)
+    elif isinstance(value, list) and len(value) == 3:
+        try:
+            h = law.mobilised(params, [_number(d, f"initial.intergranular[{j}]") for j, d in enumerate(value)])
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
+    else:
+        raise ConfigError(f"initial.intergranular = {value!r}: use \"zero\" or a loading direction [d1, d2, d3]")
+    return MaterialState(sigma=state.sigma, eps=state.eps, v=state.v, x=np.asarray(h, dtype=float))
 
 
 def _consolidated_state(spec, law, params):

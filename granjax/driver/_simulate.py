@@ -56,7 +56,7 @@ from ..laws._base import AbstractLaw
 from ._mixed import increments as increments, response as response
 from ._phase import _BIFURCATED, characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
-from .._state import MaterialState as MaterialState, _is_traced, initial_state as initial_state
+from .._state import MaterialState as MaterialState, _is_traced, check_initial_values, initial_state as initial_state
 from ._options import Options as Options
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
 
@@ -180,13 +180,8 @@ def validate(law, params, program, state0):
         return
     law.check_param_values(params)
     sigma = np.asarray(state0.sigma, dtype=float)
-    if not np.all(np.isfinite(sigma)):
-        raise ValueError(f"initial: sigma = {sigma.tolist()} is not finite")
-    if not np.all(sigma > 0):
-        raise ValueError(f"initial: sigma = {sigma.tolist()}: every principal stress must be > 0 (kPa)")
+    check_initial_values(sigma, state0.v)
     v = float(np.asarray(state0.v))
-    if not np.isfinite(v) or v <= 1.0:
-        raise ValueError(f"initial: v = {v} (e = {v - 1:g}); the specific volume must be > 1")
     if type(law).check_state is not AbstractLaw.check_state:  # the law checks its state
         x0 = law.init_internal(params, jnp.asarray(sigma), jnp.asarray(v)) if state0.x is None else state0.x
         law.check_state(params, sigma, v, x0)

@@ -25,11 +25,8 @@ import numpy as np
 
 from .._jit import per_instance
 from .._state import array_module
+from ._names import STATE_QUANTITIES
 
-QUANTITIES = (
-    "t", "eps1", "eps2", "eps3", "sig1", "sig2", "sig3", "p", "q", "eta", "r",
-    "epsv", "epsq", "v", "e", "u_excess",
-)
 BRANCHES = ("characteristic", "through")
 PRESETS = (
     "isotropic", "drained_triaxial", "drained_extension", "constant_p", "undrained",
@@ -47,9 +44,9 @@ class Condition(eqx.Module):
     value: jnp.ndarray
 
     def __check_init__(self):
-        if self.quantity not in QUANTITIES:
+        if self.quantity not in STATE_QUANTITIES:
             raise ValueError(
-                f"until: unknown quantity {self.quantity!r}; use one of {', '.join(QUANTITIES)}"
+                f"until: unknown quantity {self.quantity!r}; use one of {', '.join(STATE_QUANTITIES)}"
             )
         if self.op not in (">=", "<="):
             raise ValueError(f"until: operator must be '>=' or '<=', got {self.op!r}")
@@ -63,14 +60,14 @@ class Condition(eqx.Module):
 
     def leaves(self) -> "Stop":
         """The same condition with quantity and operator as array leaves."""
-        return Stop(index=np.asarray(QUANTITIES.index(self.quantity)),
+        return Stop(index=np.asarray(STATE_QUANTITIES.index(self.quantity)),
                     sign=np.asarray(1.0 if self.op == ">=" else -1.0), value=self.value)
 
 
 class Stop(eqx.Module):
     """A stop condition made of leaves only (the driver's form of a :class:`Condition`):
     ``residual = sign * (quantities[index] - value)`` over the quantities in the order of
-    ``QUANTITIES``. ``eps1 >= 0.2`` and ``q <= 300`` share one compiled program."""
+    ``STATE_QUANTITIES``. ``eps1 >= 0.2`` and ``q <= 300`` share one compiled program."""
 
     index: jnp.ndarray
     sign: jnp.ndarray
@@ -80,7 +77,7 @@ class Stop(eqx.Module):
         return self
 
     def residual_of(self, quantities):
-        """Residual from the vector of every quantity (``QUANTITIES`` order).
+        """Residual from the vector of every quantity (``STATE_QUANTITIES`` order).
 
         The quantity is picked by a mask, not by indexing: under ``vmap`` over the
         initial state, ``quantities[index]`` became a gather that sent XLA's algebraic

@@ -9,11 +9,8 @@ import numpy as np
 
 from .._status import SimulationError, Status
 from .._conventions import mean_stress, volumetric_strain
+from ._names import COLUMNS as COLUMNS
 
-COLUMNS = (
-    "stage", "t", "eps1", "eps2", "eps3", "sig1", "sig2", "sig3", "p", "q", "eta",
-    "epsv", "epsq", "v", "e", "zone", "branch", "u_excess", "n_admissible",
-)
 
 
 class Trajectory(eqx.Module):
@@ -55,9 +52,7 @@ class Trajectory(eqx.Module):
 
     def column(self, name):
         """One output column by name (all points, valid or not)."""
-        direct = {"stage", "t", "v", "zone", "branch", "u_excess", "q", "eta", "epsq", "n_admissible",
-                  "p", "epsv", "e"}
-        if name in direct:
+        if name in COLUMNS and name[:3] not in ("sig", "eps") or name in ("epsv", "epsq"):
             return getattr(self, name)
         if name in ("sig1", "sig2", "sig3"):
             return self.sigma[..., int(name[-1]) - 1]

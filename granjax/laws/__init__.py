@@ -23,6 +23,11 @@ from ._evesque import (
     oedometric_K0_rowe as oedometric_K0_rowe,
     undrained_slope_anisotropic as undrained_slope_anisotropic,
 )
+from ._hypoplastic import (
+    Hypoplastic as Hypoplastic,
+    HypoplasticIGS as HypoplasticIGS,
+    limit_void_ratios as limit_void_ratios,
+)
 from ._nu import (
     AbstractNuLaw as AbstractNuLaw,
     BrokenRowe as BrokenRowe,
@@ -38,6 +43,7 @@ from ._nu import (
     schofield_wroth_dissipation as schofield_wroth_dissipation,
 )
 from ._parameters import Parameter as Parameter
+from ._rate import AbstractRateLaw as AbstractRateLaw
 from ._registry import make_law as make_law, register_law as register_law
 from ._stiffness import (
     AbstractStiffness as AbstractStiffness,

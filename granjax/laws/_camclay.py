@@ -41,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._conventions import mean_stress
+from .._state import MaterialState, initial_stress
 from ._base import AbstractLaw, Zones
 from ._parameters import CAMCLAY_GAMMA, CAMCLAY_LAM, CAMCLAY_M, KAPPA, NU_E, P_REF
 
@@ -150,11 +151,7 @@ class CamClay(AbstractLaw):
     def initial_state(self, params, p=None, sigma=None, OCR=1.0, p_c=None):
         """A consistent :class:`~granjax.MaterialState`: ``p_c = OCR * p_y(sigma)`` (or
         ``p_c`` given), ``v`` on the swelling line from the normal consolidation line."""
-        from .._state import MaterialState
-
-        if (p is None) == (sigma is None):
-            raise ValueError("initial: give exactly one of p or sigma")
-        sigma = jnp.full((3,), 1.0) * jnp.asarray(p, dtype=float) if sigma is None else jnp.asarray(sigma, dtype=float)
+        sigma = jnp.asarray(initial_stress(p, sigma))
         p0 = mean_stress(sigma)
         p_c = OCR * self.yield_size(params, sigma) if p_c is None else jnp.asarray(p_c, dtype=float)
         lam, kappa, p_ref = params["lam"], params["kappa"], params["p_ref"]

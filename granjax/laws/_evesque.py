@@ -65,7 +65,7 @@ def anisotropic_N(nu, nu_prime, nu_dprime, alpha):
 
 #: The extension zone's deviatoric condition ``-dev.deps >= EXTENSION_TILT w.deps``: a cone
 #: tilted by a negligible angle, so that a compaction without deviatoric strain is not
-#: extension loading (issue 14; any small positive value gives the same responses).
+#: extension loading (any small positive value gives the same responses).
 EXTENSION_TILT = 1e-6
 
 
@@ -213,7 +213,7 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
       lateral rows give ``ds3/ds1 = nu / (alpha - nu'') = nu / (1 - nu)``, the isotropic
       law's, whatever ``delta``. (The earlier form ``nu' = nu'' = nu + delta (1 - 2 nu)``
       had ``alpha - nu'' != 1 - nu`` and moved K0 from 0.500 to 0.571 at
-      ``delta = 0.5``; issue 14.)
+      ``delta = 0.5``.)
     * **Undrained**(1 - 2 delta)``) the
       factor ``1 - 2 nu`` cancels: ``dq/dp = -3 (3 - 4 delta) / (4 delta)``. Vertical
       for ``delta = 0``; for ``0 < delta < 3/4`` the mean pressure falls as ``q``

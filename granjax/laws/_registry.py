@@ -12,6 +12,7 @@ from .._status import ConfigError
 from ._camclay import CamClay, modified_cam_clay, original_cam_clay
 from ._evesque import EvesqueAnisotropic, EvesqueInducedAnisotropy, EvesqueIsotropic
 from ._base import AbstractLaw
+from ._hypoplastic import Hypoplastic, HypoplasticIGS
 from ._nu import AbstractNuLaw, BrokenRowe, CallableNu, PowerNu, Rowe, rowe_by_dissipation, schofield_wroth, StateRowe
 from ._stiffness import AbstractStiffness, CallableStiffness, DensityStiffness, HyperbolicStiffness, PowerStiffness
 
@@ -22,6 +23,8 @@ LAWS = {
     "mcc": modified_cam_clay,
     "occ": original_cam_clay,
     "camclay": CamClay,
+    "hypoplastic": Hypoplastic,
+    "hypoplastic_igs": HypoplasticIGS,
 }
 NU_LAWS = {
     "rowe": Rowe,

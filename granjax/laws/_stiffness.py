@@ -71,7 +71,7 @@ class DensityStiffness(AbstractStiffness):
     state's form, ``E >= k_res E_ref (s3/p_ref)^n (1 + M - r) / M``, so the sample goes
     on hardening and contracting (``nu < 1/2``) until ``psi = 0, r = 1 + M``, the critical
     state (drained), or up to the line ``q = M'' p`` at constant ``p`` (undrained, where
-    ``v`` and so ``psi`` are fixed). ``k_res = 0`` is the law before issue 14, under which
+    ``v`` and so ``psi`` are fixed). ``k_res = 0`` is the law without the residual term, under which
     a loose undrained sample stalled at ``E = 0`` below the line (e0 = 0.95, p0 = 100:
     ``eta = 1.064 < M'' = 1.2`` from ``eps1 = 4 %`` to 20 %), against the paper. The
     expression is continuous at ``psi = 0`` (``r_p = 1 + M``, where both forms agree) and
@@ -110,7 +110,7 @@ def signed_power(y, a):
 
 class HyperbolicStiffness(DensityStiffness):
     """The density law with a curved approach to the peak and a void ratio dependence
-    (issue 15; docs/physics.md):
+    (docs/physics.md):
 
         E = E_ref (s3/p_ref)^n exp(-k_E (v - Gamma)) y |y|^(a_E - 1),
         y = (r_p - r)/(r_p - 1),   r_p = 1 + M exp(-k_p psi),

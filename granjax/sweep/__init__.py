@@ -15,11 +15,10 @@ from ._designs import (
 from ._job import load_sweep as load_sweep, run_sweep as run_sweep
 from ._quantities import QUANTITIES as QUANTITIES, Quantity as Quantity, Run as Run, parse_quantity as parse_quantity
 from ._sobol import sobol_indices as sobol_indices
+from ._model import Sweep as Sweep, make_sweep as make_sweep
+from ._store import ChunkStore as ChunkStore
 from ._sweep import (
-    ChunkStore as ChunkStore,
-    Sweep as Sweep,
     SweepResult as SweepResult,
     evaluate_sweep as evaluate_sweep,
     local_sensitivities as local_sensitivities,
-    make_sweep as make_sweep,
 )

@@ -23,7 +23,9 @@ from ..driver._program_toml import _number, parse_program, read_toml
 from ._designs import DESIGNS, Variable, make_design
 from .._status import ConfigError
 from ._sobol import complete_rows, restrict, sobol_indices
-from ._sweep import ChunkStore, SweepResult, evaluate_sweep, local_sensitivities, make_sweep, sweep_key, tornado
+from ._model import make_sweep
+from ._store import ChunkStore, sweep_key
+from ._sweep import SweepResult, evaluate_sweep, local_sensitivities, tornado
 
 _SWEEP_KEYS = {"design", "n", "seed", "chunk", "devices", "quantities", "variables", "bootstrap",
                "confidence", "local", "tornado"}

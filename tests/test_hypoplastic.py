@@ -1,0 +1,219 @@
+"""Hypoplasticity (von Wolffersdorff, with Bauer's compression law) and the intergranular
+strain (Niemunis & Herle), checked against what the equations must do: the published
+tensor form written independently here, Bauer's isotropic compression, homogeneity,
+the limit states, and the intergranular strain's reversal stiffnesses. The driver's
+Newton solve of the mixed rows is checked on every preset."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import granjax as gj
+
+LAW, IGS = gj.Hypoplastic(), gj.HypoplasticIGS()
+P = LAW.default_params()
+PI = IGS.default_params()
+KFS = dict(phi_c=33.1, hs=4.0e6, n=0.27, ed0=0.677, ec0=1.054, ei0=1.212, alpha=0.14, beta=2.5)
+M_C = 6 * np.sin(np.deg2rad(33.1)) / (3 - np.sin(np.deg2rad(33.1)))  # triaxial compression
+
+
+def von_wolffersdorff(T, D, e, p):
+    """The published law, tension positive, full tensors: T' = f_b f_e / tr(T^2) [F^2 D
+    + a^2 T tr(T D) + f_d a F (T + T*) |D|] with T the stress ratio T/tr T."""
+    phi = np.deg2rad(p["phi_c"])
+    tr = np.trace(T)
+    Th = T / tr
+    Ts = Th - np.eye(3) / 3
+    tpsi = np.sqrt(3) * np.linalg.norm(Ts)
+    c3 = -np.sqrt(6) * np.trace(Ts @ Ts @ Ts) / np.trace(Ts @ Ts) ** 1.5 if tpsi > 0 else 0.0
+    F = np.sqrt(tpsi ** 2 / 8 + (2 - tpsi ** 2) / (2 + np.sqrt(2) * tpsi * c3)) - tpsi / (2 * np.sqrt(2))
+    a = np.sqrt(3) * (3 - np.sin(phi)) / (2 * np.sqrt(2) * np.sin(phi))
+    s = np.exp(-(-tr / p["hs"]) ** p["n"])
+    ei, ec, ed = p["ei0"] * s, p["ec0"] * s, p["ed0"] * s
+    fd = ((e - ed) / (ec - ed)) ** p["alpha"]
+    fe = (ec / e) ** p["beta"]
+    fb = (p["hs"] / p["n"] * (p["ei0"] / p["ec0"]) ** p["beta"] * (1 + ei) / ei * (-tr / p["hs"]) ** (1 - p["n"])
+          / (3 + a * a - a * np.sqrt(3) * ((p["ei0"] - p["ed0"]) / (p["ec0"] - p["ed0"])) ** p["alpha"]))
+    return fb * fe / np.trace(Th @ Th) * (F * F * D + a * a * Th * np.trace(Th @ D) + fd * a * F * (Th + Ts)
+                                          * np.linalg.norm(D))
+
+
+def _rate(law, params, sig, e, d, x=None):
+    return np.asarray(law.stress_rate(params, jnp.asarray(sig, float), 1.0 + e, x, jnp.asarray(d, float)))
+
+
+STATES = [((100, 100, 100), 0.95), ((100, 100, 100), 0.80), ((100, 100, 100), 0.66),  # loose, medium, dense
+          ((250, 100, 100), 0.75), ((80, 120, 120), 0.90), ((300, 200, 100), 0.72)]  # compression, extension, true
+
+
+def test_defaults_are_the_published_karlsruhe_fine_sand_set():
+    assert {k: float(v) for k, v in P.items()} == KFS
+    assert {k: float(PI[k]) for k in ("R", "m_R", "m_T", "beta_R", "chi")} == dict(R=1e-4, m_R=2.2, m_T=1.1,
+                                                                                   beta_R=0.1, chi=5.5)
+
+
+@pytest.mark.parametrize("sig,e", STATES)
+def test_the_rate_is_the_published_tensor_law_in_granjax_convention(sig, e):
+    """sigma = -T, deps = -D: the principal components of the published law."""
+    rng = np.random.default_rng(1)
+    for d in [np.ones(3), np.array([1.0, -0.5, -0.5]), -np.array([1.0, -0.5, -0.5])] + list(rng.normal(size=(4, 3))):
+        ref = -np.diag(von_wolffersdorff(-np.diag(np.asarray(sig, float)), -np.diag(d), e, KFS))
+        np.testing.assert_allclose(_rate(LAW, P, sig, e, d), ref, rtol=1e-12, atol=1e-9 * np.abs(ref).max())
+
+
+def test_isotropic_compression_of_the_loosest_state_is_bauers_law():
+    """At e = e_i(p), dp/depsv = (1 + e_i) / (e_i n) (hs / 3) (3 p / hs)^(1 - n): the
+    compression curve is e_i(p) itself."""
+    for p in (10.0, 100.0, 1000.0):
+        ei, _, _ = (float(a) for a in gj.limit_void_ratios(P, p))
+        ds = _rate(LAW, P, [p] * 3, ei, np.ones(3) / 3)
+        K = (1 + ei) / (ei * KFS["n"]) * (KFS["hs"] / 3) * (3 * p / KFS["hs"]) ** (1 - KFS["n"])
+        np.testing.assert_allclose(ds, K, rtol=1e-12)
+
+
+def test_the_rate_is_positively_homogeneous_of_degree_one():
+    rng = np.random.default_rng(2)
+    for sig, e in STATES:
+        for d in rng.normal(size=(3, 3)):
+            for lam in (1e-6, 0.3, 7.0):
+                np.testing.assert_allclose(_rate(LAW, P, sig, e, lam * d), lam * _rate(LAW, P, sig, e, d),
+                                           rtol=1e-12, atol=1e-12)
+                h = PI["R"] * np.array([0.8, -0.3, 0.1])
+                np.testing.assert_allclose(_rate(IGS, PI, sig, e, lam * d, h), lam * _rate(IGS, PI, sig, e, d, h),
+                                           rtol=1e-12, atol=1e-12)
+
+
+def test_a_state_outside_the_limit_void_ratios_is_refused():
+    ei, _, ed = (float(a) for a in gj.limit_void_ratios(P, 100.0))
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.01"))
+    for e in (ei + 0.01, ed - 0.01):
+        with pytest.raises(ValueError, match=r"outside the hypoplastic limits"):
+            gj.simulate(LAW, P, prog, gj.initial_state(p=100.0, e=e))
+    with pytest.raises(ValueError, match="ed0 < ec0 < ei0"):
+        LAW.check_param_values(dict(P, ec0=1.3))
+
+
+def test_intergranular_strain_reversal_and_turn_stiffnesses():
+    """Fully mobilised (rho = 1): loading along h is the hypoplastic law, a 180 degree
+    reversal m_R times its linear part, a 90 degree turn m_T times; h = 0: m_R."""
+    sig, e = np.array([200.0, 100.0, 100.0]), 0.75
+    L, N = (np.asarray(a) for a in LAW.linear_and_nonlinear(P, jnp.asarray(sig), 1 + e))
+    h_hat = np.array([1.0, -0.5, -0.5]) / np.linalg.norm([1.0, -0.5, -0.5])
+    h = PI["R"] * h_hat
+    np.testing.assert_allclose(_rate(IGS, PI, sig, e, h_hat, h), L @ h_hat + N, rtol=1e-12)
+    np.testing.assert_allclose(_rate(IGS, PI, sig, e, -h_hat, h), PI["m_R"] * L @ -h_hat, rtol=1e-12)
+    turn = np.array([1.0, 1.0, 1.0]) / np.sqrt(3)  # orthogonal to h_hat
+    np.testing.assert_allclose(_rate(IGS, PI, sig, e, turn, h), PI["m_T"] * L @ turn, rtol=1e-12)
+    np.testing.assert_allclose(_rate(IGS, PI, sig, e, turn, np.zeros(3)), PI["m_R"] * L @ turn, rtol=1e-12)
+
+
+def _run(law, params, prog, p=100.0, e=0.80, x=None, options=None):
+    s0 = gj.initial_state(p=p, e=e)
+    if x is not None:
+        s0 = gj.MaterialState(sigma=s0.sigma, eps=s0.eps, v=s0.v, x=jnp.asarray(x))
+    return gj.check(gj.simulate(law, params, prog, s0, options or gj.Options()), prog)
+
+
+PRESETS = {
+    "drained_triaxial": gj.drained_triaxial(1e-3, "eps1 >= 0.05"),
+    "drained_extension": gj.drained_extension(1e-3, "eps1 <= -0.02"),
+    "constant_p": gj.constant_p(1e-3, "eps1 >= 0.05"),
+    "true_triaxial": gj.true_triaxial(0.5, 1e-3, "eps1 >= 0.03"),
+    "proportional": gj.proportional(0.5, 1.0, "sig1 >= 400"),
+    "oedometric": gj.oedometric(1.0, "sig1 >= 800"),
+    "isotropic": gj.isotropic(1.0, "p >= 400"),
+    "undrained": gj.undrained(1e-3, "eps1 >= 0.05"),
+}
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_every_presets_rows_hold_at_every_saved_point(name):
+    stage = PRESETS[name]
+    tr = _run(LAW, P, gj.program(stage))
+    valid = np.asarray(tr.valid)
+    sig, eps, t = np.asarray(tr.sigma)[valid], np.asarray(tr.eps)[valid], np.asarray(tr.t)[valid]
+    lhs = (sig - sig[0]) @ np.asarray(stage.S).T + (eps - eps[0]) @ np.asarray(stage.E).T
+    np.testing.assert_allclose(lhs, np.outer(t - t[0], np.asarray(stage.b)), atol=1e-9 * np.abs(sig).max())
+    assert bool(tr.ok())
+
+
+def test_limit_states_critical_ratio_density_and_rate_independence():
+    """Drained shearing of a loose and a dense sample ends at the critical ratio of
+    phi_c with e -> e_c(p); the dense one peaks higher and dilates; doubling the rate
+    changes nothing (rate independence); undrained shearing reaches the ratio too."""
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 2.0"))  # logarithmic strain: the limit is slow
+    loose, dense = _run(LAW, P, prog, e=1.05).columns(), _run(LAW, P, prog, e=0.70).columns()
+    for c in (loose, dense):
+        assert abs(c["eta"][-1] / M_C - 1) < 0.005
+        ec = float(gj.limit_void_ratios(P, c["p"][-1])[1])
+        assert abs(c["e"][-1] / ec - 1) < 0.01
+    assert dense["eta"].max() > loose["eta"].max() + 0.2
+    assert dense["epsv"][-1] < -0.02 < 0.0 < loose["epsv"][-1]
+    fast = _run(LAW, P, gj.program(gj.drained_triaxial(2e-3, "eps1 >= 2.0")), e=0.70).columns()
+    np.testing.assert_allclose(np.interp(dense["eps1"], fast["eps1"], fast["q"]), dense["q"], rtol=1e-5, atol=1e-3)
+    und = _run(LAW, P, gj.program(gj.undrained(1e-3, "eps1 >= 0.6")), e=0.85).columns()
+    gap = np.abs(und["eta"] / M_C - 1)
+    assert gap[-1] < 0.01 and gap[-1] < 0.5 * gap[np.searchsorted(und["eps1"], 0.2)]
+    assert np.all(np.abs(und["epsv"]) < 1e-10)
+
+
+def test_isotropic_and_proportional_compression_approach_their_limit_lines():
+    """A loose sample compressed isotropically approaches e_i(p) from below, the gap
+    shrinking all the way (never crossing); compression at a fixed ratio s3/s1 = 0.5
+    approaches a line of its own, denser than e_i(p)."""
+    def ratio(prog):
+        c = _run(LAW, P, prog, p=10.0, e=1.05).columns()
+        return c["e"] / np.array([float(gj.limit_void_ratios(P, p)[0]) for p in c["p"]])
+
+    iso = ratio(gj.program(gj.isotropic(10.0, "p >= 20000")))
+    assert np.all(np.diff(iso) > -1e-12) and np.all(iso < 1.0)
+    assert 1.0 - iso[-1] < 0.6 * (1.0 - iso[0])
+    prop = ratio(gj.program(gj.proportional(0.5, 10.0, "sig1 >= 30000")))
+    assert np.all(np.diff(prop) > -1e-12) and prop[-1] < iso[-1]
+
+
+def test_small_cycles_accumulate_far_less_with_intergranular_strain():
+    """Ten drained cycles of +-0.05 % axial strain: with the intergranular strain the
+    sample compacts far less (the elastic range) than with the bare hypoplastic law."""
+    stages = []
+    for _ in range(10):
+        stages += [gj.drained_triaxial(1e-4, "eps1 >= 0.0005"), gj.drained_triaxial(-1e-4, "eps1 <= -0.0005")]
+    stages[0] = gj.drained_triaxial(1e-4, "eps1 >= 0.0005")
+    prog = gj.program(*stages)
+    bare = _run(LAW, P, prog, e=0.80).columns()
+    igs = _run(IGS, PI, prog, e=0.80, x=IGS.mobilised(PI, [1.0, 1.0, 1.0])).columns()
+    assert igs["epsv"][-1] < 0.3 * bare["epsv"][-1] and bare["epsv"][-1] > 0
+
+
+@pytest.mark.parametrize("stage", [gj.drained_triaxial(1e-3, "eps1 >= 0.03"), gj.undrained(1e-3, "eps1 >= 0.02"),
+                                   gj.oedometric(1.0, "sig1 >= 400")], ids=["drained", "undrained", "oedometric"])
+def test_jacfwd_in_every_parameter_matches_central_differences(stage):
+    names = tuple(KFS)
+    prog = gj.program(stage)
+    tight = gj.Options(rtol=1e-11, atol=1e-11, adjoint="forward")
+
+    def out(theta):
+        tr = gj.simulate(LAW, dict(zip(names, theta)), prog, gj.initial_state(p=100.0, e=0.80), tight)
+        return jnp.stack([tr.final("q"), tr.final("p"), tr.final("e"), tr.final("eps1")])
+
+    theta = jnp.asarray([KFS[k] for k in names])
+    assert bool(gj.simulate(LAW, dict(zip(names, theta)), prog, gj.initial_state(p=100.0, e=0.80), tight).ok())
+    J = np.asarray(jax.jacfwd(out)(theta))
+    for i in range(len(names)):
+        h = 1e-5 * abs(float(theta[i]))
+        fd = (np.asarray(out(theta.at[i].add(h))) - np.asarray(out(theta.at[i].add(-h)))) / (2 * h)
+        scale = np.abs(fd) + 1e-6 * np.abs(np.asarray(out(theta))) / abs(float(theta[i]))
+        assert np.all(np.abs(J[:, i] - fd) <= 1e-4 * scale + 1e-9), (names[i], J[:, i], fd)
+
+
+def test_reverse_mode_equals_forward_mode_through_the_newton_solve():
+    prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.02"))
+
+    def q_end(params, options):
+        return gj.simulate(LAW, params, prog, gj.initial_state(p=100.0, e=0.85), options).final("q")
+
+    g = jax.grad(lambda p: q_end(p, gj.Options(rtol=1e-10, atol=1e-10)))(P)
+    f = jax.jacfwd(lambda p: q_end(p, gj.Options(rtol=1e-10, atol=1e-10, adjoint="forward")))(P)
+    for k in P:
+        assert abs(float(g[k]) - float(f[k])) <= 1e-6 * abs(float(f[k])) + 1e-9, (k, g[k], f[k])
