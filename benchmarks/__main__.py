@@ -50,8 +50,21 @@ def main(argv=None):
     ap.add_argument("--kfs", action="store_true", help="also time the 16-test KFS calibration against scipy")
     ap.add_argument("--suite", action="store_true",
                     help="also run the test suite (README command 2) and count its XLA compilations")
+    ap.add_argument("--laws-only", dest="laws_only", action="store_true",
+                    help="only the zone law against the rate law (hypoplastic), merged into the output")
     ap.add_argument("-o", "--output", default=str(Path(__file__).parent / "results.json"))
     args = ap.parse_args(argv)
+    if args.laws_only:
+        import granjax as gj
+
+        gj.configure_runtime(compilation_cache=False, exports=False, nan_checks=False)
+        out = Path(args.output)
+        res = json.loads(out.read_text()) if out.exists() else {"machine": machine()}
+        res["laws"] = laws_benchmark()
+        res["laws"]["machine"] = machine()
+        out.write_text(json.dumps(res, indent=2))
+        print(json.dumps(res["laws"], indent=2))
+        return res
 
     import jax
     import jax.numpy as jnp
@@ -151,6 +164,9 @@ def main(argv=None):
     t_j = _best(lambda: jax.block_until_ready(jfw(th)), 10)
     res.update(forward_s=t_f, grad_s=t_g, jacfwd_s=t_j, grad_over_forward=t_g / t_f, jacfwd_over_forward=t_j / t_f)
 
+    # --- a zone law against a rate law (hypoplastic: Newton per right-hand side) --------
+    res["laws"] = laws_benchmark()
+
     # --- the commands: cold (empty compilation cache), then warm (cache filled) -----------
     res.update(cli_benchmark())
 
@@ -195,6 +211,88 @@ def main(argv=None):
         print(json.dumps(res["kfs_calibration"], indent=2))
     print(f"-> {args.output}")
     return res
+
+
+def laws_benchmark(n_batch=1000):
+    """The Evesque law (zones) and hypoplasticity (a rate law, solved by Newton's method at
+    every right-hand side), side by side on the same drained path: compile, one path, a
+    vmapped batch over the initial void ratio, and grad / forward of a loss in the
+    parameters. Also the Newton iterations a right-hand side takes (mean, max) along
+    the path."""
+    import jax
+    import jax.numpy as jnp
+
+    import granjax as gj
+    from granjax.driver._mixed import reduce_rows, zone_scale
+
+    out = {}
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))
+    opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101)
+    for law, e0, es in ((gj.EvesqueIsotropic(), 0.72, (0.65, 0.95)), (gj.Hypoplastic(), 0.80, (0.70, 1.0))):
+        P = law.default_params()
+        state = gj.initial_state(p=100.0, e=e0)
+        t0 = time.perf_counter()
+        jax.block_until_ready(gj.simulate(law, P, prog, state, opts).sigma)
+        compile_s = time.perf_counter() - t0
+        one = _best(lambda: jax.block_until_ready(gj.simulate(law, P, prog, state, opts).sigma), 10)
+        sweep = gj.make_sweep(law, P, prog, {"p": 100.0, "e": e0}, ["initial.e"], ["peak_eta"], opts)
+        xs = np.linspace(*es, n_batch)[:, None]
+        gj.evaluate_sweep(sweep, xs, chunk=n_batch)
+        t0 = time.perf_counter()
+        _, status = gj.evaluate_sweep(sweep, xs, chunk=n_batch)
+        per = (time.perf_counter() - t0) / n_batch
+        assert np.all(status == 0), f"{law.name}: {np.sum(status != 0)} failed batch runs"
+        q_data = jnp.asarray(gj.simulate(law, P, prog, state, opts).q)
+        names = tuple(k for k in P if k not in ("p_ref",))[:5]
+
+        def loss(theta, law=law, P=P, state=state, names=names, q_data=q_data):
+            t_ = gj.simulate(law, dict(P, **dict(zip(names, theta))), prog, state, opts)
+            return jnp.sum((t_.q - q_data) ** 2)
+
+        th = jnp.array([float(P[k]) for k in names])
+        fwd, grd = jax.jit(loss), jax.jit(jax.grad(loss))
+        jax.block_until_ready(fwd(th)), jax.block_until_ready(grd(th))
+        t_f = _best(lambda: jax.block_until_ready(fwd(th)), 5)
+        t_g = _best(lambda: jax.block_until_ready(grd(th)), 5)
+        out[law.name] = {"compile_s": compile_s, "single_path_s": one, "batch_per_path_s": per,
+                         "batch_size": n_batch, "grad_s": t_g, "forward_s": t_f, "grad_over_forward": t_g / t_f,
+                         "grad_params": list(names)}
+    # Newton iterations per right-hand side along the hypoplastic path
+    law = gj.Hypoplastic()
+    P = law.default_params()
+    cols = gj.simulate(law, P, prog, gj.initial_state(p=100.0, e=0.80), opts).columns()
+    stage = prog.stages[0]
+    iters = []
+    for s1, s3, e, in zip(cols["sig1"], cols["sig3"], cols["e"]):
+        sigma = jnp.array([s1, s3, s3])
+        prepared = law.prepare(P, sigma, 1.0 + e, None)
+        red = reduce_rows(stage.S, stage.E, zone_scale(jnp.eye(3), -law.tangent_of(prepared)))
+        iters.append(_newton_iterations(law, red, prepared, stage.rate(0.0)))
+    out["hypoplastic"]["newton_iterations_per_rhs"] = {"mean": float(np.mean(iters)), "max": int(np.max(iters))}
+    out["rate_over_zone_single_path"] = out["hypoplastic"]["single_path_s"] / out["evesque"]["single_path_s"]
+    out["rate_over_zone_batch_per_path"] = out["hypoplastic"]["batch_per_path_s"] / out["evesque"]["batch_per_path_s"]
+    return out
+
+
+def _newton_iterations(law, red, prepared, b):
+    """The iterations :func:`granjax.driver._mixed.rate_response` takes at one state."""
+    import jax.numpy as jnp
+
+    from granjax.driver._mixed import _newton_step
+
+    scale = red.scale
+    resid = lambda w: (red.P @ b + red.N @ w)[:3] - law.rate(prepared, (red.P @ b + red.N @ w)[3:]) / scale  # noqa: E731
+    D = jnp.concatenate([jnp.eye(3), -law.tangent_of(prepared) / scale], axis=1)
+    w, _ = _newton_step(D @ red.N, -(D @ (red.P @ b)))
+    import jax
+
+    for k in range(law.newton_max_iter + 1):
+        r = resid(w)
+        if float(jnp.linalg.norm(r)) <= law.newton_rtol * float(jnp.linalg.norm(red.P @ b + red.N @ w)):
+            return k
+        dw, _ = _newton_step(jax.jacfwd(resid)(w), -r)
+        w = w + dw
+    return k
 
 
 def _timed(cmd, env, cwd):

@@ -174,16 +174,19 @@ def test_isotropic_and_proportional_compression_approach_their_limit_lines():
 
 
 def test_small_cycles_accumulate_far_less_with_intergranular_strain():
-    """Ten drained cycles of +-0.05 % axial strain: with the intergranular strain the
-    sample compacts far less (the elastic range) than with the bare hypoplastic law."""
-    stages = []
-    for _ in range(10):
-        stages += [gj.drained_triaxial(1e-4, "eps1 >= 0.0005"), gj.drained_triaxial(-1e-4, "eps1 <= -0.0005")]
-    stages[0] = gj.drained_triaxial(1e-4, "eps1 >= 0.0005")
-    prog = gj.program(*stages)
-    bare = _run(LAW, P, prog, e=0.80).columns()
-    igs = _run(IGS, PI, prog, e=0.80, x=IGS.mobilised(PI, [1.0, 1.0, 1.0])).columns()
-    assert igs["epsv"][-1] < 0.3 * bare["epsv"][-1] and bare["epsv"][-1] > 0
+    """The cycles of examples/hypoplastic_cycles_igs.toml (drained, +-0.05 % axial strain,
+    the intergranular strain mobilised by the isotropic consolidation): the sample
+    compacts far less than with the bare hypoplastic law, and its first reloading is
+    m_R times stiffer."""
+    from pathlib import Path
+
+    cfg = gj.load_program(Path(__file__).resolve().parents[1] / "examples" / "hypoplastic_cycles_igs.toml")
+    assert cfg.law.name == "hypoplastic_igs" and np.allclose(cfg.state0.x, PI["R"] * np.ones(3) / np.sqrt(3))
+    igs = gj.check(gj.simulate(cfg.law, cfg.params, cfg.program, cfg.state0, cfg.options), cfg.program).columns()
+    s0 = gj.MaterialState(sigma=cfg.state0.sigma, eps=cfg.state0.eps, v=cfg.state0.v, x=None)
+    bare = gj.check(gj.simulate(LAW, P, cfg.program, s0, cfg.options), cfg.program).columns()
+    assert bare["epsv"][-1] > 0 and igs["epsv"][-1] < 0.3 * bare["epsv"][-1]
+    assert igs["q"][1] / igs["eps1"][1] > 1.5 * bare["q"][1] / bare["eps1"][1]
 
 
 @pytest.mark.parametrize("stage", [gj.drained_triaxial(1e-3, "eps1 >= 0.03"), gj.undrained(1e-3, "eps1 >= 0.02"),
@@ -217,3 +220,16 @@ def test_reverse_mode_equals_forward_mode_through_the_newton_solve():
     f = jax.jacfwd(lambda p: q_end(p, gj.Options(rtol=1e-10, atol=1e-10, adjoint="forward")))(P)
     for k in P:
         assert abs(float(g[k]) - float(f[k])) <= 1e-6 * abs(float(f[k])) + 1e-9, (k, g[k], f[k])
+
+
+def test_a_sweep_over_the_void_ratio_equals_single_runs():
+    """The sweep's vmapped evaluation of a rate law (Newton per lane) equals one run per
+    design row."""
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.05"))
+    sweep = gj.make_sweep(LAW, P, prog, {"p": 100.0, "e": 0.80}, ["initial.e", "phi_c"], ["peak_q", "final(epsv)"])
+    x = np.array([[0.72, 33.1], [0.85, 30.0], [0.95, 36.0]])
+    q, status = gj.evaluate_sweep(sweep, x, chunk=3)
+    assert np.all(status == 0)
+    for row, got in zip(x, q):
+        c = _run(LAW, dict(P, phi_c=row[1]), prog, e=row[0]).columns()
+        np.testing.assert_allclose(got, [c["q"].max(), c["epsv"][-1]], rtol=1e-6, atol=1e-9)

@@ -62,6 +62,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._conventions import mean_stress
+from .._state import array_module
 from ._parameters import INF, Parameter
 from ._rate import AbstractRateLaw, safe_norm
 
@@ -86,8 +87,10 @@ IGS_CHI = Parameter("chi", 5.5, "exponent of the interpolation between stiffness
 
 
 def limit_void_ratios(params, p):
-    """``(e_i, e_c, e_d)`` at mean stress ``p`` (Bauer's compression law)."""
-    s = jnp.exp(-(3.0 * p / params["hs"]) ** params["n"])
+    """``(e_i, e_c, e_d)`` at mean stress ``p`` (Bauer's compression law; NumPy where
+    every value is concrete)."""
+    xp = array_module(p, params["hs"], params["n"])
+    s = xp.exp(-(3.0 * p / params["hs"]) ** params["n"])
     return params["ei0"] * s, params["ec0"] * s, params["ed0"] * s
 
 
