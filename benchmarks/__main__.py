@@ -405,7 +405,7 @@ def kfs_benchmark(quick):
     law = gj.EvesqueIsotropic()
     qw = {"epsv": 0.3}
     t0 = time.perf_counter()
-    res = cal.fit(law, tests, n_points=30, quantity_weights=qw, log=None)
+    res = cal.fit(law, tests, n_points=30, quantity_weights=qw, log=None, evaluate_tests=False)
     t_gj = time.perf_counter() - t0
     base = dict(law.default_params())
     space = cal.Space(res.free, cal.fit_bounds(law))

@@ -35,7 +35,7 @@ START = {"delta_inf": 0.65, "xi0": 0.001, "k_delta": 8.0}
 def run(drained, undrained, n_points=30, out=None, free=("delta_inf", "xi0", "k_delta"), max_iter=40, log=print):
     t0 = time.perf_counter()
     iso = gj.EvesqueIsotropic()
-    d = gj.fit(iso, drained, n_points=n_points, quantity_weights={"epsv": 0.3}, log=None)
+    d = gj.fit(iso, drained, n_points=n_points, quantity_weights={"epsv": 0.3}, log=None, evaluate_tests=False)
     if log:
         log(f"drained fit ({len(drained)} tests): M = {d.params['M']:.4f}, loss {d.loss:.5g}")
     law = gj.EvesqueInducedAnisotropy()

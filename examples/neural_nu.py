@@ -127,7 +127,8 @@ def run(tests, held, steps=150, n_points=30, seed=0, out=None, params=None, log=
     qw = {"epsv": 0.3}
     rowe = gj.EvesqueIsotropic()
     if params is None:
-        params = gj.fit(rowe, train_tests, n_points=n_points, quantity_weights=qw, log=None).params
+        params = gj.fit(rowe, train_tests, n_points=n_points, quantity_weights=qw, log=None,
+                        evaluate_tests=False).params
     params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
     g_train = gj.prepare_tests(train_tests, n_points, quantity_weights=qw)
     g_test = gj.prepare_tests(test_tests, n_points, quantity_weights=qw)

@@ -116,7 +116,7 @@ def test_a_fits_residual_jacobian_is_exported_and_a_second_fit_traces_nothing(tm
     from granjax.calibration._demo import demo_dir
 
     tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
-    kw = dict(free=("M",), max_iter=2, log=None)
+    kw = dict(free=("M",), max_iter=2, log=None, evaluate_tests=False)
     ref = gj.fit(LAW, tests, **kw)
     try:
         _aot.enable_exports(tmp_path)

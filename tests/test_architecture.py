@@ -50,9 +50,8 @@ def test_a_users_float32_program_still_runs_in_float32_beside_granjax():
         "f = jax.jit(lambda x: jnp.sin(x) * 2.0)\n"
         "y = f(jnp.ones(4, dtype=jnp.float32))\n"
         "law = gj.EvesqueIsotropic()\n"
-        "tr = gj.simulate(law, law.default_params(), gj.program(gj.drained_triaxial(1e-3, 'eps1 >= 0.01')),\n"
-        "                 gj.initial_state(p=100.0, e=0.7))\n"
-        "print(json.dumps({'user': str(y.dtype), 'granjax': str(tr.sigma.dtype), 'ok': bool(tr.ok())}))")
+        "z = law.zones(law.default_params(), jnp.array([150.0, 100.0, 100.0]), 1.7, law.init_internal(None, 0, 0))\n"
+        "print(json.dumps({'user': str(y.dtype), 'granjax': str(z.A.dtype), 'ok': bool(jnp.all(jnp.isfinite(z.A)))}))")
     assert got == {"user": "float32", "granjax": "float64", "ok": True}
 
 

@@ -188,7 +188,7 @@ def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights():
     for q in ("q", "epsv"):
         np.testing.assert_array_equal(weighted["drained"].weight[q], plain["drained"].weight[q])
     res = cal.fit(law, tests, free=("M", "E_ref"), start=dict(TRUE, M=2.0, E_ref=20_000.0), n_points=20,
-                  kind_weights={"undrained": 0.5}, log=None)
+                  kind_weights={"undrained": 0.5}, log=None, evaluate_tests=False)
     assert {g.kind for g in res.groups} == {"drained", "undrained"}
     assert res.params["M"] == pytest.approx(TRUE["M"], rel=1e-4)
     assert res.params["E_ref"] == pytest.approx(TRUE["E_ref"], rel=1e-4)
@@ -259,7 +259,7 @@ def test_kfs_hyperbolic_stiffness_fits_the_drained_tests(kfs):
         warnings.simplefilter("ignore", DataWarning)
         cfg = recipe.load_config(recipe.CALIBRATION_DIR / "kfs_hyperbolic.toml")
     res = cal.fit(cfg["law"], cfg["data"], free=cfg["free"], start=cfg["params"], n_points=cfg["n_points"],
-                  quantity_weights=cfg["quantity_weights"], log=None)
+                  quantity_weights=cfg["quantity_weights"], log=None, evaluate_tests=False)
     assert res.stop_reason in ("ftol", "xtol", "gtol") and not res.diagnostics["on_bound"]
     assert res.params["a_E"] > 1.1 and res.params["k_E"] > 1.0  # a curved approach, denser is stiffer
     sc = cal.scores(cfg["law"], res.params, cfg["data"], cfg["n_points"])

@@ -17,7 +17,7 @@ from test_calibration import CASES, TRUE, _synthetic
 def test_recovers_parameters_from_noise_free_data():
     tests = _synthetic(TRUE, CASES)
     start = dict(M=2.0, E_ref=40_000.0, n=0.6, Gamma=1.92, lam=0.04, k_p=4.0)
-    res = cal.fit(gj.EvesqueIsotropic(), tests, start=start, n_points=30, log=None)
+    res = cal.fit(gj.EvesqueIsotropic(), tests, start=start, n_points=30, log=None, evaluate_tests=False)
     for k in ("M", "E_ref", "n", "Gamma", "lam", "k_p"):
         assert res.params[k] == pytest.approx(TRUE[k], rel=1e-3), (k, res.params[k])
     assert res.loss < 1e-10
@@ -31,13 +31,15 @@ def test_noisy_recovery_within_two_standard_errors_and_multistart():
     z = []
     for seed in (4, 5):
         tests = _synthetic(TRUE, CASES, noise=0.005, seed=seed)
-        res = cal.fit(gj.EvesqueIsotropic(), tests, n_points=40, starts=2 if seed == 4 else 1, seed=0, log=None)
+        res = cal.fit(gj.EvesqueIsotropic(), tests, n_points=40, starts=2 if seed == 4 else 1, seed=0, log=None,
+                      evaluate_tests=False)
         z += [(res.params[k] - TRUE[k]) / res.se[k] for k in res.free]
         if seed == 4:
             assert len(res.starts) == 2
             np.testing.assert_allclose(np.diag(np.asarray(res.correlation)), 1.0, atol=1e-12)
             # reproducible with the seed: the same random starts
-            again = cal.fit(gj.EvesqueIsotropic(), tests, n_points=40, starts=2, seed=0, max_iter=1, log=None)
+            again = cal.fit(gj.EvesqueIsotropic(), tests, n_points=40, starts=2, seed=0, max_iter=1, log=None,
+                            evaluate_tests=False)
             assert again.starts[1]["history"][0] == res.starts[1]["history"][0]
     z = np.abs(np.asarray(z))
     assert np.sum(z <= 2.0) >= 10 and np.all(z < 3.5), z

@@ -40,7 +40,7 @@ def _doc(**changes):
 @pytest.mark.parametrize(
     "changes, message",
     [
-        ({"law__name": "hypoplastic"}, "law.name = 'hypoplastic': unknown law"),
+        ({"law__name": "no_such_law"}, "law.name = 'no_such_law': unknown law"),
         ({"law__params": {"Mx": 1.0}}, "law.params.Mx: unknown parameter"),
         ({"law__params": {"M": -1.0}}, "parameter M = -1.0 must be > 0"),
         ({"law__params": {"M": "two"}}, "law.params.M = 'two': expected a number"),

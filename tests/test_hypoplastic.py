@@ -176,8 +176,8 @@ def test_isotropic_and_proportional_compression_approach_their_limit_lines():
 def test_small_cycles_accumulate_far_less_with_intergranular_strain():
     """The cycles of examples/hypoplastic_cycles_igs.toml (drained, +-0.05 % axial strain,
     the intergranular strain mobilised by the isotropic consolidation): the sample
-    compacts far less than with the bare hypoplastic law, and its first reloading is
-    m_R times stiffer."""
+    compacts far less than with the bare hypoplastic law (the stiffness factors
+    themselves are checked on the rate, above)."""
     from pathlib import Path
 
     cfg = gj.load_program(Path(__file__).resolve().parents[1] / "examples" / "hypoplastic_cycles_igs.toml")
@@ -186,7 +186,6 @@ def test_small_cycles_accumulate_far_less_with_intergranular_strain():
     s0 = gj.MaterialState(sigma=cfg.state0.sigma, eps=cfg.state0.eps, v=cfg.state0.v, x=None)
     bare = gj.check(gj.simulate(LAW, P, cfg.program, s0, cfg.options), cfg.program).columns()
     assert bare["epsv"][-1] > 0 and igs["epsv"][-1] < 0.3 * bare["epsv"][-1]
-    assert igs["q"][1] / igs["eps1"][1] > 1.5 * bare["q"][1] / bare["eps1"][1]
 
 
 @pytest.mark.parametrize("stage", [gj.drained_triaxial(1e-3, "eps1 >= 0.03"), gj.undrained(1e-3, "eps1 >= 0.02"),
@@ -226,7 +225,7 @@ def test_a_sweep_over_the_void_ratio_equals_single_runs():
     """The sweep's vmapped evaluation of a rate law (Newton per lane) equals one run per
     design row."""
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.05"))
-    sweep = gj.make_sweep(LAW, P, prog, {"p": 100.0, "e": 0.80}, ["initial.e", "phi_c"], ["peak_q", "final(epsv)"])
+    sweep = gj.make_sweep(LAW, P, prog, {"p": 100.0, "e": 0.80}, ["initial.e", "phi_c"], ["peak_q", 'final(column="epsv")'])
     x = np.array([[0.72, 33.1], [0.85, 30.0], [0.95, 36.0]])
     q, status = gj.evaluate_sweep(sweep, x, chunk=3)
     assert np.all(status == 0)

@@ -131,7 +131,7 @@ def test_user_law_in_calibration_and_sweep(user_file):
     r_user = gj.residuals(law, dict(P, M=2.3), groups)
     r_builtin = gj.residuals(gj.EvesqueIsotropic(), dict(P, M=2.3), groups)
     np.testing.assert_allclose(r_user, r_builtin, rtol=1e-12, atol=1e-14)
-    res = gj.fit(law, tests, free=["M"], n_points=15, log=None)  # the calibration entry point
+    res = gj.fit(law, tests, free=["M"], n_points=15, log=None, evaluate_tests=False)  # the calibration entry point
     assert abs(res.params["M"] - 2.3) < 3 * res.se["M"] + 1e-3
     doc = {"law": {"name": f"{user_file}:law"}, "initial": {"p": 100.0, "e": 0.75},
            "stages": [{"preset": "drained_triaxial", "rate": 1e-3, "until": "eps1 >= 0.1"}],

@@ -150,12 +150,17 @@ def standard_errors(J, ssr, held):
 
 def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm", starts=1, seed=0,
         max_iter=60, weights=None, quantity_weights=None, options=None, log=print, on_iter=None, kind_weights=None,
-        predict=()):
+        predict=(), evaluate_tests=True):
     """Fit ``free`` parameters of ``law`` to ``tests``; returns a :class:`FitResult`.
 
     ``on_iter(start, params, loss, history)`` is called after every accepted step with the
     physical parameters reached (a checkpoint: ``granjax calibrate`` writes it to
     ``progress.json`` so that an interrupted fit loses nothing and ``--resume`` goes on).
+
+    At the optimum it computes everything a report shows (:func:`evaluate`: the scores
+    and curves of ``tests`` and of the ``predict`` tests, and the model at the fit's
+    sampled points) into :attr:`FitResult.evaluation`; ``evaluate_tests=False`` skips
+    that (a fit whose parameters alone are wanted: a loop of fits, say).
     """
     t0 = time.perf_counter()
     base = dict(law.default_params())
@@ -226,7 +231,7 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
                      starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],
                      history=best["history"], groups=groups, seconds=time.perf_counter() - t0,
                      n_residuals=m, method=method, stop_reason=best["stop_reason"], diagnostics=diagnostics,
-                     evaluation=evaluate(law, params, tests, predict, groups))
+                     evaluation=evaluate(law, params, tests, predict, groups) if evaluate_tests else None)
 
 
 # --- scores and predictions -----------------------------------------------------------------
@@ -301,19 +306,28 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None) -> Eval
         options: the driver's options (default: the fit's).
 
     Returns:
-        An :class:`Evaluation`: one batched run per group of the scoring groups gives
-        both the scores and the curves; one more per fit group gives the sampled values.
+        An :class:`Evaluation`. Each test is simulated once, in one batched run per
+        group of the scoring groups: its trajectory gives its scores, its curve and,
+        for a fitted test, its model values at the fit's own sampled points.
     """
     options = options or FIT_OPTIONS
     fitted, predicted = tuple(fitted), tuple(predicted)
-    out_scores, curves = {}, {}
+    out_scores, curves, runs = {}, {}, {}
     for g in prepare_tests(list(fitted) + list(predicted), SCORE_POINTS):
         tr = group_trajectories_jit(law, params, g, options)
         vals = model_values(tr, g)
         for i, t in enumerate(g.tests):
+            one = jax.tree_util.tree_map(lambda a, i=i: a[i], tr)
             out_scores[t.id] = _score(g, vals, tr.status, i)
-            curves[t.id] = jax.tree_util.tree_map(lambda a, i=i: a[i], tr).columns()
-    sampled = [(g, group_model_jit(law, params, g, options)[0]) for g in groups]
+            curves[t.id] = one.columns()
+            runs[id(t)] = one
+    sampled = []
+    for g in groups:  # the same trajectories, at the fit's sampled points
+        if all(id(t) in runs for t in g.tests):
+            tr = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[runs[id(t)] for t in g.tests])
+            sampled.append((g, model_values(tr, g)))
+        else:  # a group of tests the evaluation does not hold
+            sampled.append((g, group_model_jit(law, params, g, options)[0]))
     return Evaluation(fitted=fitted, predicted=predicted, scores=out_scores, curves=curves, sampled=sampled)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import jax
@@ -14,6 +15,7 @@ from ._designs import Design
 from ._model import Sweep
 
 
+@dataclass
 class ChunkStore:
     """Finished chunks in ``folder/chunks/NNNNN.npz``, tagged with the sweep's key; a
     chunk written by another sweep (a different key or row range) is never reused."""
@@ -52,6 +54,3 @@ def sweep_key(design: Design, sweep: Sweep, chunk) -> str:
         h.update(np.asarray(leaf).tobytes())
     h.update(repr(jax.tree_util.tree_structure((sweep.law, sweep.program, sweep.options))).encode())
     return h.hexdigest()[:16]
-
-
-# --- local sensitivities ----------------------------------------------------------------------

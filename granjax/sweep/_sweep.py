@@ -159,6 +159,7 @@ def _gather(store, qs, status, chunk, timeout):
             time.sleep(0.5)
 
 
+# --- local sensitivities ----------------------------------------------------------------------
 def local_sensitivities(sweep: Sweep, x0):
     """Jacobian ``d q_i / d x_j`` at ``x0`` (forward mode through the whole simulation)
     and the normalised elasticities ``(x_j / q_i) d q_i / d x_j``."""
