@@ -223,7 +223,7 @@ def laws_benchmark(n_batch=1000):
     import jax.numpy as jnp
 
     import granjax as gj
-    from granjax.driver._mixed import reduce_rows, zone_scale
+    from granjax.driver._mixed import newton, reduce_rows, zone_scale
 
     out = {}
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))
@@ -267,32 +267,11 @@ def laws_benchmark(n_batch=1000):
         sigma = jnp.array([s1, s3, s3])
         prepared = law.prepare(P, sigma, 1.0 + e, None)
         red = reduce_rows(stage.S, stage.E, zone_scale(jnp.eye(3), -law.tangent_of(prepared)))
-        iters.append(_newton_iterations(law, red, prepared, stage.rate(0.0)))
+        iters.append(int(newton(law, red, prepared, jnp.asarray(stage.rate(0.0)))[2]))
     out["hypoplastic"]["newton_iterations_per_rhs"] = {"mean": float(np.mean(iters)), "max": int(np.max(iters))}
     out["rate_over_zone_single_path"] = out["hypoplastic"]["single_path_s"] / out["evesque"]["single_path_s"]
     out["rate_over_zone_batch_per_path"] = out["hypoplastic"]["batch_per_path_s"] / out["evesque"]["batch_per_path_s"]
     return out
-
-
-def _newton_iterations(law, red, prepared, b):
-    """The iterations :func:`granjax.driver._mixed.rate_response` takes at one state."""
-    import jax.numpy as jnp
-
-    from granjax.driver._mixed import _newton_step
-
-    scale = red.scale
-    resid = lambda w: (red.P @ b + red.N @ w)[:3] - law.rate(prepared, (red.P @ b + red.N @ w)[3:]) / scale  # noqa: E731
-    D = jnp.concatenate([jnp.eye(3), -law.tangent_of(prepared) / scale], axis=1)
-    w, _ = _newton_step(D @ red.N, -(D @ (red.P @ b)))
-    import jax
-
-    for k in range(law.newton_max_iter + 1):
-        r = resid(w)
-        if float(jnp.linalg.norm(r)) <= law.newton_rtol * float(jnp.linalg.norm(red.P @ b + red.N @ w)):
-            return k
-        dw, _ = _newton_step(jax.jacfwd(resid)(w), -r)
-        w = w + dw
-    return k
 
 
 def _timed(cmd, env, cwd):

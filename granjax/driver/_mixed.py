@@ -59,6 +59,16 @@ def _safe(x):
     return jnp.where(x > 0, x, 1.0)
 
 
+def _equilibrated_solve(M, r):
+    """``M^-1 r`` for a 3x3 ``M`` with its columns, then rows, scaled to unit norm first
+    (closed form), and the scaled determinant of ``M``."""
+    cn = _safe(jnp.linalg.norm(M, axis=0))
+    Mc = M / cn[None, :]
+    rn = _safe(jnp.linalg.norm(Mc, axis=1))
+    u, det = solve3(Mc / rn[:, None], r / rn)
+    return u / cn, det
+
+
 class Reduction(eqx.Module):
     """The control rows of one phase, reduced: ``z = P b + N w`` (equilibrated units:
     ``z = (dsig / scale, deps)``)."""
@@ -110,13 +120,8 @@ def solve_zone(red: Reduction, A, B, b):
     control rows, and the scaled determinant of its mixed system."""
     D = jnp.concatenate([A * red.scale, B], axis=1)  # (3, 6)
     zp = red.P @ b
-    M = D @ red.N
-    r = -(D @ zp)
-    cn = _safe(jnp.linalg.norm(M, axis=0))
-    Mc = M / cn[None, :]
-    rn = _safe(jnp.linalg.norm(Mc, axis=1))
-    u, det = solve3(Mc / rn[:, None], r / rn)
-    z = zp + red.N @ (u / cn)
+    u, det = _equilibrated_solve(D @ red.N, -(D @ zp))
+    z = zp + red.N @ u
     return z[:3] * red.scale, z[3:], det * red.sign
 
 
@@ -168,19 +173,35 @@ def _is_rate_law(law) -> bool:
     return isinstance(law, AbstractRateLaw)
 
 
-def _newton_matrix(J):
-    """``J`` equilibrated (columns, then rows, of unit norm) and the two scalings."""
-    cn = _safe(jnp.linalg.norm(J, axis=0))
-    Jc = J / cn[None, :]
-    rn = _safe(jnp.linalg.norm(Jc, axis=1))
-    return Jc / rn[:, None], cn, rn
+def _rate_residual(law, red: Reduction, prepared, b, w):
+    """``z_s(w) - H(deps(w)) / scale``: the rate law's rows, in ``z``'s units."""
+    z = red.P @ b + red.N @ w
+    return z[:3] - law.rate(prepared, z[3:]) / red.scale
 
 
-def _newton_step(J, r):
-    """``J^-1 r`` (closed form, equilibrated) and the scaled determinant of ``J``."""
-    Jn, cn, rn = _newton_matrix(J)
-    u, det = solve3(Jn, r / rn)
-    return u / cn, det
+def newton(law, red: Reduction, prepared, b):
+    """Newton's method on :func:`_rate_residual` (values only, no derivatives): from the
+    solution with the law's linear part, then with the exact tangent, until the residual
+    is below ``law.newton_rtol`` relative to the increment or ``law.newton_max_iter``
+    iterations. Returns ``(w, residual, iterations)``."""
+    D = jnp.concatenate([jnp.eye(3), -law.tangent_of(prepared) / red.scale], axis=1)  # z_s - L deps / scale
+    zp = red.P @ b
+    w0, _ = _equilibrated_solve(D @ red.N, -(D @ zp))
+
+    def resid(w):
+        return _rate_residual(law, red, prepared, b, w)
+
+    def cond(c):
+        w, r, k = c
+        return (k < law.newton_max_iter) & (jnp.linalg.norm(r) > law.newton_rtol * (jnp.linalg.norm(zp + red.N @ w)
+                                                                                       + 1e-300))
+
+    def body(c):
+        w, r, k = c
+        w = w + _equilibrated_solve(jax.jacfwd(resid)(w), -r)[0]
+        return w, resid(w), k + 1
+
+    return jax.lax.while_loop(cond, body, (w0, resid(w0), jnp.asarray(0)))
 
 
 def rate_response(law, params, red: Reduction, b, sigma, v, x):
@@ -204,34 +225,15 @@ def rate_response(law, params, red: Reduction, b, sigma, v, x):
     fixed = sg(prepared)
 
     def resid(w, prepared, b):
-        z = red.P @ b + red.N @ w
-        return z[:3] - law.rate(prepared, z[3:]) / scale
+        return _rate_residual(law, red, prepared, b, w)
 
     b0 = sg(b)
-    D = jnp.concatenate([jnp.eye(3), -law.tangent_of(fixed) / scale], axis=1)  # z_s - L deps / scale
-    zp = red.P @ b0
-    w0, _ = _newton_step(D @ red.N, -(D @ zp))
-    tol = law.newton_rtol
-
-    def size(w):
-        return jnp.linalg.norm(zp + red.N @ w) + 1e-300
-
-    def cond(c):
-        w, r, k = c
-        return (k < law.newton_max_iter) & (jnp.linalg.norm(r) > tol * size(w))
-
-    def body(c):
-        w, r, k = c
-        J = jax.jacfwd(resid)(w, fixed, b0)
-        dw, _ = _newton_step(J, -r)
-        w = w + dw
-        return w, resid(w, fixed, b0), k + 1
-
-    w, r, _ = jax.lax.while_loop(cond, body, (w0, resid(w0, fixed, b0), jnp.asarray(0)))
+    w, r, _ = newton(law, red, fixed, b0)
     w = sg(w)
     J = sg(jax.jacfwd(resid)(w, fixed, b0))
-    converged = jnp.all(jnp.isfinite(r)) & (jnp.linalg.norm(r) <= 1e3 * tol * size(w))
-    dw, det = _newton_step(J, -resid(w, prepared, b))
+    size = jnp.linalg.norm(red.P @ b0 + red.N @ w) + 1e-300
+    converged = jnp.all(jnp.isfinite(r)) & (jnp.linalg.norm(r) <= 1e3 * law.newton_rtol * size)
+    dw, det = _equilibrated_solve(J, -resid(w, prepared, b))
     z = red.P @ b + red.N @ (w + dw)
     return z[:3] * scale, z[3:], jnp.asarray(0), converged.astype(int), det * red.sign
 

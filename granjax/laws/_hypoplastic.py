@@ -132,7 +132,7 @@ class Hypoplastic(AbstractRateLaw):
     def check_state(self, params, sigma, v, x):
         p = float(mean_stress(np.asarray(sigma, dtype=float)))
         e = float(np.asarray(v)) - 1.0
-        e_i, _, e_d = (float(a) for a in limit_void_ratios({k: float(np.asarray(params[k])) for k in params}, p))
+        e_i, _, e_d = (float(a) for a in limit_void_ratios(params, p))
         if not e_d <= e <= e_i:
             raise ValueError(f"initial: e = {e:g} lies outside the hypoplastic limits at p = {p:g} kPa: "
                              f"e_d = {e_d:.4f} <= e <= e_i = {e_i:.4f} (Bauer's law from ed0, ei0, hs, n)")
