@@ -94,6 +94,11 @@ def limit_void_ratios(params, p):
     return params["ei0"] * s, params["ec0"] * s, params["ed0"] * s
 
 
+def _power0(x, a):
+    """``x^a`` for ``x >= 0``, 0 at ``x = 0`` with finite derivatives there (the double where)."""
+    return jnp.where(x > 0, jnp.where(x > 0, x, 1.0) ** a, 0.0)
+
+
 def _a(phi_c):
     s = jnp.sin(jnp.deg2rad(phi_c))
     return math.sqrt(3.0) * (3.0 - s) / (2.0 * math.sqrt(2.0) * s)
@@ -147,7 +152,7 @@ class Hypoplastic(AbstractRateLaw):
         a = _a(params["phi_c"])
         e_i, e_c, e_d = limit_void_ratios(params, p)
         ratio = jnp.maximum(e - e_d, 0.0) / (e_c - e_d)
-        f_d = jnp.where(ratio > 0, jnp.where(ratio > 0, ratio, 1.0) ** params["alpha"], 0.0)
+        f_d = _power0(ratio, params["alpha"])
         f_e = (e_c / e) ** params["beta"]
         ei0, ec0, ed0 = params["ei0"], params["ec0"], params["ed0"]
         f_b = (params["hs"] / params["n"] * (1.0 + e_i) / e_i * (ei0 / ec0) ** params["beta"]
@@ -215,7 +220,7 @@ class HypoplasticIGS(Hypoplastic):
     def prepare(self, params, sigma, v, x):
         L, N = self.linear_and_nonlinear(params, sigma, v)
         rho, h_hat = self._igs(params, x)
-        rc = jnp.where(rho > 0, jnp.where(rho > 0, rho, 1.0) ** params["chi"], 0.0)
+        rc = _power0(rho, params["chi"])
         return L, N, h_hat, rc, params["m_R"], params["m_T"]
 
     def rate(self, prepared, deps):
@@ -234,5 +239,5 @@ class HypoplasticIGS(Hypoplastic):
     def internal_rate(self, params, sigma, v, x, dsig, deps, zone):
         rho, h_hat = self._igs(params, x)
         hd = h_hat @ deps
-        rb = jnp.where(rho > 0, jnp.where(rho > 0, rho, 1.0) ** params["beta_R"], 0.0)
+        rb = _power0(rho, params["beta_R"])
         return jnp.where(hd > 0, deps - rb * h_hat * hd, deps)
