@@ -97,6 +97,7 @@ from .laws import (  # noqa: E402
     Dissipation as Dissipation,
     EvesqueAnisotropic as EvesqueAnisotropic,
     EvesqueInducedAnisotropy as EvesqueInducedAnisotropy,
+    EvesqueCompression as EvesqueCompression,
     EvesqueIsotropic as EvesqueIsotropic,
     HyperbolicStiffness as HyperbolicStiffness,
     Hypoplastic as Hypoplastic,

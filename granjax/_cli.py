@@ -113,11 +113,16 @@ def _cmd_calibrate(args) -> int:
                 d["e_range"] = list(args.e_range)
             return d
         doc = {"law": {"name": args.law or "evesque"}, "data": [spec(f) for f in inputs],
-               "validate": [spec(f) for f in (args.validate or [])], "compare": {"law": args.compare}}
+               "validate": [spec(f) for f in (args.validate or [])], "compare": {"law": "mcc"}}
         if args.free:
             doc["fit"] = {"free": args.free.split(",")}
         doc.setdefault("fit", {}).update(method=args.method, starts=args.starts, seed=args.seed)
         cfg = parse_config(doc, base=Path.cwd(), source="<command line>")
+    if args.cross_kind:
+        cfg["cross_kind"] = True
+    if args.compare_laws is not None:  # over the recipe's [compare] (and the demo's none)
+        cfg["compare"] = [] if args.compare_laws == "none" else args.compare_laws.split(",")
+        cfg["compare_free"] = None
     try:
         run(cfg, out, resume=args.resume)
     except KeyboardInterrupt:
@@ -158,7 +163,12 @@ def build_parser():
     c.add_argument("--method", default="lm", choices=["lm", "adam"])
     c.add_argument("--starts", type=int, default=1, help="multi-start count")
     c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--compare", default="mcc", help="law fitted side by side ('none' to skip)")
+    c.add_argument("--compare", dest="compare_laws", default=None,
+                   help="laws fitted side by side, comma-separated ('none' to skip; default: mcc for data files, "
+                   "the recipe's [compare] for a CONFIG.toml)")
+    c.add_argument("--cross-kind", dest="cross_kind", action="store_true",
+                   help="also run the cross-kind protocol: each law fitted on drained, on drained + oedometric and "
+                   "on all tests (data and validate), the rest predicted; the table goes into the report")
     c.add_argument("--e-range", dest="e_range", nargs=2, type=float, metavar=("LO", "HI"),
                    help="plausible void ratios of the data (default 0.2 2.5; outside is an error)")
     c.add_argument("-o", "--output", help="report folder (default: granjax-calibration)")

@@ -299,8 +299,11 @@ def test_calibrate_files_on_the_command_line(tmp_path):
     assert rows[0] == ("test,kind,role,R2 q [evesque],R2 q [evesque (comparison)],R2 epsv [evesque],"
                        "R2 epsv [evesque (comparison)]")
     ids = [r.split(",")[0] for r in rows[1:]]
-    assert ids == [t.id for t in tests]
-    for r in rows[1:]:
+    assert ids == [t.id for t in tests] + ["median", "worst"]  # then the cross-kind rows
+    median = rows[-2].split(",")
+    assert median[:3] == ["median", "drained", "fitted"]
+    assert float(median[3]) == pytest.approx(np.median([doc["fit"][t.id]["q"]["R2"] for t in tests]), rel=1e-5)
+    for r in rows[1:-2]:
         tid, _, role, q, q_compare = r.split(",")[:5]
         assert role == "fitted" and float(q) == pytest.approx(doc["fit"][tid]["q"]["R2"], rel=1e-5)
         assert float(q_compare) == pytest.approx(doc["comparison"]["fit"][tid]["q"]["R2"], rel=1e-5)

@@ -12,7 +12,7 @@ from granjax.calibration._space import Space, fit_bounds
 from granjax.calibration._job import comparison_start
 from granjax.laws._registry import make_law
 
-LAWS = [make_law(n) for n in ("evesque", "evesque_anisotropic", "evesque_induced", "mcc", "occ")]
+LAWS = [make_law(n) for n in ("evesque", "evesque_anisotropic", "evesque_induced", "evesque_compression", "mcc", "occ")]
 LAWS += [make_law("evesque", nu=nu) for nu in ("power", "broken_rowe", "schofield_wroth")]
 LAWS += [make_law("evesque", stiffness="power"), make_law("evesque", stiffness="hyperbolic")]
 

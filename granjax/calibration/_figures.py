@@ -34,21 +34,50 @@ def _scale(name, values):
     return np.asarray(values) * (100.0 if name in _PERCENT else 1.0)
 
 
+def comparison_roles(doc) -> list[str]:
+    """The roles of a report's comparison laws, in order: ``compare``, ``compare2``, ..."""
+    return ["compare" if k == 0 else f"compare{k + 1}" for k in range(len(doc.get("comparisons", [])))]
+
+
+def law_doc(doc, role):
+    """The ``fit.json`` part of one law of a report: ``main`` or a comparison's role."""
+    if role == "main":
+        return doc
+    roles = comparison_roles(doc)
+    return doc["comparisons"][roles.index(role)] if role in roles else {}
+
+
+def scored_roles(doc) -> list[str]:
+    """``main`` and every comparison that was scored (not failed)."""
+    return ["main"] + [r for r in comparison_roles(doc) if "fit" in law_doc(doc, r)]
+
+
+#: line style and colour of each law of a report, by position
+STYLES = (("-", "C0"), ("--", "C3"), (":", "C2"), ("-.", "C4"), ("--", "C1"))
+
+
+def style_of(doc, role):
+    return STYLES[(["main"] + comparison_roles(doc)).index(role) % len(STYLES)]
+
+
 def _r2(doc, role, test_id, q):
     """R² of quantity ``q`` on a test from the stored scores (fit or validation)."""
     for part in ("fit", "validation"):
-        d = (doc if role == "main" else doc.get("comparison", {})).get(part, {}).get(test_id)
+        d = law_doc(doc, role).get(part, {}).get(test_id)
         if d and q in d:
             return d[q]["R2"]
     return None
 
 
 def law_labels(doc):
-    """``{"main": name, "compare": name}``; a comparison of the same law (refitted from its
-    own start) is labelled ``name (comparison)``."""
+    """``{role: name}`` for the main law and every comparison; a comparison of the same law
+    (refitted from its own start) is labelled ``name (comparison)``."""
     main = doc["law"]
-    other = doc.get("comparison", {}).get("law")
-    return {"main": main, "compare": f"{other} (comparison)" if other == main else other}
+    out = {"main": main}
+    for role in comparison_roles(doc):
+        other = law_doc(doc, role).get("law")
+        out[role] = f"{other} (comparison)" if other == main else other
+    return out
 
 
 def _fmt(x):
@@ -78,13 +107,13 @@ def plot_tests(doc, tests, roles, curves, out):
                     step = max(1, len(t.data[x]) // 80)
                     ax.plot(_scale(x, t.data[x][::step]), _scale(q, t.data[q][::step]), "o", ms=2.2, mfc="none",
                             color="0.35", label="data")
-                for role, style in (("main", "-"), ("compare", "--")):
+                for role in laws:
                     c = curves.get(role, {}).get(t.id)
                     if c is not None:
-                        ax.plot(_scale(x, c[x]), _scale(q, c[q]), style, lw=1.3,
-                                color="C0" if role == "main" else "C3", label=laws[role])
-                text = "\n".join(f"{laws[r]}: R² {_fmt(_r2(doc, r, t.id, q))}" for r in ("main", "compare")
-                                 if laws[r] and (r == "main" or t.id in curves.get(r, {})))
+                        style, color = style_of(doc, role)
+                        ax.plot(_scale(x, c[x]), _scale(q, c[q]), style, lw=1.3, color=color, label=laws[role])
+                text = "\n".join(f"{laws[r]}: R² {_fmt(_r2(doc, r, t.id, q))}" for r in laws
+                                 if r == "main" or t.id in curves.get(r, {}))
                 ax.text(0.97, 0.04 if q != "epsv" else 0.96, text, transform=ax.transAxes, fontsize=6.5,
                         ha="right", va="bottom" if q != "epsv" else "top",
                         bbox=dict(boxstyle="round", fc="white", ec="0.8", alpha=0.85))
@@ -98,8 +127,8 @@ def plot_tests(doc, tests, roles, curves, out):
                 ax.grid(alpha=0.3)
         first = next(ax for ax in axes.flat if ax.get_visible())
         first.legend(fontsize=6.5, loc="upper left")
-        fig.suptitle(f"{kind} tests: data (markers), {laws['main']} (line)"
-                     + (f", {laws['compare']} (dashed)" if laws["compare"] else ""), fontsize=10)
+        fig.suptitle(f"{kind} tests: data (markers), " + ", ".join(
+            f"{laws[r]} ({'line' if style_of(doc, r)[0] == '-' else style_of(doc, r)[0]})" for r in laws), fontsize=10)
         fig.tight_layout()
         path = out / f"tests_{kind}.png"
         fig.savefig(path, dpi=110)
@@ -136,11 +165,12 @@ def plot_stress_dilatancy(doc, tests, roles, curves, path, M=None):
         K, r = dilatancy_points(t.data["eps1"], t.data["epsv"], t.data["q"], t.p0)
         ax.plot(K, r, "o", ms=2.2, mfc="none", color="0.35", label="data")
         kmax = float(np.percentile(K, 99)) if K.size else 1.0
-        for role, style in (("main", "-"), ("compare", "--")):
+        for role in laws:
             c = curves.get(role, {}).get(t.id)
             if c is not None:
                 Km, rm = dilatancy_points(c["eps1"], c["epsv"], c["q"], t.p0, n=200)
-                ax.plot(Km, rm, style, lw=1.2, color="C0" if role == "main" else "C3", label=laws[role])
+                style, color = style_of(doc, role)
+                ax.plot(Km, rm, style, lw=1.2, color=color, label=laws[role])
         if M is not None:
             KK = np.linspace(0.0, max(kmax, 1.0), 20)
             ax.plot(KK, (1 + M) * KK, ":", color="k", lw=0.9, label=f"(1+M)(1+K), M = {M:.3f}")
@@ -161,7 +191,7 @@ def summary_rows(doc, tests, roles):
     """One row per test: id, kind, role, then ``R2 <quantity> [<law>]`` for each compared
     quantity and each law (``None`` where a law was not scored)."""
     names = law_labels(doc)
-    laws = [("main", names["main"])] + ([("compare", names["compare"])] if "fit" in doc.get("comparison", {}) else [])
+    laws = [(role, names[role]) for role in scored_roles(doc)]
     rows = []
     for t in tests:
         row = {"test": t.id, "kind": t.kind, "role": roles.get(t.id, "fitted")}

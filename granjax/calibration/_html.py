@@ -48,6 +48,27 @@ def _convergence(doc):
     return "<ul>" + "".join(f"<li><b>{html.escape(str(k))}</b> {html.escape(str(v))}</li>" for k, v in items if v is not None) + "</ul>"
 
 
+def _cross_kind(doc):
+    """The cross-kind validation table (and the protocol's, when it ran), and the oedometer rule."""
+    ck = doc.get("cross_kind", {})
+    out = ["<h2>Across kinds</h2><p>median and worst R² per kind and quantity, for the tests each law was "
+           "fitted to and for those it predicted (never fitted). " + html.escape(doc.get("oedometer_rule", "")) + ".</p>"]
+    rows = [[law, role, kind, q, d["median"], d["worst"], d["n"]]
+            for law, by_role in ck.get("table", {}).items() for role, by_kind in by_role.items()
+            for kind, by_q in by_kind.items() for q, d in by_q.items()]
+    out.append(_table(["law", "tests", "kind", "quantity", "median R²", "worst R²", "n"], rows,
+                      negative_red=("median R²", "worst R²")))
+    protocol = ck.get("protocol")
+    if protocol:
+        out.append("<h3>The cross-kind protocol</h3><p>each law fitted on the kinds of each row, the rest "
+                   "predicted (<code>granjax calibrate --cross-kind</code>).</p>")
+        prow = [[r["protocol"], r["law"], r["role"], r["kind"], r["quantity"], r["median"], r["worst"], r["n"],
+                 r.get("converged")] for r in protocol]
+        out.append(_table(["fitted on", "law", "tests", "kind", "quantity", "median R²", "worst R²", "n",
+                           "converged"], prow, negative_red=("median R²", "worst R²")))
+    return out
+
+
 def write_html(path, doc, rows, figures=()):
     """Write the page; ``rows``: :func:`granjax._figures.summary_rows`; ``figures``: image
     files beside it, shown in order."""
@@ -55,7 +76,6 @@ def write_html(path, doc, rows, figures=()):
 
     cols = columns_of(rows)
     r2 = [c for c in cols if c.startswith("R2")]
-    comp = doc.get("comparison")
     parts = [
         "<!doctype html><html><head><meta charset='utf-8'>",
         f"<title>granjax calibration: {html.escape(doc['law'])}</title>",
@@ -69,10 +89,13 @@ def write_html(path, doc, rows, figures=()):
         "<h2>Convergence</h2>", _convergence(doc),
         "<h2>Parameters</h2>", _parameters(doc),
     ]
-    if comp and "fit" in comp:
-        parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2>", _convergence(comp), _parameters(comp)]
-    elif comp:
-        parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2><p>failed: {html.escape(comp.get('error', ''))}</p>"]
+    for comp in doc.get("comparisons", []):
+        if "fit" in comp:
+            parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2>", _convergence(comp), _parameters(comp)]
+        else:
+            parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2><p>failed: "
+                      f"{html.escape(comp.get('error', ''))}</p>"]
+    parts += _cross_kind(doc)
     parts += ["<h2>R² per test</h2><p>fitted tests were fitted; predicted ones were not. "
               "Also in <a href='summary.csv'>summary.csv</a>; model curves in "
               "<a href='model_curves.csv'>model_curves.csv</a>, everything in <a href='fit.json'>fit.json</a>.</p>",

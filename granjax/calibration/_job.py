@@ -13,7 +13,11 @@ from ..laws._parameters import same_meaning
 from ._fit import fit, prediction
 
 
-def _compare_fit(name, tests, cfg, log):
+def _compare_fit(name, tests, cfg, log, predict=None):
+    """The comparison law ``name`` on ``tests``: refit (from its own start, or only
+    ``compare.free``) or predicted, with the main fit's data, weights and settings;
+    ``predict``: the tests it predicts (default: the recipe's ``[[validate]]``)."""
+    predict = cfg["validate"] if predict is None else predict
     from ..laws._camclay import CamClay
     from ..laws._registry import make_law
 
@@ -25,13 +29,13 @@ def _compare_fit(name, tests, cfg, log):
             if log:
                 log(f"side-by-side prediction with {name} (nothing refitted)")
             return prediction(law, start, tests, cfg["n_points"], cfg["test_weights"], cfg["quantity_weights"],
-                              kind_weights=cfg["kind_weights"], predict=cfg["validate"])
+                              kind_weights=cfg["kind_weights"], predict=predict)
         if log:
             log(f"side-by-side fit with {name} ({', '.join(cfg['compare_free'])} free):")
         return fit(law, tests, free=tuple(cfg["compare_free"]), start=start, n_points=cfg["n_points"], method="lm",
                    max_iter=min(cfg["max_iter"], 20), weights=cfg["test_weights"],
                    quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"], log=log,
-                   predict=cfg["validate"])
+                   predict=predict)
     start = dict(law.default_params())
     if isinstance(law, CamClay):
         start = camclay_start(tests, start)
@@ -39,7 +43,83 @@ def _compare_fit(name, tests, cfg, log):
         log(f"side-by-side fit with {name} (its own start, run to convergence):")
     return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=max(cfg["max_iter"], 60),
                weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"],
-               log=log, predict=cfg["validate"])
+               log=log, predict=predict)
+
+
+def compare_fits(tests, cfg, log, predict=None):
+    """Every comparison law of the recipe on ``tests`` (:func:`_compare_fit`); a failed one
+    is logged and left out, so that it does not lose the main fit."""
+    out = []
+    for name in cfg["compare"]:
+        try:
+            out.append(_compare_fit(name, tests, cfg, log, predict))
+        except Exception as exc:  # noqa: BLE001 - a comparison must not lose the main fit
+            if log:
+                log(f"  comparison fit with {name} failed: {exc}")
+    return out
+
+
+#: The cross-kind protocol: the kinds each row fits (the others are predicted).
+PROTOCOL = (("drained", ("drained",)), ("drained + oedometric", ("drained", "oedometric")),
+            ("all", ("drained", "oedometric", "undrained")))
+
+
+def protocol_rows(label, results, tests, fitted_ids):
+    """One protocol row's table entries for each law's result."""
+    from ._report import convergence, kind_table
+
+    roles = {t.id: "fitted" if t.id in fitted_ids else "predicted" for t in tests}
+    rows = []
+    for res in results:
+        table = kind_table(res.evaluation.scores, tests, roles)
+        conv = convergence(res)
+        for role, by_kind in table.items():
+            for kind, by_q in by_kind.items():
+                for q, d in by_q.items():
+                    rows.append({"protocol": label, "law": res.law.name, "role": role, "kind": kind, "quantity": q,
+                                 "median": d["median"], "worst": d["worst"], "n": d["n"],
+                                 "converged": bool(conv["converged"]), "stop_reason": conv["stop_reason"],
+                                 "loss": float(res.loss)})
+    return rows
+
+
+def cross_kind_protocol(cfg, log, done=None):
+    """Run the cross-kind protocol on every test of the recipe (``[[data]]`` and
+    ``[[validate]]``): for each row of :data:`PROTOCOL` with tests to fit, the recipe's law
+    and every comparison law fitted on those kinds, the rest predicted.
+
+    Args:
+        cfg: the parsed recipe.
+        log: where progress goes.
+        done: ``(fitted ids, predicted ids, [results])`` of fits already made (the recipe's
+            own), reused where a row fits and predicts the same tests.
+
+    Returns:
+        The protocol's rows (:func:`protocol_rows`), for ``fit.json``'s ``cross_kind.protocol``.
+    """
+    everything = list(cfg["data"]) + list(cfg["validate"])
+    rows, seen = [], set()
+    for label, kinds in PROTOCOL:
+        fitted = [t for t in everything if t.kind in kinds]
+        predicted = [t for t in everything if t.kind not in kinds]
+        key = tuple(t.id for t in fitted)
+        if not fitted or key in seen:
+            continue
+        seen.add(key)
+        ids = set(key)
+        if done is not None and ids == set(done[0]) and {t.id for t in predicted} == set(done[1]):
+            results = done[2]
+        else:
+            if log:
+                log(f"\ncross-kind protocol: fitted on {label} ({len(fitted)} tests), {len(predicted)} predicted")
+            results = [fit(cfg["law"], fitted, free=cfg["free"], start=cfg["params"], bounds=cfg["bounds"],
+                           n_points=cfg["n_points"], method=cfg["method"], starts=cfg["starts"], seed=cfg["seed"],
+                           max_iter=cfg["max_iter"], weights=cfg["test_weights"],
+                           quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"], log=log,
+                           predict=predicted)]
+            results += compare_fits(fitted, cfg, log, predict=predicted)
+        rows += protocol_rows(label, results, everything, ids)
+    return rows
 
 
 
@@ -64,6 +144,27 @@ def camclay_start(tests, start):
     need = max(1.0 + t.e0 + out["lam"] * np.log(t.p0 / out["p_ref"]) for t in tests) + 0.05
     out["Gamma"] = max(out["Gamma"], float(need))
     return out
+
+
+def log_cross_kind(ck, log):
+    """Print the cross-kind table (and the protocol's, when it ran)."""
+    log("\nacross kinds (median / worst R²):")
+    for law, by_role in ck["table"].items():
+        for role, by_kind in by_role.items():
+            cells = [f"{kind} {q} {d['median']:.3f} / {d['worst']:.3f}" for kind, by_q in by_kind.items()
+                     for q, d in by_q.items()]
+            log(f"  {law:<14} {role:<9} " + "; ".join(cells))
+    if ck.get("protocol"):
+        log("cross-kind protocol (fitted on: law, then predicted kinds' median / worst R²):")
+        last = None
+        for r in ck["protocol"]:
+            head = (r["protocol"], r["law"])
+            if head != last:
+                conv = "converged" if r["converged"] else f"NOT converged ({r['stop_reason']})"
+                log(f"  fitted on {r['protocol']}: {r['law']} ({conv}, loss {r['loss']:.4e})")
+                last = head
+            log(f"      {r['role']:<9} {r['kind']:<10} {r['quantity']:<4} {r['median']:.3f} / {r['worst']:.3f}"
+                f" ({r['n']} tests)")
 
 
 PROGRESS = "progress.json"
@@ -137,17 +238,15 @@ def run(cfg, out, log=print, resume=False):
     if earlier:
         res.history = earlier + res.history[1:]
     checkpoint(0, {k: float(v) for k, v in res.params.items()}, res.loss, res.history[len(earlier):], finished=True)
-    compare = None
-    if cfg["compare"] and cfg["compare"] != "none":
-        try:
-            compare = _compare_fit(cfg["compare"], fitted, cfg, log)
-        except Exception as exc:  # noqa: BLE001 - the comparison must not lose the main fit
-            if log:
-                log(f"  comparison fit with {cfg['compare']} failed: {exc}")
+    compare = compare_fits(fitted, cfg, log)
+    protocol = None
+    if cfg.get("cross_kind"):
+        protocol = cross_kind_protocol(cfg, log, done=([t.id for t in fitted], [t.id for t in cfg["validate"]],
+                                                       [res] + compare))
     settings = {k: cfg[k] for k in ("free", "method", "starts", "seed", "n_points", "max_iter",
                                     "test_weights", "quantity_weights", "kind_weights", "source", "title")}
     settings["bounds"] = {k: list(v) for k, v in cfg["bounds"].items()}
-    doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None)
+    doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None, protocol=protocol)
     if log:
         w = max(len(k) for k in res.free)
         log(f"\nfitted in {res.seconds:.1f} s (loss {res.loss:.4e}, {res.n_residuals} residuals):")
@@ -162,7 +261,8 @@ def run(cfg, out, log=print, resume=False):
         for tid, d in doc.get("validation", {}).items():
             log(f"  {tid:>8} (validation): " + ", ".join(f"R²({q}) = {v['R2']:.3f}, RMSE {v['RMSE']:.3g}"
                                                         for q, v in d.items() if q != "status"))
-        if compare is not None:
-            log(f"  {compare.law.name}: loss {compare.loss:.4e} (vs {res.loss:.4e}), stopped: {compare.stop_reason}")
+        for other in compare:
+            log(f"  {other.law.name}: loss {other.loss:.4e} (vs {res.loss:.4e}), stopped: {other.stop_reason}")
+        log_cross_kind(doc["cross_kind"], log)
         log(f"report -> {out}/report.html (and fit.json, summary.csv, summary.png, the figures)")
     return res, doc

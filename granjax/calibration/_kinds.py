@@ -42,8 +42,10 @@ COMPARED_QUANTITIES = tuple(dict.fromkeys(q for k in TEST_KINDS.values() for q i
 #: compared quantities scaled by their largest |value| (the others by their range)
 STRESS_LIKE = frozenset({"q", "p", "sig1", "sig3"})
 
-#: kPa. Where the modelled (and scored) part of an oedometer curve starts: the laws need
-#: every principal stress > 0, and oedometer records start at sigma1 = 0 with a bedding
-#: phase. The simulation starts at sigma1 = max(first measured sigma1, this), and the
-#: measured points below it are compared at it.
-OEDOMETER_SEATING_STRESS = 5.0
+#: kPa. Where the modelled and scored part of an oedometer curve starts (the same rule for
+#: fitting, prediction and scores; ``_labdata.seat``): oedometer records start at
+#: sigma1 = 0 with a bedding phase (on KFS, 40 % of the first loading's change of void
+#: ratio happens below 10 kPa), which no law of a homogeneous element describes. The
+#: simulation starts where the first loading reaches this stress, from the void ratio
+#: measured there, with sigma3 = sigma1/2; the points below it are not scored.
+OEDOMETER_SEATING_STRESS = 10.0

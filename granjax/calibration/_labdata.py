@@ -67,6 +67,8 @@ class LabTest:
     meta: dict = field(default_factory=dict)
     #: the file line of each data row (for messages), when the reader knows it
     lines: np.ndarray | None = None
+    #: the first data row modelled and scored (an oedometer's seating, :func:`seat`)
+    first: int = 0
 
     @property
     def n(self):
@@ -76,6 +78,33 @@ class LabTest:
     def control(self):
         """The controlling variable the model is compared on."""
         return TEST_KINDS[self.kind].control
+
+
+def seat(test: LabTest, where: str) -> LabTest:
+    """The oedometer rule (the same for fitting, prediction and scores): the modelled and
+    scored part of an oedometer record starts where its first loading reaches the seating
+    stress :data:`~granjax.calibration._kinds.OEDOMETER_SEATING_STRESS`, from the void
+    ratio measured there (interpolated in ``sig1``); the bedding phase below it, and any
+    later point below it, is neither simulated nor scored. Sets ``p0`` (the seating stress,
+    or the first ``sig1`` above it), ``e0`` and :attr:`LabTest.first`; other kinds pass."""
+    if test.kind != "oedometric":
+        return test
+    s = np.asarray(test.data["sig1"], dtype=float)
+    seat_at = OEDOMETER_SEATING_STRESS
+    above = np.flatnonzero(s >= seat_at)
+    if above.size == 0:
+        _fail(where, f"test {test.id!r}: sig1 never reaches the seating stress {seat_at:g} kPa (largest "
+              f"{float(s.max()):g} kPa): no part of the record to model")
+    k = int(above[0])
+    test.first = k
+    test.p0 = max(float(s[0]), seat_at)
+    if "e" in test.data and k > 0:
+        e = np.asarray(test.data["e"], dtype=float)
+        w = (seat_at - s[k - 1]) / (s[k] - s[k - 1])
+        test.e0 = float(e[k - 1] + w * (e[k] - e[k - 1]))
+    elif "e" in test.data:
+        test.e0 = float(test.data["e"][0])
+    return test
 
 
 def _fail(where, msg):
@@ -264,12 +293,9 @@ def read_kfs(path, meta: dict | None = None, e0=None, strain="engineering", e_ra
         e_start = float(m["e0"])
     else:
         e_start = e0
-    if kind == "oedometric":
-        p0 = max(float(data["sig1"][0]), OEDOMETER_SEATING_STRESS)  # where the model starts
-    else:
-        p0 = float(data["p"][0])
-    test = LabTest(id=test_id, kind=kind, data=data, p0=p0, e0=e_start, source=where, meta=dict(m),
-                   lines=np.asarray(line_no))
+    p0 = float(data["sig1"][0] if kind == "oedometric" else data["p"][0])
+    test = seat(LabTest(id=test_id, kind=kind, data=data, p0=p0, e0=e_start, source=where, meta=dict(m),
+                        lines=np.asarray(line_no)), where)
     if kind == "undrained" and e_start is None:
         _fail(where, "undrained KFS files hold no void ratio: give a tests_meta.csv (meta=) or e0")
     if kind == "undrained" and np.all(data["eps1"] <= 0):
@@ -407,6 +433,7 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         e_start = e0 if e0 is not None else m.get("e0", data["e"][0] if "e" in data else None)
         test = LabTest(id=tid, kind=kind, data=data, p0=float(p_start),
                        e0=None if e_start is None else float(e_start), source=where, meta=dict(m), lines=line_no)
+        test = seat(test, f"{where} ({tid})")
         if test.e0 is None:
             _fail(f"{where} ({tid})", "no initial void ratio: give an 'e' column, meta or e0")
         _check_columns(test, f"{where} ({tid})", e_range)

@@ -50,9 +50,9 @@ FIT_OPTIONS = Options(rtol=1e-6, atol=1e-8, n_save=201, adjoint="forward")
 
 def initial_sigma(test: LabTest):
     """Initial principal stresses of a test's simulation: isotropic ``p0`` (oedometer:
-    ``sig1 = max(first sig1, 5 kPa)``, ``sig3 = sig1 / 2``)."""
+    ``sig1 = p0``, the seating stress of ``_labdata.seat``, and ``sig3 = sig1 / 2``)."""
     if test.kind == "oedometric":
-        s1 = max(float(test.data["sig1"][0]), OEDOMETER_SEATING_STRESS)
+        s1 = float(test.p0)
         return jnp.array([s1, 0.5 * s1, 0.5 * s1])
     return jnp.full((3,), float(test.p0))
 
@@ -79,7 +79,9 @@ def _stops_of(test):
 def _pick(test: LabTest, n_points):
     ctrl = test.data[test.control]
     if test.kind == "oedometric":
-        idx = np.unique(np.round(np.linspace(0, len(ctrl) - 1, n_points)).astype(int))
+        # the seated record: from the seating (test.first) on, above the seating stress
+        rows = np.flatnonzero((np.arange(len(ctrl)) >= test.first) & (ctrl >= OEDOMETER_SEATING_STRESS))
+        idx = np.unique(rows[np.round(np.linspace(0, len(rows) - 1, n_points)).astype(int)])
         idx = np.resize(idx, n_points)
         return np.sort(idx)
     targets = np.linspace(ctrl[0], ctrl[-1], n_points)

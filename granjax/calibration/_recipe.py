@@ -13,8 +13,10 @@ Config schema (TOML; see ``docs/calibration.md``)::
     [[data]]                  # fitted: format = "kfs" (a file or a folder) or "csv"
     [[validate]]              # predicted with the fitted parameters and scored, never fitted
     [compare]
-    law = "mcc"               # the same fit with another law, side by side ("none": skip)
-    free = []                 # optional: refit only these (none: predict with [law.params])
+    law = "mcc"               # the same fit with another law, side by side ("none": skip),
+                              # or a list: ["mcc", "hypoplastic"], each fitted from its own start
+    free = []                 # optional, one law: refit only these (none: predict with [law.params])
+    cross_kind = false        # top level: run the cross-kind protocol (granjax calibrate --cross-kind)
 
 ``[law] params_from = "report/fit.json"`` takes start values from an earlier fit's report
 (explicit ``[law.params]`` win): a two-step calibration, e.g. ``calibration/kfs_induced.toml``.
@@ -104,7 +106,7 @@ def load_config(path):
 def parse_config(doc, base=Path("."), source="<dict>"):
     from ..driver._program_toml import parse_law
 
-    unknown = set(doc) - {"title", "law", "fit", "weights", "data", "validate", "compare", "output"}
+    unknown = set(doc) - {"title", "law", "fit", "weights", "data", "validate", "compare", "output", "cross_kind"}
     if unknown:
         raise ConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
     if "law" not in doc:
@@ -149,22 +151,38 @@ def parse_config(doc, base=Path("."), source="<dict>"):
     if bad:
         raise ConfigError(f"compare: unknown key(s) {', '.join(sorted(bad))} (allowed: free, law)")
     compare = compare_spec.get("law", "mcc")
+    if isinstance(compare, str):
+        compare = [] if compare == "none" else [compare]
+    if not isinstance(compare, list) or not all(isinstance(c, str) and c != "none" for c in compare):
+        raise ConfigError(f"compare.law = {compare_spec.get('law')!r}: expected a law's name, a list of names, "
+                          "or 'none'")
+    from ..laws._registry import make_law
+
+    for name in compare:
+        try:
+            make_law(name)
+        except ConfigError as exc:
+            raise ConfigError(f"compare.law: {exc}") from exc
     compare_free = compare_spec.get("free")
     if compare_free is not None:
         if not isinstance(compare_free, list) or not all(isinstance(k, str) for k in compare_free):
             raise ConfigError(f"compare.free = {compare_free!r}: expected a list of parameter names")
-        from ..laws._registry import make_law
-
-        names = make_law(compare).parameter_names() if compare != "none" else ()
+        if len(compare) != 1:
+            raise ConfigError(f"compare.free: given for {len(compare)} comparison laws ({', '.join(compare) or 'none'});"
+                              " it applies to one (each law of a list is fitted from its own start)")
+        names = make_law(compare[0]).parameter_names()
         unknown = [k for k in compare_free if k not in names]
         if unknown:
-            raise ConfigError(f"compare.free: {unknown} not parameters of law {compare!r} ({', '.join(names)})")
+            raise ConfigError(f"compare.free: {unknown} not parameters of law {compare[0]!r} ({', '.join(names)})")
+    cross = doc.get("cross_kind", False)
+    if not isinstance(cross, bool):
+        raise ConfigError(f"cross_kind = {cross!r}: expected true or false")
     return dict(law=law, params=params, free=tuple(free), bounds=bounds, method=fit_spec.get("method", "lm"),
                 starts=int(fit_spec.get("starts", 1)), seed=int(fit_spec.get("seed", 0)),
                 n_points=int(fit_spec.get("n_points", 40)), max_iter=int(fit_spec.get("max_iter", 60)),
                 test_weights=dict(weights.get("test", {})), quantity_weights=dict(weights.get("quantity", {})),
                 kind_weights=dict(weights.get("kind", {})),
-                data=data, validate=validate, compare=compare, compare_free=compare_free, source=source,
+                data=data, validate=validate, compare=compare, compare_free=compare_free, cross_kind=cross, source=source,
                 title=doc.get("title", ""))
 
 

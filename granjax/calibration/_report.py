@@ -9,10 +9,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ._kinds import COMPARED
+from ._kinds import COMPARED, OEDOMETER_SEATING_STRESS
 from .._io import write_json
 from ..laws._parameters import describe
 from .._plot import pyplot
+
+
+#: The oedometer rule every report names (docs/calibration.md).
+OEDOMETER_RULE = (f"oedometers are modelled and scored from where their first loading reaches sigma1 = "
+                  f"{OEDOMETER_SEATING_STRESS:g} kPa (the seating stress), from the void ratio measured there, with "
+                  "sigma3 = sigma1/2; the bedding phase below it and any later point below it are not scored")
 
 
 def _versions():
@@ -181,7 +187,68 @@ def _same_tests(role, given, held):
                          f"on ({[t.id for t in held]}); call granjax.evaluate_fit(result, tests, predicted) first")
 
 
-def write_report(out, res, tests=None, validate=None, settings=None, compare=None, log=print):
+def kind_table(scores, tests, roles) -> dict:
+    """Median and worst R² per role (``fitted``, ``predicted``), kind and compared quantity.
+
+    Args:
+        scores: ``{test id: {quantity: {"R2", ...}}}`` (an evaluation's, or ``fit.json``'s
+            ``fit`` and ``validation`` merged).
+        tests: the tests, for their kinds.
+        roles: ``{test id: "fitted" | "predicted"}``.
+
+    Returns:
+        ``{role: {kind: {quantity: {"median", "worst", "n", "tests"}}}}``, only where there
+        are tests (a non-finite R², a failed run, counts as the worst).
+    """
+    table = {}
+    for role in ("fitted", "predicted"):
+        for kind, quantities in COMPARED.items():
+            group = [t for t in tests if t.kind == kind and roles.get(t.id, "fitted") == role and t.id in scores]
+            for q in quantities:
+                r2 = [(t.id, scores[t.id][q]["R2"]) for t in group if q in scores[t.id]]
+                if r2:
+                    vals = np.array([v if np.isfinite(v) else -np.inf for _, v in r2])
+                    table.setdefault(role, {}).setdefault(kind, {})[q] = {
+                        "median": float(np.median(vals)), "worst": float(vals.min()), "n": len(r2),
+                        "tests": [i for i, _ in r2]}
+    return table
+
+
+def cross_kind(doc, tests, roles) -> dict:
+    """The cross-kind validation table of a report, from its stored scores: for each law
+    (by its label), :func:`kind_table` of its fitted and predicted tests."""
+    from ._figures import law_doc, law_labels, scored_roles
+
+    labels = law_labels(doc)
+    out = {}
+    for law_role in scored_roles(doc):
+        d = law_doc(doc, law_role)
+        out[labels[law_role]] = kind_table(dict(d.get("fit", {}), **d.get("validation", {})), tests, roles)
+    return out
+
+
+def cross_kind_rows(table) -> list[dict]:
+    """The cross-kind table as ``summary.csv`` rows below the per-test rows, in their
+    columns: ``test`` is ``median`` or ``worst``, then kind and role, then the R² of each
+    quantity and law."""
+    rows = {}
+    for law, by_role in table.items():
+        for role, by_kind in by_role.items():
+            for kind, by_q in by_kind.items():
+                for stat in ("median", "worst"):
+                    row = rows.setdefault((role, kind, stat), {"test": stat, "kind": kind, "role": role})
+                    for q, d in by_q.items():
+                        row[f"R2 {q} [{law}]"] = d[stat]
+    return [rows[k] for k in sorted(rows, key=lambda k: (k[0] != "fitted", k[1], k[2] != "median"))]
+
+
+def _as_list(compare):
+    if compare is None:
+        return []
+    return list(compare) if isinstance(compare, (list, tuple)) else [compare]
+
+
+def write_report(out, res, tests=None, validate=None, settings=None, compare=None, log=print, protocol=None):
     """Write the report folder ``out`` from what the fits computed.
 
     Args:
@@ -192,9 +259,11 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
         tests: the fitted tests, checked against the evaluation's (default: those).
         validate: the predicted tests, checked likewise.
         settings: the recipe's settings, stored in ``fit.json``.
-        compare: a comparison :class:`~granjax.FitResult` with an evaluation on the
-            same tests, drawn dashed beside the main law.
+        compare: comparison :class:`~granjax.FitResult` (one or a list), each with an
+            evaluation on the same tests, drawn beside the main law.
         log: where the list of written files goes (``None``: nowhere).
+        protocol: the cross-kind protocol's rows (``granjax calibrate --cross-kind``),
+            stored under ``cross_kind.protocol`` and shown in ``report.html``.
 
     Returns:
         The ``fit.json`` document.
@@ -214,22 +283,32 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     roles = dict({t.id: "fitted" for t in ev.fitted}, **{t.id: "predicted" for t in ev.predicted})
     doc = fit_summary(res, settings)
     curves = {"main": dict(ev.curves)}
-    if compare is not None:
+    drawn = []
+    comparisons = []
+    for k, other_res in enumerate(_as_list(compare)):
+        role = "compare" if k == 0 else f"compare{k + 1}"
         try:
-            other = _evaluation(compare)
+            other = _evaluation(other_res)
             _same_tests("comparison's", everything, list(other.fitted) + list(other.predicted))
-            doc["comparison"] = fit_summary(compare, settings)
-            curves["compare"] = dict(other.curves)
-        except ValueError as exc:  # the comparison must not lose the main report
-            doc["comparison"] = {"law": compare.law.name, "error": str(exc)}
-            compare = None
+            comparisons.append(fit_summary(other_res, settings))
+            curves[role] = dict(other.curves)
+            drawn.append(other_res)
+        except ValueError as exc:  # a comparison must not lose the main report
+            comparisons.append({"law": other_res.law.name, "error": str(exc)})
+    if comparisons:
+        doc["comparisons"] = comparisons
+        doc["comparison"] = comparisons[0]  # the first, where one comparison is read
+    doc["oedometer_rule"] = OEDOMETER_RULE
+    doc["cross_kind"] = {"table": cross_kind(doc, everything, roles)}
+    if protocol is not None:
+        doc["cross_kind"]["protocol"] = protocol
     write_json(doc, out / "fit.json")
     write_model_curves(out / "model_curves.csv", doc, curves)
     rows = summary_rows(doc, everything, roles)
-    write_rows_csv(out / "summary.csv", rows)
-    plot_summary(rows, out / "summary.png", title=f"R² per test: {doc['law']}"
-                 + (f" and {doc['comparison']['law']}" if compare is not None else ""))
-    plot_fit(res, tests, out / "fit.png", curves, compare=compare)
+    write_rows_csv(out / "summary.csv", rows + cross_kind_rows(doc["cross_kind"]["table"]))
+    names = [doc["law"]] + [c["law"] for c in comparisons if "fit" in c]
+    plot_summary(rows, out / "summary.png", title="R² per test: " + ", ".join(names))
+    plot_fit(res, tests, out / "fit.png", curves, compare=drawn[0] if drawn else None)
     figures = [p.name for p in plot_tests(doc, everything, roles, curves, out)]
     M = res.params.get("M") if res.law.name.startswith("evesque") else None
     if plot_stress_dilatancy(doc, everything, roles, curves, out / "stress_dilatancy.png", M=M):

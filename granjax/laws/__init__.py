@@ -17,6 +17,7 @@ from ._camclay import (
 from ._evesque import (
     EvesqueAnisotropic as EvesqueAnisotropic,
     EvesqueInducedAnisotropy as EvesqueInducedAnisotropy,
+    EvesqueCompression as EvesqueCompression,
     EvesqueIsotropic as EvesqueIsotropic,
     anisotropic_N as anisotropic_N,
     isotropic_N as isotropic_N,

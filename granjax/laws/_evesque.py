@@ -38,10 +38,12 @@ from typing import ClassVar
 import equinox as eqx
 import jax.numpy as jnp
 
+from .._conventions import mean_stress
 from ._base import AbstractLaw, Zones
 from ._nu import AbstractNuLaw, Rowe
 from ._parameters import (
-    ALPHA, CSL_GAMMA, CSL_LAM, DELTA_INF, K_DELTA, K_U, NU_DPRIME, NU_PRIME, NU_U, P_REF, XI0, user_parameters,
+    ALPHA, CSL_GAMMA, CSL_LAM, DELTA_INF, K_DELTA, K_U, K_C, LAM_C, N_C, NU_C_MAX, NU_DPRIME, NU_PRIME, NU_U, P_REF, XI0,
+    user_parameters,
 )
 from ._stiffness import AbstractStiffness, DensityStiffness, state_parameter
 
@@ -249,7 +251,7 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
         return jnp.zeros((1,))
 
     def internal_rate(self, params, sigma, v, x, dsig, deps, zone):
-        return jnp.reshape(jnp.abs(2.0 / 3.0 * (deps[0] - deps[2])), (1,))
+        return deviatoric_strain_rate(deps)
 
     def delta(self, params, x, sigma, v):
         """``delta = delta_inf (1 - exp(-xi / xi0)) exp(k_delta min(psi, 0))``."""
@@ -263,6 +265,122 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
 
     def extension_matrix(self, params, sigma, v, x, nu):
         return isotropic_N(nu)
+
+
+def deviatoric_strain_rate(deps):
+    """``dxi = |deps_q|``, ``deps_q = 2/3 (deps1 - deps3)``: the rate of the accumulated
+    deviatoric strain (the internal variable ``x = [xi]``)."""
+    return jnp.reshape(jnp.abs(2.0 / 3.0 * (deps[0] - deps[2])), (1,))
+
+
+class EvesqueCompression(_EvesqueBase):
+    """Evesque's law with a compression zone (docs/physics.md): increments that do not raise
+    the stress ratio get the skeleton's own compressibility, those that raise it the
+    isotropic law's response, and the two zones meet continuously.
+
+    **Compression zone** (zone 3, ``"proportional"``; compression loading that keeps or
+    lowers ``r = s1/s3``): ``deps = N(nu_c) dsig / E_c``, Eq. (2)'s form with
+    ``nu_c = min(nu, nu_c_max)`` and ``E_c = 3 (1 - 2 nu_c) K``, ``K`` Bauer's
+    compression law written at ``p_ref``:
+
+        deps_v / dp = 1/K = e/(1+e) lam_c (p/p_ref)^n_c / p.
+
+    **Loading zone** (zone 0, ratio-raising): the compression zone's compliance plus a
+    rank-one term in the ratio-raising stress increment ``n . dsig = ds1 - r (ds2 + ds3)/2``,
+
+        deps = N(nu_c) dsig / E_c + d (n . dsig),   d = (1, -nu, -nu)/E - (1, -nu_c, -nu_c)/E_c,
+
+    (stiffness form ``A = rho N(nu_c) + (c - rho c_c) n^T``, ``rho = E/E_c``, finite at the
+    peak ``E = 0``). The zones are told apart in strain space, by the sign of
+    ``n . D_c deps`` (the ratio change the compression zone would give; unique also
+    under softening), and on their boundary both give the same increments.
+
+    What it keeps and what it changes:
+
+    * **Drained at constant s3** ``n . dsig = ds1``: ``deps = (1, -nu, -nu) ds1 / E``, the
+      isotropic law's response exactly (a drained fit is unchanged).
+    * **Oedometric K0 is Eq. (9)'s**: the asymptote is a proportional path, on the
+      zones' boundary, where the compression zone's lateral rows give
+      ``ds3/ds1 = nu/(1 - nu)`` (``nu_c = nu`` there while ``nu(K0) < nu_c_max``); its
+      constrained modulus is ``3 K (1 - nu)/(1 + nu)``, the compression law's.
+    * **Isotropic compression** is the compression law's (``K``), isotropic.
+    * **Undrained**: while ``nu_c = nu``, ``3 dp/E_c + (1/E - 1/E_c) n . dsig = 0``: the
+      contraction of a ratio-raising increment is taken up by the stiffer skeleton, so
+      ``p`` falls; a loose sample, whose ``E`` falls fast, reaches
+      ``r - 1 = 3/(E_c/E - 1)`` where ``q`` peaks and then falls with ``p`` (static
+      liquefaction) until the dilatancy (``nu > 1/2``) turns the path up; past the phase
+      transformation the path climbs close to the characteristic line at about the
+      compression zone's stiffness. ``nu_c < 1/2`` leaves no singular point: an undrained
+      stage integrates ``through``.
+    * ``E_c = E`` (``K = E/(3 (1 - 2 nu))``) is Eq. (2) everywhere.
+
+    The extension loading and unloading zones are the isotropic law's. Parameters: those
+    of :class:`EvesqueIsotropic` plus ``lam_c > 0``, ``n_c`` in ``[0, 1)`` and
+    ``nu_c_max`` in ``(0, 1/2)``.
+    """
+
+    name: ClassVar[str] = "evesque_compression"
+    _own: ClassVar[tuple] = (LAM_C, N_C, K_C, NU_C_MAX, CSL_GAMMA, P_REF)
+
+    def check_param_values(self, params):
+        super().check_param_values(params)
+        import numpy as np
+
+        M = np.asarray(params["M"], dtype=float)
+        nu_k0 = 1.0 - 1.0 / (1.0 + np.asarray(oedometric_K0_rowe(M)))  # nu at Eq. 9's K0: K0/(1+K0)
+        if type(self.nu_law) is Rowe and not np.all(nu_k0 < np.asarray(params["nu_c_max"], dtype=float)):
+            raise ValueError(f"law {self.name!r}: parameter nu_c_max = {params['nu_c_max']} must be above nu at "
+                             f"the oedometric K0 state ({float(np.max(nu_k0)):.4g} for M = {params['M']}), "
+                             "or K0 is no longer Eq. 9's")
+
+    def compressibility(self, params, sigma, v):
+        """``1/K = deps_v/dp = e/(1+e) lam_c (p/p_ref)^n_c exp(k_c (v - Gamma)) / p`` (1/kPa)."""
+        p = mean_stress(sigma)
+        power = params["n_c"] * jnp.log(p / params["p_ref"]) + params["k_c"] * (v - params["Gamma"])
+        return (v - 1.0) / v * params["lam_c"] * jnp.exp(power) / p
+
+    def compression_nu(self, params, sigma, v):
+        """``nu_c = min(nu, nu_c_max)``: the compression zone contracts at every ratio."""
+        return jnp.minimum(self.nu(params, sigma, v), params["nu_c_max"])
+
+    def compression_stiffness(self, params, sigma, v):
+        """``E_c = 3 (1 - 2 nu_c) K``."""
+        return 3.0 * (1.0 - 2.0 * self.compression_nu(params, sigma, v)) / self.compressibility(params, sigma, v)
+
+    def zones(self, params, sigma, v, x):
+        z = super().zones(params, sigma, v, x)
+        nu = self.nu(params, sigma, v)
+        nu_c = self.compression_nu(params, sigma, v)
+        E = self.stiffness.stiffness(params, sigma, v)
+        Ec = self.compression_stiffness(params, sigma, v)
+        r = sigma[0] / sigma[2]
+        n = jnp.stack([jnp.ones_like(r), -0.5 * r, -0.5 * r])  # n . dsig: the ratio-raising increment
+        Nc = isotropic_N(nu_c)
+        c = jnp.stack([jnp.ones_like(nu), -nu, -nu])
+        cc = jnp.stack([jnp.ones_like(nu), -nu_c, -nu_c])
+        rho = E / Ec
+        A_load = rho * Nc + jnp.outer(c - rho * cc, n)
+        # n . D_c deps with D_c = E_c N(nu_c)^-1 = E_c (I + nu_c/(1 - 2 nu_c) 1 1^T)/(1 + nu_c), up to E_c/(1 + nu_c)
+        m = n + nu_c * (1.0 - r) / (1.0 - 2.0 * nu_c)
+        m = m / jnp.sqrt(jnp.sum(m**2))
+        nz = z.A.shape[0]
+        pad = jnp.zeros((nz, 1, 3))
+        g_eps = jnp.concatenate([z.g_eps, pad], axis=1).at[0, 2].set(m)
+        w, dev = z.g_eps[0, 0], z.g_eps[0, 1]
+        g_new = jnp.stack([w, dev, -m])[None]
+        q = sigma[0] - 0.5 * (sigma[1] + sigma[2])
+        tol = 1e-12 * jnp.sum(jnp.abs(sigma))
+        return Zones(A=jnp.concatenate([z.A.at[0].set(A_load), Nc[None]]),
+                     B=jnp.concatenate([z.B, (-Ec * jnp.eye(3))[None]]),
+                     g_sig=jnp.zeros((nz + 1, 3, 3)), g_eps=jnp.concatenate([g_eps, g_new]),
+                     active=jnp.concatenate([z.active, (q >= -tol)[None]]),
+                     names=z.names + ("proportional",), ids=tuple(z.ids) + (3,))
+
+    def loading_matrix(self, params, sigma, v, x, nu):
+        return isotropic_N(nu)  # (zone 0's matrix is replaced in zones)
+
+    def follows_characteristic_line(self):
+        return False
 
 
 def undrained_slope_anisotropic(nu, nu_prime, nu_dprime, alpha):

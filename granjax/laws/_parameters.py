@@ -169,6 +169,18 @@ XI0 = Parameter("xi0", 0.005, "deviatoric strain over which the anisotropy grows
 K_DELTA = Parameter("k_delta", 0.0, "loss of induced anisotropy with density: exp(k_delta min(psi, 0))",
                     **NON_NEGATIVE, bounds=(0.0, 50.0), free=True)
 
+# --- the compression zone of evesque_compression --------------------------------------------------
+LAM_C = Parameter("lam_c", 0.02, "compressibility of the skeleton at p_ref: deps_v = e/(1+e) lam_c (p/p_ref)^n_c "
+                  "dp/p in loading (Bauer's law, lam_c = n_c (3 p_ref/h_s)^n_c)", **POSITIVE, bounds=(1e-4, 0.3),
+                  free=True)
+N_C = Parameter("n_c", 0.3, "pressure exponent of the skeleton's compressibility (Bauer's n)", domain=(0.0, 1.0),
+                closed=(True, False), bounds=(0.0, 0.95), free=True)
+K_C = Parameter("k_c", 0.0, "density dependence of the skeleton's compressibility: 1/K ~ exp(k_c (v - Gamma)) "
+                "(looser: more compressible)", bounds=(-10.0, 30.0), free=True)
+NU_C_MAX = Parameter("nu_c_max", 0.45, "largest Poisson ratio of the compression zone: nu_c = min(nu, nu_c_max)",
+                     domain=(0.0, 0.5), bounds=(0.3, 0.49),
+                     why="the compression zone must contract (nu_c < 1/2) and keep Eq. 9's K0 (nu_c = nu there)")
+
 # --- Cam-clay ----------------------------------------------------------------------------------
 CAMCLAY_M = Parameter("M", 1.2, "Cam-clay's critical stress ratio q/p", **POSITIVE, bounds=(0.3, 6.0), free=True)
 CAMCLAY_LAM = replace(CSL_LAM, default=0.1, domain=(0.0, INF), closed=(False, False))
@@ -178,4 +190,5 @@ CAMCLAY_GAMMA = replace(CSL_GAMMA, default=2.0)
 
 #: The shipped parameters by name, for user components that name theirs (Rowe's M for "M").
 CATALOGUE = {p.name: p for p in (ROWE_M, BETA_LO, BETA_HI, X_BREAK, M_D, E_REF, N_EXP, P_REF, CSL_GAMMA, CSL_LAM, K_P,
-                                 K_RES, A_E, K_E, K_U, NU_U, ALPHA, NU_PRIME, NU_DPRIME, DELTA_INF, XI0, K_DELTA, KAPPA, NU_E)}
+                                 K_RES, A_E, K_E, K_U, NU_U, ALPHA, NU_PRIME, NU_DPRIME, DELTA_INF, XI0, K_DELTA, LAM_C, N_C, K_C, NU_C_MAX,
+                                 KAPPA, NU_E)}

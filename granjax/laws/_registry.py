@@ -10,7 +10,7 @@ from pathlib import Path
 
 from .._status import ConfigError
 from ._camclay import CamClay, modified_cam_clay, original_cam_clay
-from ._evesque import EvesqueAnisotropic, EvesqueInducedAnisotropy, EvesqueIsotropic
+from ._evesque import EvesqueAnisotropic, EvesqueCompression, EvesqueInducedAnisotropy, EvesqueIsotropic
 from ._base import AbstractLaw
 from ._hypoplastic import Hypoplastic, HypoplasticIGS
 from ._nu import AbstractNuLaw, BrokenRowe, CallableNu, PowerNu, Rowe, rowe_by_dissipation, schofield_wroth, StateRowe
@@ -20,6 +20,7 @@ LAWS = {
     "evesque": EvesqueIsotropic,
     "evesque_anisotropic": EvesqueAnisotropic,
     "evesque_induced": EvesqueInducedAnisotropy,
+    "evesque_compression": EvesqueCompression,
     "mcc": modified_cam_clay,
     "occ": original_cam_clay,
     "camclay": CamClay,
@@ -98,7 +99,7 @@ def make_stiffness(spec, names=()) -> AbstractStiffness:
 def make_law(name, nu="rowe", stiffness="density", unloading=True, nu_params=("M",),
              stiffness_params=(), **options) -> AbstractLaw:
     """Build a law from its registered name (or ``module:attribute``) and options."""
-    if name in ("evesque", "evesque_anisotropic", "evesque_induced"):
+    if name in ("evesque", "evesque_anisotropic", "evesque_induced", "evesque_compression"):
         if options:
             raise ConfigError(f"law: unknown option(s) {', '.join(sorted(options))} for law {name!r}")
         return LAWS[name](
