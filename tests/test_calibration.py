@@ -308,13 +308,14 @@ def test_calibrate_files_on_the_command_line(tmp_path):
         assert role == "fitted" and float(q) == pytest.approx(doc["fit"][tid]["q"]["R2"], rel=1e-5)
         assert float(q_compare) == pytest.approx(doc["comparison"]["fit"][tid]["q"]["R2"], rel=1e-5)
     curves = (out / "model_curves.csv").read_text().splitlines()
-    assert curves[0].startswith("law,test,eps1") and {c.split(",")[1] for c in curves[1:]} == set(ids)
+    assert curves[0].startswith("law,test,eps1") and {c.split(",")[1] for c in curves[1:]} == {t.id for t in tests}
     assert {c.split(",")[0] for c in curves[1:]} == {"evesque", "evesque (comparison)"}
     page = (out / "report.html").read_text()
     for name in ("summary.png", "fit.png", "tests_drained.png", "stress_dilatancy.png", "residuals.png"):
         assert f"src='{name}'" in page
         assert_is_a_figure(out / name)
-    assert "stop reason" in page and "Comparison: evesque" in page and all(i in page for i in ids)
+    assert "stop reason" in page and "Comparison: evesque" in page and all(t.id in page for t in tests)
+    assert "Across kinds" in page
     assert main(["calibrate", str(f), "-o", str(out)]) == 2  # a CSV needs --kind
 
 

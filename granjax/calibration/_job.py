@@ -13,10 +13,11 @@ from ..laws._parameters import same_meaning
 from ._fit import fit, prediction
 
 
-def _compare_fit(name, tests, cfg, log, predict=None):
+def _compare_fit(name, tests, cfg, log, predict=None, start=None):
     """The comparison law ``name`` on ``tests``: refit (from its own start, or only
     ``compare.free``) or predicted, with the main fit's data, weights and settings;
-    ``predict``: the tests it predicts (default: the recipe's ``[[validate]]``)."""
+    ``predict``: the tests it predicts (default: the recipe's ``[[validate]]``);
+    ``start``: parameters to start a refit from (the protocol's previous row)."""
     predict = cfg["validate"] if predict is None else predict
     from ..laws._camclay import CamClay
     from ..laws._registry import make_law
@@ -36,9 +37,12 @@ def _compare_fit(name, tests, cfg, log, predict=None):
                    max_iter=min(cfg["max_iter"], 20), weights=cfg["test_weights"],
                    quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"], log=log,
                    predict=predict)
-    start = dict(law.default_params())
-    if isinstance(law, CamClay):
-        start = camclay_start(tests, start)
+    if start is not None:
+        start = dict(law.default_params(), **{k: v for k, v in start.items() if k in law.parameter_names()})
+    else:
+        start = dict(law.default_params())
+        if isinstance(law, CamClay):
+            start = camclay_start(tests, start)
     if log:
         log(f"side-by-side fit with {name} (its own start, run to convergence):")
     return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=max(cfg["max_iter"], 60),
@@ -46,13 +50,14 @@ def _compare_fit(name, tests, cfg, log, predict=None):
                log=log, predict=predict)
 
 
-def compare_fits(tests, cfg, log, predict=None):
+def compare_fits(tests, cfg, log, predict=None, starts=None):
     """Every comparison law of the recipe on ``tests`` (:func:`_compare_fit`); a failed one
-    is logged and left out, so that it does not lose the main fit."""
+    is logged and left out, so that it does not lose the main fit. ``starts``: ``{name:
+    parameters}`` to start refits from. Returns ``[(name, result)]``."""
     out = []
     for name in cfg["compare"]:
         try:
-            out.append(_compare_fit(name, tests, cfg, log, predict))
+            out.append((name, _compare_fit(name, tests, cfg, log, predict, start=(starts or {}).get(name))))
         except Exception as exc:  # noqa: BLE001 - a comparison must not lose the main fit
             if log:
                 log(f"  comparison fit with {name} failed: {exc}")
@@ -79,26 +84,30 @@ def protocol_rows(label, results, tests, fitted_ids):
                     rows.append({"protocol": label, "law": res.law.name, "role": role, "kind": kind, "quantity": q,
                                  "median": d["median"], "worst": d["worst"], "n": d["n"],
                                  "converged": bool(conv["converged"]), "stop_reason": conv["stop_reason"],
-                                 "loss": float(res.loss)})
+                                 "iterations": conv["iterations"],
+                                 "grad_norm_relative": conv.get("grad_norm_relative"), "loss": float(res.loss)})
     return rows
 
 
 def cross_kind_protocol(cfg, log, done=None):
     """Run the cross-kind protocol on every test of the recipe (``[[data]]`` and
     ``[[validate]]``): for each row of :data:`PROTOCOL` with tests to fit, the recipe's law
-    and every comparison law fitted on those kinds, the rest predicted.
+    and every comparison law fitted on those kinds, the rest predicted. Each row's fits
+    start from the previous row's optimum of the same law (the first from the recipe's
+    starts): a row adds kinds to the last, so its optimum is near (and a cold start with
+    undrained tests can sit where their paths fail).
 
     Args:
         cfg: the parsed recipe.
         log: where progress goes.
-        done: ``(fitted ids, predicted ids, [results])`` of fits already made (the recipe's
-            own), reused where a row fits and predicts the same tests.
+        done: ``(fitted ids, predicted ids, [(name, result)])`` of fits already made (the
+            recipe's own), reused where a row fits and predicts the same tests.
 
     Returns:
         The protocol's rows (:func:`protocol_rows`), for ``fit.json``'s ``cross_kind.protocol``.
     """
     everything = list(cfg["data"]) + list(cfg["validate"])
-    rows, seen = [], set()
+    rows, seen, previous = [], set(), None
     for label, kinds in PROTOCOL:
         fitted = [t for t in everything if t.kind in kinds]
         predicted = [t for t in everything if t.kind not in kinds]
@@ -112,13 +121,16 @@ def cross_kind_protocol(cfg, log, done=None):
         else:
             if log:
                 log(f"\ncross-kind protocol: fitted on {label} ({len(fitted)} tests), {len(predicted)} predicted")
-            results = [fit(cfg["law"], fitted, free=cfg["free"], start=cfg["params"], bounds=cfg["bounds"],
-                           n_points=cfg["n_points"], method=cfg["method"], starts=cfg["starts"], seed=cfg["seed"],
-                           max_iter=cfg["max_iter"], weights=cfg["test_weights"],
-                           quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"], log=log,
-                           predict=predicted)]
-            results += compare_fits(fitted, cfg, log, predict=predicted)
-        rows += protocol_rows(label, results, everything, ids)
+            start = dict(cfg["params"], **(previous[0][1].params if previous else {}))
+            main = fit(cfg["law"], fitted, free=cfg["free"], start=start, bounds=cfg["bounds"],
+                       n_points=cfg["n_points"], method=cfg["method"], starts=cfg["starts"], seed=cfg["seed"],
+                       max_iter=cfg["max_iter"], weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"],
+                       kind_weights=cfg["kind_weights"], log=log, predict=predicted)
+            results = [(cfg["law"].name, main)]
+            starts = {name: r.params for name, r in previous[1:]} if previous else None
+            results += compare_fits(fitted, cfg, log, predict=predicted, starts=starts)
+        previous = results
+        rows += protocol_rows(label, [r for _, r in results], everything, ids)
     return rows
 
 
@@ -238,11 +250,12 @@ def run(cfg, out, log=print, resume=False):
     if earlier:
         res.history = earlier + res.history[1:]
     checkpoint(0, {k: float(v) for k, v in res.params.items()}, res.loss, res.history[len(earlier):], finished=True)
-    compare = compare_fits(fitted, cfg, log)
+    compared = compare_fits(fitted, cfg, log)
+    compare = [r for _, r in compared]
     protocol = None
     if cfg.get("cross_kind"):
         protocol = cross_kind_protocol(cfg, log, done=([t.id for t in fitted], [t.id for t in cfg["validate"]],
-                                                       [res] + compare))
+                                                       [(cfg["law"].name, res)] + compared))
     settings = {k: cfg[k] for k in ("free", "method", "starts", "seed", "n_points", "max_iter",
                                     "test_weights", "quantity_weights", "kind_weights", "source", "title")}
     settings["bounds"] = {k: list(v) for k, v in cfg["bounds"].items()}
