@@ -133,7 +133,8 @@ def _cmd_calibrate(args) -> int:
 
 
 def _cmd_default(args) -> int:
-    args.inputs, args.validate = [], []
+    """``granjax`` with no command: the demo calibration (``calibrate``'s defaults)."""
+    args.inputs, args.validate, args.cross_kind, args.compare_laws = [], [], False, None
     return _cmd_calibrate(args)
 
 
