@@ -146,3 +146,26 @@ def test_cross_kind_protocol_on_the_demo(tmp_path):
     every = [r for r in rows if r["protocol"] == "all"]
     assert {r["role"] for r in every} == {"fitted"} and all(r["converged"] for r in rows)
     assert "The cross-kind protocol" in (out / "report.html").read_text()
+
+
+def test_the_cross_kind_parameters_predict_the_kfs_undrained_tests(kfs):
+    """The parameters kfs_cross_kind.toml fits on the drained tests and the oedometers
+    (examples/compression_undrained.toml, rounded; inputs, not expected values) predict
+    both KFS undrained compression tests, which no drained-only Evesque law did
+    (R²(q) <= -0.24); the isotropic law with the same parameters keeps p constant."""
+    import tomllib
+
+    from granjax.calibration._fit import scores
+    from granjax.calibration._labdata import read_kfs_dir
+
+    root = CALIBRATION_DIR.parent
+    spec = tomllib.loads((root / "examples" / "compression_undrained.toml").read_text())["law"]
+    law = make_law("evesque_compression", nu=spec["nu"], stiffness=spec["stiffness"])
+    params = dict(law.default_params(), **spec["params"])
+    tmu = read_kfs_dir(kfs / "TMU")
+    got = scores(law, params, tmu)
+    for tid in ("TMU1", "TMU5"):
+        assert got[tid]["q"]["R2"] >= 0.7 and got[tid]["p"]["R2"] >= 0.6, (tid, got[tid])
+    one_zone = make_law("evesque", nu=spec["nu"], stiffness=spec["stiffness"])
+    iso = scores(one_zone, {k: v for k, v in params.items() if k in one_zone.parameter_names()}, tmu)
+    assert all(iso[t]["p"]["R2"] < 0.3 for t in ("TMU1", "TMU5"))
