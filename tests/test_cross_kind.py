@@ -169,3 +169,27 @@ def test_the_cross_kind_parameters_predict_the_kfs_undrained_tests(kfs):
     one_zone = make_law("evesque", nu=spec["nu"], stiffness=spec["stiffness"])
     iso = scores(one_zone, {k: v for k, v in params.items() if k in one_zone.parameter_names()}, tmu)
     assert all(iso[t]["p"]["R2"] < 0.3 for t in ("TMU1", "TMU5"))
+
+
+def test_every_shipped_recipe_reads(kfs, tmp_path, monkeypatch):
+    """The recipes of calibration/ parse against the KFS data (kfs_induced.toml takes its
+    start from kfs.toml's report, ../kfs-report/fit.json: given here as a minimal one)."""
+    import shutil
+
+    from granjax.calibration._recipe import load_config
+
+    monkeypatch.setenv("GRANJAX_KFS_DIR", str(kfs))
+    for recipe in sorted(CALIBRATION_DIR.glob("*.toml")):
+        if recipe.name == "kfs_induced.toml":
+            (tmp_path / "calibration").mkdir()
+            shutil.copy(recipe, tmp_path / "calibration" / recipe.name)
+            (tmp_path / "kfs-report").mkdir()
+            (tmp_path / "kfs-report" / "fit.json").write_text(
+                json.dumps({"parameters": {"M": {"value": 2.3, "se": 0.01}}, "fixed": {}}))
+            recipe = tmp_path / "calibration" / recipe.name
+        cfg = load_config(recipe)
+        assert cfg["data"], recipe.name
+    cfg = load_config(CALIBRATION_DIR / "kfs_cross_kind.toml")
+    assert cfg["law"].name == "evesque_compression" and cfg["compare"] == ["mcc", "hypoplastic"]
+    assert {t.kind for t in cfg["data"]} == {"drained", "oedometric"} and {t.kind for t in cfg["validate"]} == {
+        "undrained"}
