@@ -34,9 +34,14 @@ def _scale(name, values):
     return np.asarray(values) * (100.0 if name in _PERCENT else 1.0)
 
 
+def comparison_role(k: int) -> str:
+    """The role of a report's ``k``-th comparison law: ``compare``, ``compare2``, ..."""
+    return "compare" if k == 0 else f"compare{k + 1}"
+
+
 def comparison_roles(doc) -> list[str]:
-    """The roles of a report's comparison laws, in order: ``compare``, ``compare2``, ..."""
-    return ["compare" if k == 0 else f"compare{k + 1}" for k in range(len(doc.get("comparisons", [])))]
+    """The roles of a report's comparison laws, in order."""
+    return [comparison_role(k) for k in range(len(doc.get("comparisons", [])))]
 
 
 def law_doc(doc, role):

@@ -50,12 +50,13 @@ def _convergence(doc):
 
 def _cross_kind(doc):
     """The cross-kind validation table (and the protocol's, when it ran), and the oedometer rule."""
+    from ._report import table_entries
+
     ck = doc.get("cross_kind", {})
     out = ["<h2>Across kinds</h2><p>median and worst R² per kind and quantity, for the tests each law was "
            "fitted to and for those it predicted (never fitted). " + html.escape(doc.get("oedometer_rule", "")) + ".</p>"]
     rows = [[law, role, kind, q, d["median"], d["worst"], d["n"]]
-            for law, by_role in ck.get("table", {}).items() for role, by_kind in by_role.items()
-            for kind, by_q in by_kind.items() for q, d in by_q.items()]
+            for law, role, kind, q, d in table_entries(ck.get("table", {}))]
     out.append(_table(["law", "tests", "kind", "quantity", "median R²", "worst R²", "n"], rows,
                       negative_red=("median R²", "worst R²")))
     protocol = ck.get("protocol")

@@ -160,12 +160,14 @@ def camclay_start(tests, start):
 
 def log_cross_kind(ck, log):
     """Print the cross-kind table (and the protocol's, when it ran)."""
+    from ._report import table_entries
+
     log("\nacross kinds (median / worst R²):")
-    for law, by_role in ck["table"].items():
-        for role, by_kind in by_role.items():
-            cells = [f"{kind} {q} {d['median']:.3f} / {d['worst']:.3f}" for kind, by_q in by_kind.items()
-                     for q, d in by_q.items()]
-            log(f"  {law:<14} {role:<9} " + "; ".join(cells))
+    lines = {}
+    for law, role, kind, q, d in table_entries(ck["table"]):
+        lines.setdefault((law, role), []).append(f"{kind} {q} {d['median']:.3f} / {d['worst']:.3f}")
+    for (law, role), cells in lines.items():
+        log(f"  {law:<14} {role:<9} " + "; ".join(cells))
     if ck.get("protocol"):
         log("cross-kind protocol (fitted on: law, then predicted kinds' median / worst R²):")
         last = None

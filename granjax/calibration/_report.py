@@ -227,18 +227,24 @@ def cross_kind(doc, tests, roles) -> dict:
     return out
 
 
+def table_entries(table):
+    """``(law, role, kind, quantity, stats)`` for every entry of a cross-kind table."""
+    for law, by_role in table.items():
+        for role, by_kind in by_role.items():
+            for kind, by_q in by_kind.items():
+                for q, d in by_q.items():
+                    yield law, role, kind, q, d
+
+
 def cross_kind_rows(table) -> list[dict]:
     """The cross-kind table as ``summary.csv`` rows below the per-test rows, in their
     columns: ``test`` is ``median`` or ``worst``, then kind and role, then the R² of each
     quantity and law."""
     rows = {}
-    for law, by_role in table.items():
-        for role, by_kind in by_role.items():
-            for kind, by_q in by_kind.items():
-                for stat in ("median", "worst"):
-                    row = rows.setdefault((role, kind, stat), {"test": stat, "kind": kind, "role": role})
-                    for q, d in by_q.items():
-                        row[f"R2 {q} [{law}]"] = d[stat]
+    for law, role, kind, q, d in table_entries(table):
+        for stat in ("median", "worst"):
+            row = rows.setdefault((role, kind, stat), {"test": stat, "kind": kind, "role": role})
+            row[f"R2 {q} [{law}]"] = d[stat]
     return [rows[k] for k in sorted(rows, key=lambda k: (k[0] != "fitted", k[1], k[2] != "median"))]
 
 
@@ -271,7 +277,7 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     Raises:
         ValueError: a result holds no evaluation, or not of these tests.
     """
-    from ._figures import plot_stress_dilatancy, plot_summary, plot_tests, summary_rows
+    from ._figures import comparison_role, plot_stress_dilatancy, plot_summary, plot_tests, summary_rows
     from ._html import write_html
 
     ev = _evaluation(res)
@@ -286,7 +292,7 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     drawn = []
     comparisons = []
     for k, other_res in enumerate(_as_list(compare)):
-        role = "compare" if k == 0 else f"compare{k + 1}"
+        role = comparison_role(k)
         try:
             other = _evaluation(other_res)
             _same_tests("comparison's", everything, list(other.fitted) + list(other.predicted))

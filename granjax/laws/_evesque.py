@@ -251,7 +251,7 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
         return jnp.zeros((1,))
 
     def internal_rate(self, params, sigma, v, x, dsig, deps, zone):
-        return deviatoric_strain_rate(deps)
+        return jnp.reshape(jnp.abs(2.0 / 3.0 * (deps[0] - deps[2])), (1,))
 
     def delta(self, params, x, sigma, v):
         """``delta = delta_inf (1 - exp(-xi / xi0)) exp(k_delta min(psi, 0))``."""
@@ -267,12 +267,6 @@ class EvesqueInducedAnisotropy(_EvesqueBase):
         return isotropic_N(nu)
 
 
-def deviatoric_strain_rate(deps):
-    """``dxi = |deps_q|``, ``deps_q = 2/3 (deps1 - deps3)``: the rate of the accumulated
-    deviatoric strain (the internal variable ``x = [xi]``)."""
-    return jnp.reshape(jnp.abs(2.0 / 3.0 * (deps[0] - deps[2])), (1,))
-
-
 class EvesqueCompression(_EvesqueBase):
     """Evesque's law with a compression zone (docs/physics.md): increments that do not raise
     the stress ratio get the skeleton's own compressibility, those that raise it the
@@ -283,7 +277,7 @@ class EvesqueCompression(_EvesqueBase):
     ``nu_c = min(nu, nu_c_max)`` and ``E_c = 3 (1 - 2 nu_c) K``, ``K`` Bauer's
     compression law written at ``p_ref``:
 
-        deps_v / dp = 1/K = e/(1+e) lam_c (p/p_ref)^n_c / p.
+        deps_v / dp = 1/K = e/(1+e) lam_c (p/p_ref)^n_c exp(k_c (v - Gamma)) / p.
 
     **Loading zone** (zone 0, ratio-raising): the compression zone's compliance plus a
     rank-one term in the ratio-raising stress increment ``n . dsig = ds1 - r (ds2 + ds3)/2``,
@@ -315,7 +309,7 @@ class EvesqueCompression(_EvesqueBase):
     * ``E_c = E`` (``K = E/(3 (1 - 2 nu))``) is Eq. (2) everywhere.
 
     The extension loading and unloading zones are the isotropic law's. Parameters: those
-    of :class:`EvesqueIsotropic` plus ``lam_c > 0``, ``n_c`` in ``[0, 1)`` and
+    of :class:`EvesqueIsotropic` plus ``lam_c > 0``, ``n_c`` in ``[0, 1)``, ``k_c`` and
     ``nu_c_max`` in ``(0, 1/2)``.
     """
 
@@ -347,37 +341,41 @@ class EvesqueCompression(_EvesqueBase):
         """``E_c = 3 (1 - 2 nu_c) K``."""
         return 3.0 * (1.0 - 2.0 * self.compression_nu(params, sigma, v)) / self.compressibility(params, sigma, v)
 
-    def zones(self, params, sigma, v, x):
-        z = super().zones(params, sigma, v, x)
-        nu = self.nu(params, sigma, v)
-        nu_c = self.compression_nu(params, sigma, v)
-        E = self.stiffness.stiffness(params, sigma, v)
-        Ec = self.compression_stiffness(params, sigma, v)
+    @staticmethod
+    def _ratio_direction(sigma):
+        """``n`` with ``n . dsig = ds1 - r (ds2 + ds3)/2``, the ratio-raising increment."""
         r = sigma[0] / sigma[2]
-        n = jnp.stack([jnp.ones_like(r), -0.5 * r, -0.5 * r])  # n . dsig: the ratio-raising increment
-        Nc = isotropic_N(nu_c)
-        c = jnp.stack([jnp.ones_like(nu), -nu, -nu])
-        cc = jnp.stack([jnp.ones_like(nu), -nu_c, -nu_c])
-        rho = E / Ec
-        A_load = rho * Nc + jnp.outer(c - rho * cc, n)
-        # n . D_c deps with D_c = E_c N(nu_c)^-1 = E_c (I + nu_c/(1 - 2 nu_c) 1 1^T)/(1 + nu_c), up to E_c/(1 + nu_c)
-        m = n + nu_c * (1.0 - r) / (1.0 - 2.0 * nu_c)
-        m = m / jnp.sqrt(jnp.sum(m**2))
-        nz = z.A.shape[0]
-        pad = jnp.zeros((nz, 1, 3))
-        g_eps = jnp.concatenate([z.g_eps, pad], axis=1).at[0, 2].set(m)
-        w, dev = z.g_eps[0, 0], z.g_eps[0, 1]
-        g_new = jnp.stack([w, dev, -m])[None]
-        q = sigma[0] - 0.5 * (sigma[1] + sigma[2])
-        tol = 1e-12 * jnp.sum(jnp.abs(sigma))
-        return Zones(A=jnp.concatenate([z.A.at[0].set(A_load), Nc[None]]),
-                     B=jnp.concatenate([z.B, (-Ec * jnp.eye(3))[None]]),
-                     g_sig=jnp.zeros((nz + 1, 3, 3)), g_eps=jnp.concatenate([g_eps, g_new]),
-                     active=jnp.concatenate([z.active, (q >= -tol)[None]]),
-                     names=z.names + ("proportional",), ids=tuple(z.ids) + (3,))
+        return jnp.stack([jnp.ones_like(r), -0.5 * r, -0.5 * r])
 
     def loading_matrix(self, params, sigma, v, x, nu):
-        return isotropic_N(nu)  # (zone 0's matrix is replaced in zones)
+        """Zone 0 in stiffness form beside ``B = -E I``: ``rho N(nu_c) + (c - rho c_c) n^T``."""
+        nu_c = self.compression_nu(params, sigma, v)
+        rho = self.stiffness.stiffness(params, sigma, v) / self.compression_stiffness(params, sigma, v)
+        c = jnp.stack([jnp.ones_like(nu), -nu, -nu])
+        cc = jnp.stack([jnp.ones_like(nu), -nu_c, -nu_c])
+        return rho * isotropic_N(nu_c) + jnp.outer(c - rho * cc, self._ratio_direction(sigma))
+
+    def extension_matrix(self, params, sigma, v, x, nu):
+        return isotropic_N(nu)  # the isotropic law's extension zone
+
+    def zones(self, params, sigma, v, x):
+        """The base zones, zone 0 restricted to ratio-raising increments, and the
+        compression zone (zone 3) on the other side of ``n . D_c deps = 0``."""
+        z = super().zones(params, sigma, v, x)
+        nu_c = self.compression_nu(params, sigma, v)
+        Ec = self.compression_stiffness(params, sigma, v)
+        r = sigma[0] / sigma[2]
+        # n . D_c deps with D_c = E_c N(nu_c)^-1 = E_c (I + nu_c/(1 - 2 nu_c) 1 1^T)/(1 + nu_c), up to E_c/(1 + nu_c)
+        m = self._ratio_direction(sigma) + nu_c * (1.0 - r) / (1.0 - 2.0 * nu_c)
+        m = m / jnp.sqrt(jnp.sum(m**2))
+        nz = z.A.shape[0]
+        g_eps = jnp.concatenate([z.g_eps, jnp.zeros((nz, 1, 3))], axis=1).at[0, 2].set(m)
+        w, dev = z.g_eps[0, 0], z.g_eps[0, 1]
+        return Zones(A=jnp.concatenate([z.A, isotropic_N(nu_c)[None]]),
+                     B=jnp.concatenate([z.B, (-Ec * jnp.eye(3))[None]]),
+                     g_sig=jnp.zeros((nz + 1, 3, 3)), g_eps=jnp.concatenate([g_eps, jnp.stack([w, dev, -m])[None]]),
+                     active=jnp.concatenate([z.active, z.active[:1]]),  # where zone 0 is: q >= 0
+                     names=z.names + ("proportional",), ids=tuple(z.ids) + (3,))
 
     def follows_characteristic_line(self):
         return False
