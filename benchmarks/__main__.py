@@ -170,6 +170,14 @@ def main(argv=None):
     # --- the commands: cold (empty compilation cache), then warm (cache filled) -----------
     res.update(cli_benchmark())
 
+    # --- what a program costs before it runs (each in a fresh process) --------------------
+    from .programs import grad_first_call, program_sizes
+
+    first = grad_first_call()
+    res["grad_first_call_s"] = first["grad_first_call_s"]
+    res["grad_first_call"] = first
+    res["programs"] = program_sizes()
+
     # --- peak memory of a reverse-mode gradient over a 10^4-step path ----------------------
     res["memory"] = memory_benchmark()
 
@@ -200,7 +208,13 @@ def main(argv=None):
          f"{res['simulate_cli_warm_exported_only_s']:.1f} s", "", ""),
         ("granjax (demo calibration), cold", f"{res['demo_calibration_cold_s']:.1f} s", "", ""),
         ("granjax (demo calibration), warm", f"{res['demo_calibration_warm_s']:.1f} s", "", ""),
-    ]
+        ("granjax calibrate calibration/kfs.toml, cold", f"{res.get('kfs_calibration_cold_s', float('nan')):.1f} s",
+         "", ""),
+        ("granjax calibrate calibration/kfs.toml, warm", f"{res.get('kfs_calibration_warm_s', float('nan')):.1f} s",
+         "", ""),
+        ("first jax.grad, undrained loss (trace+compile)", f"{res['grad_first_call_s']:.1f} s", "", ""),
+    ] + [(f"  program {p['program']}: trace / compile", f"{p['trace_s']:.1f} / {p['compile_s']:.1f} s",
+          f"{p['hlo_ops']} HLO ops", "") for p in res["programs"]]
     if args.suite:
         res["test_suite"] = suite_benchmark()
         Path(args.output).write_text(json.dumps(res, indent=2))
@@ -303,6 +317,15 @@ def cli_benchmark():
         demo = [sys.executable, "-m", "granjax", "-o", str(Path(tmp) / "demo")]
         out["demo_calibration_cold_s"] = _timed(demo, env, tmp)
         out["demo_calibration_warm_s"] = _timed(demo, env, tmp)
+        # the KFS recipe (its MCC comparison included), cold: a cache folder of its own
+        from granjax.calibration._labdata import kfs_dir
+
+        if (kfs_dir() / "tests_meta.csv").exists():
+            kfs = [sys.executable, "-m", "granjax", "calibrate", str(root / "calibration" / "kfs.toml"),
+                   "-o", str(Path(tmp) / "kfs")]
+            kenv = dict(env, GRANJAX_CACHE_DIR=str(Path(tmp) / "cache-kfs"), GRANJAX_KFS_DIR=str(kfs_dir()))
+            out["kfs_calibration_cold_s"] = _timed(kfs, kenv, tmp)
+            out["kfs_calibration_warm_s"] = _timed(kfs, kenv, tmp)
     out["simulate_cli_wall_s"] = out["simulate_cli_cold_s"]  # the earlier key
     return out
 

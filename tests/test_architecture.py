@@ -178,7 +178,7 @@ def test_write_report_runs_no_model(tmp_path, monkeypatch):
         raise AssertionError("the report ran a model")
 
     for mod, name in ((_residuals, "group_trajectories_jit"), (_residuals, "group_model_jit"),
-                      (_fit, "group_trajectories_jit"), (_fit, "group_model_jit"), (_fit, "scores"),
+                      (_fit, "groups_trajectories_jit"), (_fit, "group_model_jit"), (_fit, "scores"),
                       (gj.driver._simulate, "simulate"), (_residuals, "simulate")):
         monkeypatch.setattr(mod, name, no_model)
     assert not any(hasattr(_report, n) for n in ("scores", "group_trajectories_jit", "prepare_tests"))

@@ -29,12 +29,13 @@ from ._residuals import (
     _loss_and_grad,
     _residuals_and_jacobian,
     group_model_jit,
-    group_trajectories_jit,
+    groups_trajectories_jit,
     jit_key,
     model_values,
     residuals,
 )
 from ._space import Space, fit_bounds
+from .._runtime._background import Background
 from .._runtime._export import call_exported
 
 
@@ -188,6 +189,11 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
         return call_exported("residuals_and_jacobian", _residuals_and_jacobian,
                              (law, base_leaves, space, key_groups, options, th))
 
+    # the evaluation's programs (scores and curves of every fitted and predicted test)
+    # depend on the structures alone: compile them beside the fit's own (a background
+    # thread; XLA compiles without Python's lock), by one run at the start
+    prefetch = Background(groups_trajectories_jit, law, base,
+                          prepare_tests(list(tests) + list(predict), SCORE_POINTS), options) if evaluate_tests else None
     theta0 = space.to_theta(base)
     rng = np.random.default_rng(seed)
     results = []
@@ -226,6 +232,8 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     ssr = float(np.sum(np.asarray(r_opt) ** 2))
     diagnostics = diagnose(space, best["theta"], r_opt, J_theta, J)
     se, corr = standard_errors(J, ssr, [name in diagnostics["on_bound"] for name in free])
+    if prefetch is not None:
+        prefetch.wait()  # before the evaluation, which then compiles nothing
     return FitResult(law=law, params=params, free=free, theta=best["theta"], loss=ssr,
                      se={name: float(se[i]) for i, name in enumerate(free)}, correlation=corr,
                      starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],
@@ -313,8 +321,8 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None) -> Eval
     options = options or FIT_OPTIONS
     fitted, predicted = tuple(fitted), tuple(predicted)
     out_scores, curves, runs = {}, {}, {}
-    for g in prepare_tests(list(fitted) + list(predicted), SCORE_POINTS):
-        tr = group_trajectories_jit(law, params, g, options)
+    score_groups = prepare_tests(list(fitted) + list(predicted), SCORE_POINTS)
+    for g, tr in zip(score_groups, groups_trajectories_jit(law, params, score_groups, options)):
         vals = model_values(tr, g)
         for i, t in enumerate(g.tests):
             one = jax.tree_util.tree_map(lambda a, i=i: a[i], tr)

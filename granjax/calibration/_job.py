@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._runtime._background import Background
 from .._status import ConfigError
 from ..laws._parameters import same_meaning
 from ._fit import fit, prediction
@@ -244,6 +245,10 @@ def run(cfg, out, log=print, resume=False):
     if log:
         log(f"calibrating {cfg['law'].name} on {len(fitted)} test(s): {', '.join(t.id for t in fitted)}")
         log(f"free: {', '.join(cfg['free'])}; method {cfg['method']}, {cfg['starts']} start(s), seed {cfg['seed']}")
+    # the comparison laws' fits need nothing of the main fit: they run beside it (their
+    # programs compile while the main fit's do), their log held until the main fit's ends
+    held = []
+    comparisons = Background(compare_fits, fitted, cfg, held.append if log else None) if cfg["compare"] else None
     res = fit(cfg["law"], fitted, free=cfg["free"], start=start, bounds=cfg["bounds"],
               n_points=cfg["n_points"], method=cfg["method"], starts=1 if earlier else cfg["starts"],
               seed=cfg["seed"], max_iter=cfg["max_iter"], weights=cfg["test_weights"],
@@ -252,7 +257,9 @@ def run(cfg, out, log=print, resume=False):
     if earlier:
         res.history = earlier + res.history[1:]
     checkpoint(0, {k: float(v) for k, v in res.params.items()}, res.loss, res.history[len(earlier):], finished=True)
-    compared = compare_fits(fitted, cfg, log)
+    compared = [] if comparisons is None else comparisons.result()
+    for line in held:
+        log(line)
     compare = [r for _, r in compared]
     protocol = None
     if cfg.get("cross_kind"):

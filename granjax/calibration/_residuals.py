@@ -4,6 +4,8 @@ group), the weighted residual vector, and its Jacobian in one forward-mode pass.
 from __future__ import annotations
 
 import dataclasses
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
 import jax
@@ -77,6 +79,18 @@ def group_trajectories_jit(law, params, g: Prepared, options):
     x0 = jax.eval_shape(law.init_internal, params, g.state0.sigma[0], g.state0.v[0])  # its structure
     return call_exported("group_trajectories", _group_trajectories, (law, params, jit_key([g])[0], options),
                          trajectory_unflatten(x0))
+
+
+def groups_trajectories_jit(law, params, groups, options):
+    """:func:`group_trajectories_jit` of each of ``groups``, in threads, so that their
+    programs compile side by side: XLA compiles without Python's lock, and a first
+    evaluation (a drained and an undrained group, say) waits for its longest program, not
+    for their sum."""
+    groups = list(groups)
+    if len(groups) < 2:
+        return [group_trajectories_jit(law, params, g, options) for g in groups]
+    with ThreadPoolExecutor(max_workers=min(len(groups), os.cpu_count() or 1)) as pool:
+        return list(pool.map(lambda g: group_trajectories_jit(law, params, g, options), groups))
 
 
 def group_model_jit(law, params, g: Prepared, options):

@@ -11,7 +11,8 @@ class Options(eqx.Module):
     """Numerical options.
 
     ``rtol``/``atol``: PID step-size control on ``(sigma [kPa], eps, v)``;
-    ``event_tol``: tolerance of the Newton root finder that locates stop conditions;
+    ``event_tol``: relative and absolute tolerance on the time of an event (a stop
+    condition, the bifurcation), located by bisection (:mod:`granjax.driver._events`);
     these three are leaves (new values never recompile). Static, because they change
     the compiled program's shape: ``max_steps`` (per stage phase), ``n_save`` (saved
     points per stage phase, uniform in time, from the dense output) and ``adjoint``

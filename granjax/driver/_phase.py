@@ -103,7 +103,8 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     # imported where a program is traced: a process that only runs exported programs
     # (a warm ``granjax simulate``) never imports diffrax
     import diffrax as dfx
-    import optimistix as optx
+
+    from ._events import EventBisection
 
     stage = phase.stage
 
@@ -141,7 +142,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     # sigma3 = 0 when the domain event came first).
     cond = (stop_fn,) + ((switch_fn,) if switching else ()) + ((bif_fn,) if bifurcation else ()) + (
         domain_fn, no_zone_fn)
-    root = optx.Newton(rtol=options.event_tol, atol=options.event_tol)
+    root = EventBisection(rtol=options.event_tol, atol=options.event_tol)
     adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
     sol = dfx.diffeqsolve(
         dfx.ODETerm(_rhs(law, params)),

@@ -1,0 +1,123 @@
+"""Program sizes: what each of the driver's compiled programs costs before it runs.
+
+``python -m benchmarks.programs`` traces, lowers and compiles each program below in
+this process (no compilation cache), in the order given, and prints one JSON line per
+program: trace, lowering and XLA compile seconds, and its size as jaxpr equations,
+StableHLO operations and optimised HLO instructions. The programs are the ones users
+meet first: a forward run of each preset kind, the forward-mode Jacobian a fit uses,
+and a reverse-mode ``grad`` of a user's loss. It uses the public API only, so the same
+file measures an older checkout (``PYTHONPATH=<checkout> python benchmarks/programs.py``)
+for a before/after table (benchmarks/RESULTS.md).
+
+``--grad-first-call`` instead times, in a fresh process, the first ``jax.grad`` of a loss
+through an undrained path written as docs/api.md shows (trace, compile and run: what a
+new user waits for), and prints its seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+PROGRAMS = ("drained-forward", "undrained-forward", "oedometric-forward", "drained-jacfwd", "undrained-grad")
+
+
+def _count(text: str) -> int:
+    return sum(1 for line in text.splitlines() if " = " in line)
+
+
+def measure(which=PROGRAMS):
+    import jax
+    import jax.numpy as jnp
+
+    import granjax as gj
+
+    gj.configure_runtime(compilation_cache=False, exports=False)
+    law = gj.EvesqueIsotropic()
+    P = law.default_params()
+    s0 = gj.initial_state(p=100.0, e=0.72)
+    programs = {
+        "drained": gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2")),
+        "undrained": gj.program(gj.undrained(1e-3, "eps1 >= 0.2")),
+        "oedometric": gj.program(gj.oedometric(1.0, "sig1 >= 2000")),
+    }
+    out = []
+    for name in which:
+        kind, mode = name.split("-")
+        prog = programs[kind]
+        opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101, adjoint="forward" if mode == "jacfwd" else "reverse")
+
+        def q(M, prog=prog, opts=opts):
+            return gj.simulate(law, dict(P, M=M), prog, s0, opts).q
+
+        f = {"forward": q, "jacfwd": jax.jacfwd(q),
+             "grad": jax.grad(lambda M, q=q: jnp.sum(q(M) ** 2))}[mode]
+        t0 = time.perf_counter()
+        traced = jax.jit(f).trace(2.0)
+        t1 = time.perf_counter()
+        lowered = traced.lower()
+        t2 = time.perf_counter()
+        compiled = lowered.compile()
+        t3 = time.perf_counter()
+        row = {"program": name, "trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2,
+               "jaxpr_lines": _count(str(traced.jaxpr)), "stablehlo_ops": _count(lowered.as_text()),
+               "hlo_ops": _count(compiled.as_text())}
+        out.append(row)
+        print(json.dumps(row), flush=True)
+    return out
+
+
+_GRAD_SCRIPT = """
+import time
+t0 = time.perf_counter()
+import jax, jax.numpy as jnp
+import granjax
+law = granjax.EvesqueIsotropic()
+params = law.default_params()
+prog = granjax.program(granjax.undrained(1e-3, "eps1 >= 0.2"))
+s0 = granjax.initial_state(p=100.0, e=0.8)
+q_data = jnp.linspace(0.0, 150.0, 101)
+def loss(M):
+    traj = granjax.simulate(law, dict(params, M=M), prog, s0)
+    return jnp.sum((traj.q - q_data) ** 2)
+t1 = time.perf_counter()
+g = jax.grad(loss)(2.0)
+g.block_until_ready()
+t2 = time.perf_counter()
+print(t2 - t1, t1 - t0, float(g))
+"""
+
+
+def grad_first_call():
+    """Seconds of the first ``jax.grad`` of an undrained loss in a fresh process (the
+    imports excluded and reported apart), as a new user writes it from docs/api.md:
+    no compilation cache, the library's defaults."""
+    r = subprocess.run([sys.executable, "-c", _GRAD_SCRIPT], capture_output=True, text=True, check=True)
+    first, imports, value = r.stdout.split()[-3:]
+    return {"grad_first_call_s": float(first), "imports_s": float(imports), "grad": float(value)}
+
+
+def program_sizes(which=PROGRAMS):
+    """:func:`measure` in a fresh process (this one's caches would serve its traces)."""
+    r = subprocess.run([sys.executable, "-m", "benchmarks.programs", *which], capture_output=True, text=True,
+                       check=True, cwd=str(Path(__file__).resolve().parents[1]))
+    return [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.programs")
+    ap.add_argument("programs", nargs="*", default=list(PROGRAMS), help=f"any of {', '.join(PROGRAMS)}")
+    ap.add_argument("--grad-first-call", action="store_true", help="time the first grad of a user loss")
+    args = ap.parse_args(argv)
+    if args.grad_first_call:
+        print(json.dumps(grad_first_call()))
+    else:
+        measure(args.programs)
+
+
+if __name__ == "__main__":
+    main()
