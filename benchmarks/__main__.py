@@ -326,6 +326,8 @@ def cli_benchmark():
             kenv = dict(env, GRANJAX_CACHE_DIR=str(Path(tmp) / "cache-kfs"), GRANJAX_KFS_DIR=str(kfs_dir()))
             out["kfs_calibration_cold_s"] = _timed(kfs, kenv, tmp)
             out["kfs_calibration_warm_s"] = _timed(kfs, kenv, tmp)
+            out["kfs_calibration_loss"] = json.loads((Path(tmp) / "kfs" / "fit.json").read_text())["loss"]
+        out["demo_calibration_loss"] = json.loads((Path(tmp) / "demo" / "fit.json").read_text())["loss"]
     out["simulate_cli_wall_s"] = out["simulate_cli_cold_s"]  # the earlier key
     return out
 
