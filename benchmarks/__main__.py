@@ -323,7 +323,7 @@ def cli_benchmark():
         if (kfs_dir() / "tests_meta.csv").exists():
             kfs = [sys.executable, "-m", "granjax", "calibrate", str(root / "calibration" / "kfs.toml"),
                    "-o", str(Path(tmp) / "kfs")]
-            kenv = dict(env, GRANJAX_CACHE_DIR=str(Path(tmp) / "cache-kfs"), GRANJAX_KFS_DIR=str(kfs_dir()))
+            kenv = dict(env, GRANJAX_CACHE_DIR=str(Path(tmp) / "cache-kfs"), GRANJAX_KFS_DIR=str(kfs_dir().resolve()))
             out["kfs_calibration_cold_s"] = _timed(kfs, kenv, tmp)
             out["kfs_calibration_warm_s"] = _timed(kfs, kenv, tmp)
             out["kfs_calibration_loss"] = json.loads((Path(tmp) / "kfs" / "fit.json").read_text())["loss"]
