@@ -121,9 +121,27 @@ def call_exported(name, fn, args, unflatten=None, folder=None):
     are the program's inputs; everything else keys it (see the module's docstring).
     ``fn``'s output must be made of tuples, lists and dicts of arrays, or ``unflatten``
     must rebuild it from its list of leaves."""
+    got = _exported(name, fn, args, unflatten, folder)
+    if got is None:  # exports off, or a program jax.export cannot hold: the ordinary way
+        return fn(*args)
+    exported, leaves = got
+    out = exported.call(*leaves)
+    return out if unflatten is None else unflatten(list(out))
+
+
+def prepare_exported(name, fn, args, unflatten=None, folder=None) -> bool:
+    """Read or export (trace and lower) the program :func:`call_exported` would call with
+    the same arguments, without compiling or running it; whether there is one. A caller
+    that wants other work to start once its own program is traced (that work's tracing
+    would otherwise take turns with this one's, under Python's lock) calls this first."""
+    return _exported(name, fn, args, unflatten, folder) is not None
+
+
+def _exported(name, fn, args, unflatten, folder):
+    """``(exported program, its input leaves)`` for ``fn(*args)``, or ``None``."""
     folder = (_EXPORTS[0] if _EXPORTS else None) if folder is None else Path(folder)
     if folder is None or not _own_classes_only(args):
-        return fn(*args)
+        return None
     dyn, static = eqx.partition(args, eqx.is_array)
     leaves, treedef = jax.tree_util.tree_flatten(dyn)
     leaves = [_uncommitted(x) for x in leaves]
@@ -132,14 +150,13 @@ def call_exported(name, fn, args, unflatten=None, folder=None):
         exported = _LOADED.get(path)
     if exported is None:
         exported = _read(path) or _export(path, fn, static, treedef, leaves, unflatten)
-        if exported is None:  # a program jax.export cannot hold: run it the ordinary way
-            return fn(*args)
+        if exported is None:
+            return None
         with _LOCK:  # one object per entry: jax's in-memory cache then serves every later call
             _LOADED[path] = exported
             if len(_LOADED) > _MAX_LOADED:
                 _LOADED.popitem(last=False)
-    out = exported.call(*leaves)
-    return out if unflatten is None else unflatten(list(out))
+    return exported, leaves
 
 
 def _read(path):

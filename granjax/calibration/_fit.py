@@ -15,6 +15,7 @@ import dataclasses
 import time
 from dataclasses import dataclass
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -36,7 +37,7 @@ from ._residuals import (
 )
 from ._space import Space, fit_bounds
 from .._runtime._background import Background
-from .._runtime._export import call_exported
+from .._runtime._export import call_exported, prepare_exported
 
 
 @dataclass
@@ -189,12 +190,16 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
         return call_exported("residuals_and_jacobian", _residuals_and_jacobian,
                              (law, base_leaves, space, key_groups, options, th))
 
-    # the evaluation's programs (scores and curves of every fitted and predicted test)
-    # depend on the structures alone: compile them beside the fit's own (a background
-    # thread; XLA compiles without Python's lock), by one run at the start
-    prefetch = Background(groups_trajectories_jit, law, base,
-                          prepare_tests(list(tests) + list(predict), SCORE_POINTS), options) if evaluate_tests else None
     theta0 = space.to_theta(base)
+    # the evaluation's programs (scores and curves of every fitted and predicted test)
+    # depend on the structures alone: they are traced and compiled in a background
+    # thread, by one run at the start, while the fit's own program compiles (XLA
+    # compiles without Python's lock; tracing holds it, so the fit's program is traced
+    # first, where it is exported)
+    prepare_exported("residuals_and_jacobian", _residuals_and_jacobian,
+                     (law, base_leaves, space, key_groups, options, theta0))
+    prefetch = Background(groups_trajectories_jit, law, base, prepare_tests(list(tests) + list(predict), SCORE_POINTS),
+                          options) if evaluate_tests else None
     rng = np.random.default_rng(seed)
     results = []
     if method not in ("lm", "adam"):
@@ -275,13 +280,14 @@ def _score(g, vals, status, i) -> dict:
     """R² and RMSE of test ``i`` of group ``g`` (model ``vals``), and its stage status."""
     d = {}
     for q in g.data:
-        y = np.asarray(g.data[q][i])
-        f = np.asarray(vals[q][i])
+        # indexed on the host (an eager jax index is a compilation per shape)
+        y = np.asarray(g.data[q])[i]
+        f = np.asarray(vals[q])[i]
         ss_res = float(np.sum((f - y) ** 2))
         ss_tot = float(np.sum((y - y.mean()) ** 2))
         d[q] = {"R2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"),
                 "RMSE": float(np.sqrt(ss_res / len(y)))}
-    d["status"] = [Status(int(s)).name for s in np.asarray(status[i])]  # per stage
+    d["status"] = [Status(int(s)).name for s in np.asarray(status)[i]]  # per stage
     return d
 
 
@@ -299,6 +305,11 @@ def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
         for i, t in enumerate(g.tests):
             out[t.id] = _score(g, vals, status, i)
     return out
+
+
+#: the model at a group's sampled points, one compiled program per group structure (not
+#: a dozen eager operations, each a compilation the first time in a process)
+_model_values = eqx.filter_jit(model_values)
 
 
 def evaluate(law, params, fitted, predicted=(), groups=(), options=None) -> Evaluation:
@@ -323,7 +334,8 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None) -> Eval
     out_scores, curves, runs = {}, {}, {}
     score_groups = prepare_tests(list(fitted) + list(predicted), SCORE_POINTS)
     for g, tr in zip(score_groups, groups_trajectories_jit(law, params, score_groups, options)):
-        vals = model_values(tr, g)
+        vals = _model_values(tr, jit_key([g])[0])
+        tr = jax.tree_util.tree_map(np.asarray, tr)  # sliced per test on the host
         for i, t in enumerate(g.tests):
             one = jax.tree_util.tree_map(lambda a, i=i: a[i], tr)
             out_scores[t.id] = _score(g, vals, tr.status, i)
@@ -332,8 +344,8 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None) -> Eval
     sampled = []
     for g in groups:  # the same trajectories, at the fit's sampled points
         if all(id(t) in runs for t in g.tests):
-            tr = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[runs[id(t)] for t in g.tests])
-            sampled.append((g, model_values(tr, g)))
+            tr = jax.tree_util.tree_map(lambda *a: np.stack(a), *[runs[id(t)] for t in g.tests])
+            sampled.append((g, _model_values(tr, jit_key([g])[0])))
         else:  # a group of tests the evaluation does not hold
             sampled.append((g, group_model_jit(law, params, g, options)[0]))
     return Evaluation(fitted=fitted, predicted=predicted, scores=out_scores, curves=curves, sampled=sampled)

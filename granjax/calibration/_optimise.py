@@ -4,7 +4,6 @@ Jacobians (the default), and optax's Adam on the gradient of the sum of squares
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
 
@@ -30,6 +29,15 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
     ``(theta, loss, history, n_eval, stop_reason)``. ``on_iter(theta, loss, history)``
     is called after every accepted step (the calibration job's checkpoint).
     """
+    # NumPy throughout: an eager jax operation is a compilation the first time in a
+    # process (a dozen of them, 0.5-3 s on a loaded machine, before a first fit's end)
+    host = r_and_J
+
+    def r_and_J(th):
+        r_, J_ = host(th)
+        return np.asarray(r_), np.asarray(J_)
+
+    theta = np.asarray(theta, dtype=float)
     r, J = r_and_J(theta)
     loss = float(r @ r)
     if not np.isfinite(loss):
@@ -41,19 +49,19 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
     for it in range(max_iter):
         A = J.T @ J
         g = J.T @ r
-        if float(jnp.max(jnp.abs(g))) < gtol * max(loss, 1e-300):
+        if float(np.max(np.abs(g))) < gtol * max(loss, 1e-300):
             reason = "gtol"
             break
-        D = jnp.diag(jnp.maximum(jnp.diag(A), 1e-12))
+        D = np.diag(np.maximum(np.diag(A), 1e-12))
         improved = False
         # Raise the damping until a step lowers the loss or the step is negligible: only
         # then is there no descent left (a fixed number of tries from a small lambda stops
         # short, with the step still nearly Gauss-Newton's, as a Cam-clay fit on sand showed). A
         # non-finite step (a NaN in J) ends it too: no damping makes it finite.
         while True:
-            step = -jnp.linalg.solve(A + lam * D, g)
-            size = float(jnp.linalg.norm(step))
-            if not np.isfinite(size) or size < xtol * (1.0 + float(jnp.linalg.norm(theta))):
+            step = -np.linalg.solve(A + lam * D, g)
+            size = float(np.linalg.norm(step))
+            if not np.isfinite(size) or size < xtol * (1.0 + float(np.linalg.norm(theta))):
                 break
             theta_new = theta + step
             r_new, J_new = r_and_J(theta_new)
@@ -67,12 +75,12 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
             reason = "no_improvement"
             break
         rel = (loss - loss_new) / max(loss, 1e-300)
-        small_step = float(jnp.linalg.norm(step)) < xtol * (1.0 + float(jnp.linalg.norm(theta)))
+        small_step = float(np.linalg.norm(step)) < xtol * (1.0 + float(np.linalg.norm(theta)))
         theta, r, J, loss = theta_new, r_new, J_new, loss_new
         lam = max(lam / 3.0, 1e-12)
         history.append(loss)
         if log:
-            log(f"    LM {it + 1:3d}  loss {loss:.6e}  lambda {lam:.1e}  |step| {float(jnp.linalg.norm(step)):.2e}")
+            log(f"    LM {it + 1:3d}  loss {loss:.6e}  lambda {lam:.1e}  |step| {float(np.linalg.norm(step)):.2e}")
         if on_iter is not None:
             on_iter(theta, loss, history)
         if rel < ftol:
