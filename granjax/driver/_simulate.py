@@ -52,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._status import Status
-from .._jit import leaf_jit
+from .._jit import leaf_jit, per_instance
 from ..laws._base import AbstractLaw
 from ._mixed import increments as increments, response as response
 from ._phase import _BIFURCATED, characteristic_rows, run_rows, scan_outputs, stop_residual
@@ -171,21 +171,33 @@ def _is_concrete(tree):
 
 
 def validate(law, params, program, state0):
-    """Value checks on concrete inputs, with messages naming the field and the value."""
+    """Value checks on concrete inputs, with messages naming the field and the value.
+
+    It runs at every eager call, so it costs microseconds: the law's methods are looked
+    up on its class (an ``eqx.Module`` wraps each method it hands out in a new object),
+    and a program's own checks run once per program object (:func:`_check_rows`)."""
     if not isinstance(law, AbstractLaw):
         raise ValueError(f"law: expected a granjax law, got {type(law).__name__}")
     if not isinstance(program, Program):
         raise ValueError(f"program: expected a granjax Program, got {type(program).__name__}")
-    law.check_params(params)
+    cls = type(law)
+    cls.check_params(law, params)
     if not _is_concrete((params, state0)):
         return
-    law.check_param_values(params)
+    cls.check_param_values(law, params)
     sigma = np.asarray(state0.sigma, dtype=float)
     check_initial_values(sigma, state0.v)
-    v = float(np.asarray(state0.v))
-    if type(law).check_state is not AbstractLaw.check_state:  # the law checks its state
-        x0 = law.init_internal(params, jnp.asarray(sigma), jnp.asarray(v)) if state0.x is None else state0.x
-        law.check_state(params, sigma, v, x0)
+    if cls.check_state is not AbstractLaw.check_state:  # the law checks its state
+        v = float(np.asarray(state0.v))
+        x0 = cls.init_internal(law, params, jnp.asarray(sigma), jnp.asarray(v)) if state0.x is None else state0.x
+        cls.check_state(law, params, sigma, v, x0)
+    _check_rows(program)
+
+
+@per_instance
+def _check_rows(program: Program) -> bool:
+    """The control rows of every concrete stage: independent and finite (once per
+    program object: a program cannot change)."""
     for i, st in enumerate(program.stages):
         if _is_concrete(st):
             rows = np.concatenate([np.asarray(st.S), np.asarray(st.E)], axis=1)
@@ -196,6 +208,7 @@ def validate(law, params, program, state0):
                 )
             if not np.all(np.isfinite(rows)) or not np.all(np.isfinite(np.asarray(st.b))):
                 raise ValueError(f"stages[{i}] ({st.name}): rows or rates are not finite")
+    return True
 
 
 def simulate(law, params, program, state0, options: Options | None = None) -> Trajectory:
@@ -212,6 +225,6 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     validate(law, params, program, state0)
     # numbers are inputs of the compiled program (leaf_jit); names and stop quantities
     # leave the jit key (Program.structural)
-    return _simulate_jit(law, params, program.structural(), state0, options)
+    return _simulate_jit(law, params, Program.structural(program), state0, options)
 
 

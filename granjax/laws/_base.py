@@ -76,7 +76,7 @@ class AbstractLaw(eqx.Module):
         return dict(_table(self))
 
     def parameter_names(self) -> tuple[str, ...]:
-        names = tuple(self.parameter_table())
+        names = tuple(type(self).parameter_table(self))
         if not names:
             raise NotImplementedError(f"law {self.name!r}: define parameters() or parameter_names()")
         return names
@@ -94,18 +94,21 @@ class AbstractLaw(eqx.Module):
             raise ValueError(
                 f"law {self.name!r}: params must be a dict of arrays, got {type(params).__name__}"
             )
-        missing = [k for k in self.parameter_names() if k not in params]
+        # methods looked up on the class: an eqx.Module wraps a method it hands out in a new
+        # bound-method object (tens of microseconds), and this runs at every eager call
+        names = type(self).parameter_names(self)
+        missing = [k for k in names if k not in params]
         if missing:
             raise ValueError(
                 f"law {self.name!r}: missing parameter(s) {', '.join(map(repr, missing))}; "
-                f"needs {', '.join(self.parameter_names())}"
+                f"needs {', '.join(names)}"
             )
 
     def check_param_values(self, params) -> None:
         """Value checks on concrete parameters (called outside jit): each parameter's
         domain from the table; laws add their constraints between parameters. Raise
         ValueError."""
-        _parameters.check_values(self.name, params, self.parameter_table())
+        _parameters.check_values(self.name, params, type(self).parameter_table(self))
 
     def check_state(self, params, sigma, v, x) -> None:
         """Value checks on a concrete initial state (called outside jit). Raise ValueError."""
