@@ -19,6 +19,15 @@ STOP_REASONS = {
 }
 
 
+def _on_host(r_and_J):
+    """``r_and_J`` returning NumPy arrays."""
+    def f(theta):
+        r, J = r_and_J(theta)
+        return np.asarray(r), np.asarray(J)
+
+    return f
+
+
 def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=1e-7, lam0=1e-3, log=None,
                         on_iter=None):
     """Levenberg-Marquardt with Marquardt scaling; ``r_and_J(theta) -> (r, J)``.
@@ -31,12 +40,7 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
     """
     # NumPy throughout: an eager jax operation is a compilation the first time in a
     # process (a dozen of them, 0.5-3 s on a loaded machine, before a first fit's end)
-    host = r_and_J
-
-    def r_and_J(th):
-        r_, J_ = host(th)
-        return np.asarray(r_), np.asarray(J_)
-
+    r_and_J = _on_host(r_and_J)
     theta = np.asarray(theta, dtype=float)
     r, J = r_and_J(theta)
     loss = float(r @ r)

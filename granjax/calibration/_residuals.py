@@ -4,14 +4,13 @@ group), the weighted residual vector, and its Jacobian in one forward-mode pass.
 from __future__ import annotations
 
 import dataclasses
-import os
-from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._runtime._background import Background
 from .._state import MaterialState, as_leaves
 from .._runtime._export import call_exported, trajectory_unflatten
 from ..driver._simulate import simulate
@@ -82,15 +81,15 @@ def group_trajectories_jit(law, params, g: Prepared, options):
 
 
 def groups_trajectories_jit(law, params, groups, options):
-    """:func:`group_trajectories_jit` of each of ``groups``, in threads, so that their
-    programs compile side by side: XLA compiles without Python's lock, and a first
-    evaluation (a drained and an undrained group, say) waits for its longest program, not
-    for their sum."""
+    """:func:`group_trajectories_jit` of each of ``groups``, each in its own thread, so
+    that their programs compile side by side: XLA compiles without Python's lock, and a
+    first evaluation (a drained and an undrained group, say) waits for its longest
+    program, not for their sum."""
     groups = list(groups)
     if len(groups) < 2:
         return [group_trajectories_jit(law, params, g, options) for g in groups]
-    with ThreadPoolExecutor(max_workers=min(len(groups), os.cpu_count() or 1)) as pool:
-        return list(pool.map(lambda g: group_trajectories_jit(law, params, g, options), groups))
+    runs = [Background(group_trajectories_jit, law, params, g, options) for g in groups]
+    return [run.result() for run in runs]
 
 
 def group_model_jit(law, params, g: Prepared, options):

@@ -7,13 +7,13 @@ event per step; with none triggered every entry is the distance to the step's en
 sum of the entries is therefore the triggered event's own function, a scalar, and the
 event time is its root in ``[t_prev, t_next]``, where it changes sign.
 
-Newton's method (``optx.Newton``) linearises the whole tuple at every iterate, so a
-compiled program held a second copy of every event function's derivative, the
-bifurcation's zone solve included: 25 % of a drained program's operations and 40 % of
-an undrained one's (benchmarks/RESULTS.md, the program-size table). Bisection on the
-bracket the step gives needs only values: about 35 halvings from one step to
-``event_tol`` relative, each one evaluation of the dense output and of the triggered
-event's function, once per phase.
+Newton's method (``optx.Newton``) linearises the whole tuple at every iterate, the
+bifurcation's zone solve included, and JAX traced that derivative into every program:
+without it the undrained program's jaxpr is about 30 % shorter and traces about a third
+faster (benchmarks/RESULTS.md; XLA had already removed most of it from the compiled
+program, whose size moved by 1 %). Bisection on the bracket the step gives needs only values: about
+35 halvings from one step to ``event_tol`` relative, each one evaluation of the dense
+output and of the triggered event's function, once per phase.
 
 The event time's derivative is unchanged: ``optx.root_find`` differentiates the root
 implicitly (from the event function's derivative at the root), whatever finds it.
