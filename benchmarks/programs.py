@@ -5,7 +5,8 @@ this process (no compilation cache), in the order given, and prints one JSON lin
 program: trace, lowering and XLA compile seconds, and its size as jaxpr equations,
 StableHLO operations and optimised HLO instructions. The programs are the ones users
 meet first: a forward run of each preset kind, the forward-mode Jacobian a fit uses,
-and a reverse-mode ``grad`` of a user's loss. It uses the public API only, so the same
+and ``jax.grad`` of a user's loss (``undrained-grad``: the default adjoint, ``"auto"``;
+``undrained-reverse``: diffrax's reverse mode). It uses the public API only, so the same
 file measures an older checkout (``PYTHONPATH=<checkout> python benchmarks/programs.py``)
 for a before/after table (benchmarks/RESULTS.md).
 
@@ -23,7 +24,8 @@ import sys
 import time
 from pathlib import Path
 
-PROGRAMS = ("drained-forward", "undrained-forward", "oedometric-forward", "drained-jacfwd", "undrained-grad")
+PROGRAMS = ("drained-forward", "undrained-forward", "oedometric-forward", "drained-jacfwd", "undrained-grad",
+            "undrained-reverse")
 
 
 def _count(text: str) -> int:
@@ -49,13 +51,16 @@ def measure(which=PROGRAMS):
     for name in which:
         kind, mode = name.split("-")
         prog = programs[kind]
-        opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101, adjoint="forward" if mode == "jacfwd" else "reverse")
+        # grad: the default adjoint ("auto"); reverse: jax.grad by diffrax's reverse mode
+        opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101,
+                          adjoint={"jacfwd": "forward", "reverse": "reverse"}.get(mode, "auto"))
 
         def q(M, prog=prog, opts=opts):
             return gj.simulate(law, dict(P, M=M), prog, s0, opts).q
 
         f = {"forward": q, "jacfwd": jax.jacfwd(q),
-             "grad": jax.grad(lambda M, q=q: jnp.sum(q(M) ** 2))}[mode]
+             "grad": jax.grad(lambda M, q=q: jnp.sum(q(M) ** 2)),
+             "reverse": jax.grad(lambda M, q=q: jnp.sum(q(M) ** 2))}[mode]
         t0 = time.perf_counter()
         traced = jax.jit(f).trace(2.0)
         t1 = time.perf_counter()

@@ -216,10 +216,11 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
             th, loss, hist, n_eval, reason = levenberg_marquardt(r_and_J, th, max_iter=max_iter, log=log,
                                                                  on_iter=hook)
         else:
-            rev = dataclasses.replace(options, adjoint="reverse")
+            # jax.grad of the loss: forward mode inside for a fit's few parameters
+            grad_options = dataclasses.replace(options, adjoint="auto")
 
             def lg(t):
-                return _loss_and_grad(law, base_leaves, space, key_groups, rev, t)
+                return _loss_and_grad(law, base_leaves, space, key_groups, grad_options, t)
 
             th, loss, hist, n_eval, _ = adam(lg, th, steps=max_iter * 5, log=log, on_iter=hook)
             th, loss, hist2, n2, reason = levenberg_marquardt(r_and_J, th, max_iter=10, log=log, on_iter=hook)

@@ -113,7 +113,7 @@ def residuals(law, params, groups, options=FIT_OPTIONS):
     minus data at every sampled point, scaled per test and quantity. A pure JAX function
     of ``law`` and ``params``: differentiate it with respect to the parameters, or to a
     law's own arrays (a neural nu-law) with ``eqx.filter_grad`` (use
-    ``Options(adjoint="reverse")`` for many parameters)."""
+    ``Options(adjoint="auto")``, which takes the reverse mode for many parameters)."""
     parts = []
     for g in groups:
         vals, _ = group_model(law, params, g, options)

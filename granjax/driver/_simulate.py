@@ -38,10 +38,12 @@ rows (a law's switches) are one ``lax.scan``, and so are the two row sets of the
 paper's rule: each run compiles a single diffeqsolve, however many stages, switches
 and branches it holds (:func:`stage_groups`).
 
-**Adjoints.** ``Options(adjoint="reverse")`` (default) uses diffrax's
-``RecursiveCheckpointAdjoint`` (``jax.grad``, ``jax.vjp``); ``adjoint="forward"`` uses
-``ForwardMode`` (``jax.jacfwd``, ``jax.jvp``), usually best for a handful of
-parameters. Event times are differentiated through the root finder.
+**Adjoints.** ``Options(adjoint="auto")`` (default) serves ``jax.grad``/``jax.vjp``
+in forward mode when a few scalars are differentiated and in reverse mode otherwise
+(:mod:`granjax.driver._adjoint`); ``"reverse"`` is diffrax's
+``RecursiveCheckpointAdjoint`` always; ``"forward"`` uses ``ForwardMode``
+(``jax.jacfwd``, ``jax.jvp``), usually best for a handful of parameters. Event times
+are differentiated through the root finder.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ from ._mixed import increments as increments, response as response
 from ._phase import _BIFURCATED, characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
 from .._state import MaterialState as MaterialState, _is_traced, check_initial_values, initial_state as initial_state
+from ._adjoint import auto_adjoint
 from ._options import Options as Options
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
 
@@ -154,9 +157,15 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
     return [pc for pcs in outs for pc in pcs], status, y_last, t_last
 
 
-#: ``_simulate`` counting its traces (``eqx.debug.get_num_traces``: the tests assert what
+def _simulate_with_adjoint(law, params, program, state0, options):
+    if options.adjoint == "auto":
+        return auto_adjoint(_simulate, (law, params, program, state0), options)
+    return _simulate(law, params, program, state0, options)
+
+
+#: the driver counting its traces (``eqx.debug.get_num_traces``: the tests assert what
 #: compiles once).
-_simulate_counted = eqx.debug.assert_max_traces(_simulate, max_traces=None)
+_simulate_counted = eqx.debug.assert_max_traces(_simulate_with_adjoint, max_traces=None)
 _simulate_jit = leaf_jit(_simulate_counted, static_numbers=(0,))  # the law's numbers: configuration
 
 
@@ -216,7 +225,7 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
 
     Pure and jitted (:func:`granjax._dispatch.leaf_jit`: arrays and numbers are
     inputs, the rest keys the compilation): composes with ``jax.vmap`` (over params,
-    initial states, program values), ``jax.grad`` (``adjoint="reverse"``) and
+    initial states, program values), ``jax.grad`` (``adjoint="auto"`` or ``"reverse"``) and
     ``jax.jacfwd`` (``Options(adjoint="forward")``). A second call with new values of
     the same shapes does not recompile. Failures are per-stage ``status`` codes; call
     :func:`check` to raise them.

@@ -1,0 +1,109 @@
+"""``Options(adjoint="auto")``: a reverse-mode derivative computed the cheaper way.
+
+``jax.grad`` of a loss through :func:`granjax.simulate` needs a vector-Jacobian product of
+the trajectory. diffrax's ``RecursiveCheckpointAdjoint`` computes it in reverse mode: a
+program about twice the size of the forward-mode Jacobian's (the undrained path: 43 000
+HLO operations against 21 000, 16 + 25 s to trace and compile against 8 + 10 s) that runs
+about six forward runs long. When only a few scalars are differentiated (a user's loss
+over ``M``, or over a law's handful of parameters), pushing them forward is cheaper in
+both: ``jax.custom_vjp`` with ``symbolic_zeros`` tells this rule which inputs are
+perturbed; with at most :data:`FORWARD_MODE_MAX_INPUTS` perturbed scalars the forward
+pass computes the trajectory and its Jacobian in those inputs (diffrax ``ForwardMode``,
+one ``jvp`` per input), and the backward pass is a contraction with it. With more (a
+neural ν-law's weights), it is diffrax's reverse mode, as ``adjoint="reverse"``.
+
+Both give the exact derivative of the same discrete solution, so ``"auto"`` equals
+``"reverse"`` to round-off (tests/test_gradients.py). ``jax.jvp``/``jax.jacfwd`` need
+``adjoint="forward"``, as before.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
+
+#: the most perturbed scalars for which ``adjoint="auto"`` differentiates in forward mode
+#: (each costs one tangent of the forward run; the reverse mode costs about six forward
+#: runs, whatever their number)
+FORWARD_MODE_MAX_INPUTS = 8
+
+
+def auto_adjoint(solve, args, options):
+    """``solve(*args, options)`` under the ``"auto"`` reverse-mode rule.
+
+    ``solve`` is the driver (:func:`granjax.driver._simulate._simulate`), ``args`` its
+    inputs before the options. The arrays of ``args`` and ``options`` are the rule's
+    inputs; the rest (static fields, names) is closed over, and so is what the forward
+    pass learns about the structure (``custom_vjp`` residuals are arrays only)."""
+    dynamic, static = eqx.partition((args, options), eqx.is_array)
+
+    def run(dyn, adjoint):
+        args, opts = eqx.combine(dyn, static)
+        return solve(*args, dataclasses.replace(opts, adjoint=adjoint))
+
+    # The primal is the forward-mode solve: the same steps and values as the reverse
+    # mode's (an adjoint changes only derivatives), without the checkpointed loop.
+    @jax.custom_vjp
+    def primal(dyn):
+        return run(dyn, "forward")
+
+    seen = {}
+
+    def fwd(dyn):
+        leaves, in_def = jax.tree_util.tree_flatten(dyn, is_leaf=lambda a: isinstance(a, CustomVJPPrimal))
+        values = [leaf.value for leaf in leaves]
+        where = [i for i, leaf in enumerate(leaves) if leaf.perturbed and jnp.issubdtype(leaf.value.dtype, jnp.inexact)]
+
+        def of(xs, adjoint):
+            vals = list(values)
+            for i, x in zip(where, xs):
+                vals[i] = x
+            out_leaves, out_def = jax.tree_util.tree_flatten(run(jax.tree_util.tree_unflatten(in_def, vals), adjoint))
+            diff_at = [k for k, a in enumerate(out_leaves) if jnp.issubdtype(a.dtype, jnp.inexact)]
+            seen.update(out_def=out_def, diff_at=diff_at, diff_shapes=[jnp.shape(out_leaves[k]) for k in diff_at],
+                        diff_dtypes=[out_leaves[k].dtype for k in diff_at])
+            return [out_leaves[k] for k in diff_at], out_leaves
+
+        xs = [values[i] for i in where]
+        forward_mode = sum(int(np.prod(np.shape(x))) for x in xs) <= FORWARD_MODE_MAX_INPUTS
+        seen.update(in_def=in_def, n_in=len(leaves), where=where, forward_mode=forward_mode)
+        if not where:
+            out_leaves, residual = of([], "reverse")[1], None
+        elif len(xs) == 1 and np.size(xs[0]) == 1:  # one scalar: one jvp (jacfwd would vmap it)
+            x = xs[0]
+            (_, out_leaves), (tangents, _) = jax.jvp(lambda x: of([x], "forward"), (x,), (jnp.ones_like(x),))
+            residual = [(jnp.reshape(t, jnp.shape(t) + jnp.shape(x)),) for t in tangents]
+        elif forward_mode:  # the Jacobian in the perturbed inputs, one tangent each
+            jac, out_leaves = jax.jacfwd(lambda xs: (lambda d, o: (d, o))(*of(xs, "forward")), has_aux=True)(xs)
+            residual = jac
+        else:
+            _, residual, out_leaves = jax.vjp(lambda xs: of(xs, "reverse"), xs, has_aux=True)
+        return jax.tree_util.tree_unflatten(seen["out_def"], out_leaves), residual
+
+    def bwd(residual, ct):
+        ct_leaves = jax.tree_util.tree_leaves(ct, is_leaf=_is_zero)
+        diff = [jnp.zeros(shape, dtype) if _is_zero(ct_leaves[k]) else ct_leaves[k]
+                for k, shape, dtype in zip(seen["diff_at"], seen["diff_shapes"], seen["diff_dtypes"])]
+        if not seen["where"]:
+            cts = []
+        elif seen["forward_mode"]:  # residual[m][i]: d(output m)/d(input i), shaped output + input
+            cts = [sum(jnp.tensordot(c, residual[m][i], axes=c.ndim) for m, c in enumerate(diff))
+                   for i in range(len(seen["where"]))]
+        else:
+            cts = residual(diff)[0]
+        out = [None] * seen["n_in"]
+        for i, c in zip(seen["where"], cts):
+            out[i] = c
+        return (jax.tree_util.tree_unflatten(seen["in_def"], out),)
+
+    primal.defvjp(fwd, bwd, symbolic_zeros=True)
+    return primal(dynamic)
+
+
+def _is_zero(c) -> bool:
+    return c is None or isinstance(c, SymbolicZero)
