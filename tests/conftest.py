@@ -56,14 +56,46 @@ def kfs():
 
 # --- XLA compilations of this process, counted (benchmarks/: suite_benchmark) ------------
 _COMPILES = [0]
+# GRANJAX_TEST_PROFILE=<folder>: one JSON line per test and worker, with its XLA compile
+# and lowering seconds, its compilations and the compilation cache's hits (what a
+# fixture set of shared program structures would save: benchmarks/README.md)
+_PROFILE = {"compile_s": 0.0, "lower_s": 0.0, "compiles": 0, "cache_hits": 0}
 
 
 def _count_compile(event, duration, **kwargs):
     if event == "/jax/core/compile/backend_compile_duration":
         _COMPILES[0] += 1
+        _PROFILE["compiles"] += 1
+        _PROFILE["compile_s"] += duration
+    elif event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+        _PROFILE["lower_s"] += duration
+
+
+def _count_event(event, **kwargs):
+    if event == "/jax/compilation_cache/cache_hits":
+        _PROFILE["cache_hits"] += 1
 
 
 jax.monitoring.register_event_duration_secs_listener(_count_compile)
+jax.monitoring.register_event_listener(_count_event)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    folder = os.environ.get("GRANJAX_TEST_PROFILE")
+    if not folder:
+        yield
+        return
+    import json
+    import time
+
+    before, t0 = dict(_PROFILE), time.perf_counter()
+    yield
+    row = {"test": item.nodeid, "wall_s": time.perf_counter() - t0}
+    row.update({k: _PROFILE[k] - before[k] for k in _PROFILE})
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    with open(Path(folder, f"profile-{worker}.jsonl"), "a") as f:
+        f.write(json.dumps(row) + "\n")
 
 
 def pytest_sessionfinish(session, exitstatus):
