@@ -9,6 +9,7 @@ anything is timed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -157,12 +158,18 @@ def main(argv=None):
     grd = jax.jit(jax.grad(lambda t_: loss(t_, opts)))
     fopts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101, adjoint="forward")
     jfw = jax.jit(jax.jacfwd(lambda t_: loss(t_, fopts)))
-    for f in (fwd, grd, jfw):
+    # the default adjoint ("auto": forward mode inside for these six parameters) and
+    # diffrax's reverse mode, which was the default before it
+    ropts = dataclasses.replace(opts, adjoint="reverse")
+    grv = jax.jit(jax.grad(lambda t_: loss(t_, ropts)))
+    for f in (fwd, grd, jfw, grv):
         jax.block_until_ready(f(th))
     t_f = _best(lambda: jax.block_until_ready(fwd(th)), 10)
     t_g = _best(lambda: jax.block_until_ready(grd(th)), 10)
     t_j = _best(lambda: jax.block_until_ready(jfw(th)), 10)
-    res.update(forward_s=t_f, grad_s=t_g, jacfwd_s=t_j, grad_over_forward=t_g / t_f, jacfwd_over_forward=t_j / t_f)
+    t_r = _best(lambda: jax.block_until_ready(grv(th)), 10)
+    res.update(forward_s=t_f, grad_s=t_g, jacfwd_s=t_j, grad_over_forward=t_g / t_f, jacfwd_over_forward=t_j / t_f,
+               grad_reverse_s=t_r, grad_reverse_over_forward=t_r / t_f)
 
     # --- a zone law against a rate law (hypoplastic: Newton per right-hand side) --------
     res["laws"] = laws_benchmark()
@@ -199,7 +206,10 @@ def main(argv=None):
         ("grad peak memory, 1e4-step path (RSS over forward)",
          f"{res['memory'].get('grad_extra_MiB', float('nan')):.0f} MiB",
          f"fwd {res['memory'].get('forward_peak_MiB', float('nan')):.0f} MiB", ""),
-        ("grad of a loss / forward", f"{t_g * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_g / t_f:.2f}"),
+        ("grad of a loss (6 params, adjoint auto) / forward", f"{t_g * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms",
+         f"{t_g / t_f:.2f}"),
+        ("grad of a loss (6 params, adjoint reverse) / forward", f"{t_r * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms",
+         f"{t_r / t_f:.2f}"),
         ("jacfwd (6 params) / forward", f"{t_j * 1e3:.1f} ms", f"fwd {t_f * 1e3:.1f} ms", f"{t_j / t_f:.2f}"),
         ("first simulate (compile)", f"{compile_s:.1f} s", "", ""),
         ("granjax simulate CLI, cold (empty cache)", f"{res['simulate_cli_cold_s']:.1f} s", "", ""),
@@ -212,7 +222,8 @@ def main(argv=None):
          "", ""),
         ("granjax calibrate calibration/kfs.toml, warm", f"{res.get('kfs_calibration_warm_s', float('nan')):.1f} s",
          "", ""),
-        ("first jax.grad, undrained loss (trace+compile)", f"{res['grad_first_call_s']:.1f} s", "", ""),
+        ("first jax.grad, undrained loss (trace+compile)", f"{res['grad_first_call_s']:.1f} s",
+         f"reverse {first['reverse_s']:.1f} s", f"configured {first['configured_s']:.1f} s"),
     ] + [(f"  program {p['program']}: trace / compile", f"{p['trace_s']:.1f} / {p['compile_s']:.1f} s",
           f"{p['hlo_ops']} HLO ops", "") for p in res["programs"]]
     if args.suite:

@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -77,16 +79,19 @@ def measure(which=PROGRAMS):
 
 
 _GRAD_SCRIPT = """
-import time
+import sys, time
 t0 = time.perf_counter()
 import jax, jax.numpy as jnp
 import granjax
+if sys.argv[1] == "configured":
+    granjax.configure_runtime()  # the caller points GRANJAX_CACHE_DIR at an empty folder
 law = granjax.EvesqueIsotropic()
 params = law.default_params()
 prog = granjax.program(granjax.undrained(1e-3, "eps1 >= 0.2"))
 s0 = granjax.initial_state(p=100.0, e=0.8)
+options = granjax.Options() if sys.argv[2] == "default" else granjax.Options(adjoint=sys.argv[2])
 def loss(M):
-    traj = granjax.simulate(law, dict(params, M=M), prog, s0)
+    traj = granjax.simulate(law, dict(params, M=M), prog, s0, options)
     return jnp.sum(jnp.where(traj.valid, (traj.q - 100.0) ** 2, 0.0))
 t1 = time.perf_counter()
 g = jax.grad(loss)(2.0)
@@ -96,13 +101,26 @@ print(t2 - t1, t1 - t0, float(g))
 """
 
 
+def _first_grad(runtime="plain", adjoint="default"):
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, GRANJAX_CACHE_DIR=cache)
+        r = subprocess.run([sys.executable, "-c", _GRAD_SCRIPT, runtime, adjoint], capture_output=True, text=True,
+                           check=True, env=env)
+    first, imports, value = r.stdout.split()[-3:]
+    return float(first), float(imports), float(value)
+
+
 def grad_first_call():
     """Seconds of the first ``jax.grad`` of an undrained loss in a fresh process (the
     imports excluded and reported apart), as a new user writes it from docs/api.md:
-    no compilation cache, the library's defaults."""
-    r = subprocess.run([sys.executable, "-c", _GRAD_SCRIPT], capture_output=True, text=True, check=True)
-    first, imports, value = r.stdout.split()[-3:]
-    return {"grad_first_call_s": float(first), "imports_s": float(imports), "grad": float(value)}
+    the library's defaults (``grad_first_call_s``); with ``granjax.configure_runtime()``
+    on an empty cache folder (``configured_s``); and with ``Options(adjoint="reverse")``
+    (``reverse_s``: the reverse mode that was the default before ``"auto"``)."""
+    first, imports, value = _first_grad()
+    configured, _, _ = _first_grad("configured")
+    reverse, _, value_rev = _first_grad("plain", "reverse")
+    return {"grad_first_call_s": first, "configured_s": configured, "reverse_s": reverse, "imports_s": imports,
+            "grad": value, "grad_reverse": value_rev}
 
 
 def program_sizes(which=PROGRAMS):
