@@ -57,7 +57,7 @@ def kfs():
 # --- XLA compilations of this process, counted (benchmarks/: suite_benchmark) ------------
 _COMPILES = [0]
 # GRANJAX_TEST_PROFILE=<folder>: one JSON line per test and worker, with its XLA compile
-# and lowering seconds, its compilations and the compilation cache's hits (what a
+# and lowering seconds, its compilations (loads from the cache included) and the cache's hits (what a
 # fixture set of shared program structures would save: benchmarks/README.md)
 _PROFILE = {"compile_s": 0.0, "lower_s": 0.0, "compiles": 0, "cache_hits": 0}
 

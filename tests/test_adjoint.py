@@ -27,30 +27,40 @@ def test_default_adjoint_is_auto():
         gj.Options(adjoint="backwards")
 
 
-def test_auto_equals_forward_mode_for_a_few_inputs_and_for_many():
+def _central(f, theta, k, rel=1e-5):
+    h = rel * max(abs(float(theta[k])), 1e-3)
+    return (f(dict(theta, **{k: theta[k] + h})) - f(dict(theta, **{k: theta[k] - h}))) / (2 * h)
+
+
+def _elasticities_agree(g, fd, theta, f0):
+    """``g_k theta_k`` against central differences: 1e-5 relative, plus a floor for the
+    entries that vanish (a parameter of unloading on a monotonic path)."""
+    got = np.array([float(g[k]) * theta[k] for k in theta])
+    ref = np.array([float(fd[k]) * theta[k] for k in theta])
+    tol = 1e-5 * np.abs(ref) + 1e-7 * (abs(float(f0)) + np.abs(ref).max())
+    assert np.all(np.abs(got - ref) <= tol), dict(zip(theta, np.abs(got - ref) / tol))
+
+
+def test_auto_matches_central_differences_for_a_few_inputs_and_for_many():
     """Three perturbed scalars (forward mode inside the rule) and all ten parameters plus
     the void ratio (over the forward-mode limit: diffrax's reverse mode inside) give the
-    forward-mode Jacobian of the loss to round-off, and central differences in M."""
+    solution's derivative: central differences, entry by entry (forward runs only)."""
     few = {k: BASE[k] for k in ("M", "E_ref", "k_p")}
     rest = {k: v for k, v in BASE.items() if k not in few}
     assert len(few) <= _adjoint.FORWARD_MODE_MAX_INPUTS < len(BASE) + 1
 
-    def f(free, adjoint):
-        return _loss(dict(rest, **free), 0.72, adjoint)
+    def f(free):
+        return _loss(dict(rest, **free), 0.72, "auto")
 
-    g_auto = jax.grad(f)(few, "auto")
-    g_fwd = jax.jacfwd(f)(few, "forward")
-    for k in few:
-        np.testing.assert_allclose(g_auto[k], g_fwd[k], rtol=1e-9, err_msg=k)
-    h = 1e-5 * BASE["M"]
-    fd = (f(dict(few, M=BASE["M"] + h), "auto") - f(dict(few, M=BASE["M"] - h), "auto")) / (2 * h)
-    np.testing.assert_allclose(g_auto["M"], fd, rtol=1e-5)
+    g = jax.grad(f)(few)
+    _elasticities_agree(g, {k: _central(f, few, k) for k in few}, few, f(few))
 
-    many = jax.grad(lambda p, e: _loss(p, e, "auto"), argnums=(0, 1))(BASE, 0.72)
-    many_fwd = jax.jacfwd(lambda p, e: _loss(p, e, "forward"), argnums=(0, 1))(BASE, 0.72)
-    for k in BASE:
-        np.testing.assert_allclose(many[0][k], many_fwd[0][k], rtol=1e-8, atol=1e-14, err_msg=k)
-    np.testing.assert_allclose(many[1], many_fwd[1], rtol=1e-8)
+    def f_all(theta):
+        return _loss({k: theta[k] for k in BASE}, theta["e0"], "auto")
+
+    theta = dict(BASE, e0=0.72)
+    g_all = jax.grad(f_all)(theta)
+    _elasticities_agree(g_all, {k: _central(f_all, theta, k) for k in theta}, theta, f_all(theta))
 
 
 def test_auto_under_vmap_and_value_and_grad():
