@@ -87,15 +87,20 @@ def auto_adjoint(solve, args, options):
 
     def bwd(residual, ct):
         ct_leaves = jax.tree_util.tree_leaves(ct, is_leaf=_is_zero)
-        diff = [jnp.zeros(shape, dtype) if _is_zero(ct_leaves[k]) else ct_leaves[k]
-                for k, shape, dtype in zip(seen["diff_at"], seen["diff_shapes"], seen["diff_dtypes"])]
+        diff = [ct_leaves[k] for k in seen["diff_at"]]
         if not seen["where"]:
             cts = []
-        elif seen["forward_mode"]:  # residual[m][i]: d(output m)/d(input i), shaped output + input
-            cts = [sum(jnp.tensordot(c, residual[m][i], axes=c.ndim) for m, c in enumerate(diff))
-                   for i in range(len(seen["where"]))]
+        elif seen["forward_mode"]:
+            # residual[m][i]: d(output m)/d(input i), shaped output + input. An output
+            # the loss does not read has a symbolic zero here, so its Jacobian is never
+            # used, and JAX drops its computation from the forward pass.
+            cts = []
+            for i in range(len(seen["where"])):
+                terms = [jnp.tensordot(c, residual[m][i], axes=c.ndim) for m, c in enumerate(diff) if not _is_zero(c)]
+                cts.append(sum(terms[1:], terms[0]) if terms else None)
         else:
-            cts = residual(diff)[0]
+            cts = residual([jnp.zeros(shape, dtype) if _is_zero(c) else c
+                            for c, shape, dtype in zip(diff, seen["diff_shapes"], seen["diff_dtypes"])])[0]
         out = [None] * seen["n_in"]
         for i, c in zip(seen["where"], cts):
             out[i] = c
