@@ -13,7 +13,9 @@ one ``jvp`` per input), and the backward pass is a contraction with it. With mor
 neural ν-law's weights), it is diffrax's reverse mode, as ``adjoint="reverse"``.
 
 Both give the exact derivative of the same discrete solution, so ``"auto"`` equals
-``"reverse"`` to round-off (tests/test_gradients.py). ``jax.jvp``/``jax.jacfwd`` need
+``"reverse"`` to round-off (6e-14 relative on the undrained loss of
+benchmarks/programs.py; tests/test_adjoint.py checks both branches against central
+differences). ``jax.jvp``/``jax.jacfwd`` need
 ``adjoint="forward"``, as before.
 """
 
@@ -73,14 +75,13 @@ def auto_adjoint(solve, args, options):
         forward_mode = sum(int(np.prod(np.shape(x))) for x in xs) <= FORWARD_MODE_MAX_INPUTS
         seen.update(in_def=in_def, n_in=len(leaves), where=where, forward_mode=forward_mode)
         if not where:
-            out_leaves, residual = of([], "reverse")[1], None
+            out_leaves, residual = of([], "forward")[1], None  # as the primal
         elif len(xs) == 1 and np.size(xs[0]) == 1:  # one scalar: one jvp (jacfwd would vmap it)
             x = xs[0]
             (_, out_leaves), (tangents, _) = jax.jvp(lambda x: of([x], "forward"), (x,), (jnp.ones_like(x),))
             residual = [(jnp.reshape(t, jnp.shape(t) + jnp.shape(x)),) for t in tangents]
         elif forward_mode:  # the Jacobian in the perturbed inputs, one tangent each
-            jac, out_leaves = jax.jacfwd(lambda xs: (lambda d, o: (d, o))(*of(xs, "forward")), has_aux=True)(xs)
-            residual = jac
+            residual, out_leaves = jax.jacfwd(lambda xs: of(xs, "forward"), has_aux=True)(xs)
         else:
             _, residual, out_leaves = jax.vjp(lambda xs: of(xs, "reverse"), xs, has_aux=True)
         return jax.tree_util.tree_unflatten(seen["out_def"], out_leaves), residual
