@@ -79,6 +79,48 @@ def _count_event(event, **kwargs):
 jax.monitoring.register_event_duration_secs_listener(_count_compile)
 jax.monitoring.register_event_listener(_count_event)
 
+# With GRANJAX_TEST_PROFILE, also one JSON line per compiled module: its cache key, module
+# name, the test that met it, whether the cache served it and its compile seconds. A key
+# that several tests or processes meet is a structure they share (what a fixture set
+# saves, and what it could save more).
+_CURRENT = {"test": None}
+
+
+def _log_cache_keys(folder):
+    import json
+
+    from jax._src import compiler
+
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    path = Path(folder, f"keys-{worker}.jsonl")
+    read, write = compiler._cache_read, compiler._cache_write
+
+    def _read(module_name, cache_key, *a, **k):
+        got = read(module_name, cache_key, *a, **k)
+        with open(path, "a") as f:
+            f.write(json.dumps({"test": _CURRENT["test"], "module": module_name, "key": cache_key,
+                                "hit": got[0] is not None}) + "\n")
+        return got
+
+    def _write(cache_key, compile_time_secs, module_name, *a, **k):
+        with open(path, "a") as f:
+            f.write(json.dumps({"test": _CURRENT["test"], "module": module_name, "key": cache_key,
+                                "compile_s": compile_time_secs}) + "\n")
+        return write(cache_key, compile_time_secs, module_name, *a, **k)
+
+    compiler._cache_read, compiler._cache_write = _read, _write
+
+
+if os.environ.get("GRANJAX_TEST_PROFILE"):
+    _log_cache_keys(os.environ["GRANJAX_TEST_PROFILE"])
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _CURRENT["test"] = item.nodeid  # its fixtures' compilations included
+    yield
+    _CURRENT["test"] = None
+
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_call(item):
