@@ -13,7 +13,9 @@ without it the undrained program's jaxpr is about 30 % shorter and traces about 
 faster (benchmarks/RESULTS.md; XLA had already removed most of it from the compiled
 program, whose size moved by 1 %). Bisection on the bracket the step gives needs only values: about
 35 halvings from one step to ``event_tol`` relative, each one evaluation of the dense
-output and of the triggered event's function, once per phase.
+output and of the triggered event's function, once per phase. Its evaluations share
+one ``vmap`` over two times (:class:`EventBisection`), so the program holds one copy of
+the event functions for the root finder instead of three.
 
 The event time's derivative is unchanged: ``optx.root_find`` differentiates the root
 implicitly (from the event function's derivative at the root), whatever finds it.
@@ -34,6 +36,7 @@ class _State(eqx.Module):
     upper: jax.Array
     f_lower: jax.Array
     f_upper: jax.Array
+    started: jax.Array  # the bracket's ends have been evaluated
 
 
 def _scalar(fn, y, args):
@@ -47,7 +50,13 @@ class EventBisection(optx.AbstractRootFinder):
     ``options["lower"], options["upper"]`` (which diffrax passes), until the bracket is
     narrower than ``atol + rtol |t|``, then one secant step across it. The side holding
     the root is found from the signs at the bracket's ends (no error check, so no host
-    callback)."""
+    callback).
+
+    Every evaluation goes through one ``vmap`` over two times in :meth:`step`: the
+    bracket's ends at the first step, the midpoint (twice) after it. So the program
+    holds one copy of the event functions (the bifurcation's zone solve among them) for
+    the root finder, not three (init's two ends and the step's midpoint); the values are
+    the same."""
 
     rtol: Any
     atol: Any
@@ -56,21 +65,28 @@ class EventBisection(optx.AbstractRootFinder):
     def init(self, fn, y, args, options, f_struct, aux_struct, tags):
         lower = jnp.asarray(options["lower"], dtype=float)
         upper = jnp.asarray(options["upper"], dtype=float)
-        return _State(lower=lower, upper=upper, f_lower=_scalar(fn, lower, args)[0],
-                      f_upper=_scalar(fn, upper, args)[0])
+        zero = jnp.zeros((), dtype=float)
+        return _State(lower=lower, upper=upper, f_lower=zero, f_upper=zero, started=jnp.asarray(False))
 
     def step(self, fn, y, args, options, state, tags):
         mid = state.lower + 0.5 * (state.upper - state.lower)
-        value, aux = _scalar(fn, mid, args)
+        at = jnp.where(state.started, jnp.stack([mid, mid]), jnp.stack([state.lower, state.upper]))
+        values, aux = jax.vmap(lambda t: _scalar(fn, t, args))(at)
+        aux = jax.tree_util.tree_map(lambda a: a[0], aux)
+        value = values[0]
         # the root lies on the side where the sign differs from the lower end's
         left = jnp.sign(value) != jnp.sign(state.f_lower)
-        new = _State(lower=jnp.where(left, state.lower, mid), upper=jnp.where(left, mid, state.upper),
-                     f_lower=jnp.where(left, state.f_lower, value), f_upper=jnp.where(left, value, state.f_upper))
+        bisected = _State(lower=jnp.where(left, state.lower, mid), upper=jnp.where(left, mid, state.upper),
+                          f_lower=jnp.where(left, state.f_lower, value), f_upper=jnp.where(left, value, state.f_upper),
+                          started=jnp.asarray(True))
+        ends = _State(lower=state.lower, upper=state.upper, f_lower=values[0], f_upper=values[1],
+                      started=jnp.asarray(True))
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(state.started, a, b), bisected, ends)
         return new.upper, new, aux
 
     def terminate(self, fn, y, args, options, state, tags):
         small = jnp.abs(state.upper - state.lower) < self.atol + self.rtol * jnp.abs(state.upper)
-        return small, optx.RESULTS.successful
+        return state.started & small, optx.RESULTS.successful
 
     def postprocess(self, fn, y, aux, args, options, state, tags, result):
         # one secant step across the final bracket: the bracket's ends move in steps of
