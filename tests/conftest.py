@@ -8,19 +8,21 @@ from pathlib import Path
 # subprocess, tests/test_aot.py.)
 os.environ.setdefault("EQX_ON_ERROR", "nan")
 
+# The suite compiles about 140 distinct driver programs (seconds each) and runs most of
+# them for milliseconds, so it builds them without XLA's optimisation passes (about 20 %
+# less compile time; the same programs, so the same results to round-off). The setting
+# is in the environment, before JAX is imported, so that every subprocess a test starts
+# (the command line, the wheel install's demo, the multi-device sweep) compiles the same
+# way and shares the workers' cache entries (the setting is part of the cache key).
+# Benchmarks and users' runs keep the passes; GRANJAX_TEST_XLA_OPT=1 runs the suite with
+# them; a test that needs the other setting passes it to its subprocess.
+if os.environ.get("GRANJAX_TEST_XLA_OPT", "0") != "1":
+    os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
+
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
-
-# The suite compiles about a hundred driver programs (seconds each) and runs most of them
-# for milliseconds, so its own process builds them without XLA's optimisation passes
-# (about 20 % less compile time for the suite; the same programs, so the same results to
-# round-off). Subprocesses keep the passes unless a test hands the setting on: the wheel
-# install's demo does (JAX_DISABLE_MOST_OPTIMIZATIONS=1), so that it and the in-process
-# demo test share their cache entries (the setting is part of the cache key): 48-54 s
-# alone, 30 s after the in-process demo. Benchmarks and users' runs keep the passes;
-# GRANJAX_TEST_XLA_OPT=1 runs the suite with them.
 if os.environ.get("GRANJAX_TEST_XLA_OPT", "0") != "1":
     jax.config.update("jax_disable_most_optimizations", True)
 

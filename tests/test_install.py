@@ -12,7 +12,6 @@ import sys
 import sysconfig
 from pathlib import Path
 
-import jax
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,9 +40,9 @@ def test_wheel_install_runs_the_demo_and_writes_only_its_output(tmp_path):
     # the tests' shared compilation cache (tests/conftest.py, outside both folders checked
     # below): the wheel's programs are the checkout's, so the demo reads what the in-process
     # demo test compiled, or leaves it for that test
+    # (the environment carries the suite's XLA setting, tests/conftest.py: the demo compiles
+    # as this process does and shares its cache entries)
     env = dict(os.environ)
-    if jax.config.read("jax_disable_most_optimizations"):  # compile as this process does: share its cache entries
-        env["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
     env.pop("MPLBACKEND", None)
     env.pop("PYTHONPATH", None)
     where = subprocess.run([str(py), "-c", "import granjax, matplotlib; matplotlib.use('svg'); "

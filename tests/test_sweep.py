@@ -8,7 +8,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -304,12 +303,8 @@ def test_two_host_sweep_equals_one_process(tmp_path):
 
     s, x = case()
     q, _ = sw.evaluate_sweep(s, x, chunk=3)
-    if jax.config.read("jax_disable_most_optimizations"):
-        # this process compiles without XLA's passes (tests/conftest.py), the two hosts with
-        # them: the same programs, equal to round-off (bitwise with GRANJAX_TEST_XLA_OPT=1)
-        np.testing.assert_allclose(q, q0, rtol=1e-12, atol=1e-14)
-    else:
-        assert np.array_equal(q, q0)
+    # the hosts inherit this process's XLA setting (tests/conftest.py): the same program
+    assert np.array_equal(q, q0)
 
 
 def test_the_first_pass_with_a_small_step_budget_changes_no_result(monkeypatch):
