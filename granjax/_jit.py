@@ -43,7 +43,38 @@ def _as_input(a):
     return np.float64(a) if isinstance(a, (int, float)) else a
 
 
-def leaf_jit(fn, static_numbers=()):
+class _Flat:
+    """One argument, flattened: its pytree structure, which leaves are inputs, its static
+    leaves and its inputs."""
+
+    __slots__ = ("treedef", "where", "static", "inputs")
+
+    def __init__(self, arg, numbers):
+        leaves, self.treedef = jax.tree_util.tree_flatten(arg)
+        self.where = tuple(_is_input(a, numbers=numbers) for a in leaves)
+        self.static = tuple(a for a, w in zip(leaves, self.where) if not w)
+        self.inputs = [_as_input(a) for a, w in zip(leaves, self.where) if w]
+
+
+def _holds_no_tracer(flat: _Flat) -> bool:
+    return not any(isinstance(a, jax.core.Tracer) for a in flat.inputs)
+
+
+def _frozen_flattener(numbers):
+    """:class:`_Flat` of an immutable argument, kept per object (:func:`per_instance`)
+    with its inputs on the device; an argument holding a tracer (a program traced under
+    ``vmap``) is flattened afresh and never kept."""
+
+    def flatten(arg):
+        flat = _Flat(arg, numbers)
+        if _holds_no_tracer(flat):
+            flat.inputs = [jax.device_put(a) for a in flat.inputs]
+        return flat
+
+    return per_instance(flatten, keep=_holds_no_tracer)
+
+
+def leaf_jit(fn, static_numbers=(), frozen=()):
     """``jax.jit(fn)`` over arbitrary pytrees: arrays and Python numbers (as float64) are
     traced inputs; every other leaf, with the pytree structure (an ``eqx.Module``'s
     static fields included), keys the compilation and is passed through unchanged. A
@@ -51,46 +82,55 @@ def leaf_jit(fn, static_numbers=()):
 
     ``static_numbers``: the positions of arguments whose Python numbers stay static
     (the law: its configuration, where a number may set a shape, as under
-    ``eqx.filter_jit``)."""
+    ``eqx.filter_jit``).
+
+    ``frozen``: the positions of arguments that are immutable objects (``eqx.Module``\ s:
+    a law, a program, options). Each object is flattened once, and its inputs put on the
+    device once (kept per object, as :func:`per_instance` keeps): a repeated call with the same law, program and
+    options converts only its new values (an eager ``simulate`` passes ~25 leaves; each
+    conversion of a host number costs microseconds)."""
     compiled: OrderedDict = OrderedDict()
     lock = threading.Lock()
+    frozen_flat = {i: _frozen_flattener(i not in static_numbers) for i in frozen}
 
-    def build(treedef, where, static):
+    def build(treedefs, wheres, statics):
         def flat(*inputs):
-            it_in, it_st = iter(inputs), iter(static)
-            leaves = [next(it_in) if w else next(it_st) for w in where]
-            return fn(*jax.tree_util.tree_unflatten(treedef, leaves))
+            it_in = iter(inputs)
+            args = []
+            for treedef, where, static in zip(treedefs, wheres, statics):
+                it_st = iter(static)
+                leaves = [next(it_in) if w else next(it_st) for w in where]
+                args.append(jax.tree_util.tree_unflatten(treedef, leaves))
+            return fn(*args)
 
         return jax.jit(flat)
 
     @functools.wraps(fn)
     def call(*args):
-        where, leaves = [], []
-        for i, arg in enumerate(args):
-            arg_leaves = jax.tree_util.tree_leaves(arg)
-            where += [_is_input(a, numbers=i not in static_numbers) for a in arg_leaves]
-            leaves += arg_leaves
-        where = tuple(where)
-        treedef = jax.tree_util.tree_structure(args)
-        static = tuple(a for a, w in zip(leaves, where) if not w)
-        key = (treedef, where, static)
+        flats = [frozen_flat[i](arg) if i in frozen_flat and hasattr(arg, "__dataclass_fields__")
+                 else _Flat(arg, i not in static_numbers) for i, arg in enumerate(args)]
+        treedefs = tuple(f.treedef for f in flats)
+        wheres = tuple(f.where for f in flats)
+        statics = tuple(f.static for f in flats)
+        key = (treedefs, wheres, statics)
         with lock:  # callers may share one driver across threads
             jitted = compiled.get(key)
             if jitted is None:
-                jitted = compiled[key] = build(treedef, where, static)
+                jitted = compiled[key] = build(treedefs, wheres, statics)
                 if len(compiled) > MAX_STRUCTURES:
                     compiled.popitem(last=False)
             else:
                 compiled.move_to_end(key)
-        return jitted(*(_as_input(a) for a, w in zip(leaves, where) if w))
+        return jitted(*(a for f in flats for a in f.inputs))
 
     return call
 
 
-def per_instance(method):
+def per_instance(method, keep=None):
     """Memoise ``method(self)`` on ``self``'s identity. For immutable objects only (an
     ``eqx.Module`` cannot change after construction); the cache holds its objects, so an
-    identity is never reused while cached. Keeps the last :data:`MAX_STRUCTURES`."""
+    identity is never reused while cached. Keeps the last :data:`MAX_STRUCTURES`, and
+    only the values for which ``keep(value)`` holds (default: all)."""
     memo: OrderedDict = OrderedDict()
     lock = threading.Lock()
 
@@ -101,6 +141,8 @@ def per_instance(method):
         if hit is not None and hit[0] is self:
             return hit[1]
         value = method(self)
+        if keep is not None and not keep(value):
+            return value
         with lock:
             memo[id(self)] = (self, value)
             if len(memo) > MAX_STRUCTURES:

@@ -179,6 +179,36 @@ def test_second_call_does_not_recompile():
     assert len(traces) == n
 
 
+def test_the_same_law_program_and_options_are_flattened_once_and_a_traced_program_never_kept():
+    """An eager call keeps the law's, the program's and the options' inputs per object, on
+    the device (granjax/_jit.py): a second call with the same objects and new values
+    gives what new objects give; a program traced under ``vmap`` is flattened at each
+    call and never kept (it holds tracers)."""
+    from granjax import _jit
+
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.02"))
+    opts = gj.Options(rtol=1e-7, atol=1e-9)
+    s0 = gj.initial_state(p=100.0, e=0.8)
+    first = gj.simulate(LAW, PARAMS, prog, s0, opts)
+    again = gj.simulate(LAW, dict(PARAMS, M=2.4), prog, s0, opts)
+    fresh = gj.simulate(gj.EvesqueIsotropic(), dict(PARAMS, M=2.4), gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.02")),
+                        s0, gj.Options(rtol=1e-7, atol=1e-9))
+    np.testing.assert_array_equal(again.sigma, fresh.sigma)
+    assert not np.array_equal(first.sigma, again.sigma)
+
+    flatten = _jit._frozen_flattener(True)
+    kept = flatten(prog)
+    assert flatten(prog) is kept and all(isinstance(a, jax.Array) for a in kept.inputs)
+
+    def traced(rate):
+        p = gj.program(gj.drained_triaxial(rate, "eps1 >= 0.02"))
+        assert flatten(p) is not flatten(p)  # holds a tracer: flattened afresh, not kept
+        return gj.simulate(LAW, PARAMS, p, s0, opts).final("q")
+
+    qs = jax.vmap(traced)(jnp.array([1e-3, 2e-3]))
+    np.testing.assert_allclose(qs, [float(first.final("q"))] * 2, rtol=1e-6)
+
+
 def test_user_nu_law_equals_builtin():
     law = gj.EvesqueIsotropic(nu_law=gj.CallableNu(fn=lambda p, s: s[0] / (2 * (1 + p["M"]) * s[2])))
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.03"))

@@ -166,7 +166,7 @@ def _simulate_with_adjoint(law, params, program, state0, options):
 #: the driver counting its traces (``eqx.debug.get_num_traces``: the tests assert what
 #: compiles once).
 _simulate_counted = eqx.debug.assert_max_traces(_simulate_with_adjoint, max_traces=None)
-_simulate_jit = leaf_jit(_simulate_counted, static_numbers=(0,))  # the law's numbers: configuration
+_simulate_jit = leaf_jit(_simulate_counted, static_numbers=(0,), frozen=(0, 2, 4))  # the law's numbers: configuration; law, program, options kept per object
 
 
 def num_traces() -> int:

@@ -100,7 +100,10 @@ class _EvesqueBase(AbstractLaw):
 
     def check_param_values(self, params):
         super().check_param_values(params)
-        self.nu_law.check_values(self.name, params)
+        # looked up on the class: an eqx.Module wraps each method it hands out in a new
+        # object (this runs at every eager call)
+        nu_law = self.nu_law
+        type(nu_law).check_values(nu_law, self.name, params)
 
     def loading_matrix(self, params, sigma, v, x, nu):
         raise NotImplementedError
