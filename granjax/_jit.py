@@ -84,11 +84,12 @@ def leaf_jit(fn, static_numbers=(), frozen=()):
     (the law: its configuration, where a number may set a shape, as under
     ``eqx.filter_jit``).
 
-    ``frozen``: the positions of arguments that are immutable objects (``eqx.Module``\ s:
-    a law, a program, options). Each object is flattened once, and its inputs put on the
-    device once (kept per object, as :func:`per_instance` keeps): a repeated call with the same law, program and
-    options converts only its new values (an eager ``simulate`` passes ~25 leaves; each
-    conversion of a host number costs microseconds)."""
+    ``frozen``: the positions of arguments that are immutable objects (``eqx.Module``
+    instances: a law, a program, options). Each object is flattened once, and its inputs
+    are put on the device once (kept per object, as :func:`per_instance` keeps). A
+    repeated call with the same law, program and options converts only its new values:
+    an eager ``simulate`` passes ~25 leaves, and each conversion of a host number costs
+    microseconds."""
     compiled: OrderedDict = OrderedDict()
     lock = threading.Lock()
     frozen_flat = {i: _frozen_flattener(i not in static_numbers) for i in frozen}
