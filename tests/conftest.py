@@ -16,14 +16,15 @@ os.environ.setdefault("EQX_ON_ERROR", "nan")
 # way and shares the workers' cache entries (the setting is part of the cache key).
 # Benchmarks and users' runs keep the passes; GRANJAX_TEST_XLA_OPT=1 runs the suite with
 # them; a test that needs the other setting passes it to its subprocess.
-if os.environ.get("GRANJAX_TEST_XLA_OPT", "0") != "1":
+_NO_XLA_PASSES = os.environ.get("GRANJAX_TEST_XLA_OPT", "0") != "1"
+if _NO_XLA_PASSES:
     os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
 
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
-if os.environ.get("GRANJAX_TEST_XLA_OPT", "0") != "1":
+if _NO_XLA_PASSES:  # also where a pytest plugin imported JAX before this file
     jax.config.update("jax_disable_most_optimizations", True)
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -37,11 +37,10 @@ def test_wheel_install_runs_the_demo_and_writes_only_its_output(tmp_path):
     wheel = next(build.glob("granjax-*.whl"))
     subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps", str(wheel)],
                    check=True, cwd=tmp_path)
-    # the tests' shared compilation cache (tests/conftest.py, outside both folders checked
-    # below): the wheel's programs are the checkout's, so the demo reads what the in-process
-    # demo test compiled, or leaves it for that test
-    # (the environment carries the suite's XLA setting, tests/conftest.py: the demo compiles
-    # as this process does and shares its cache entries)
+    # the tests' shared compilation cache and XLA setting (tests/conftest.py, the cache
+    # outside both folders checked below): the wheel's programs are the checkout's, compiled
+    # as this process compiles, so the demo reads what the in-process demo test compiled,
+    # or leaves it for that test
     env = dict(os.environ)
     env.pop("MPLBACKEND", None)
     env.pop("PYTHONPATH", None)
