@@ -108,3 +108,27 @@ def test_rowe_phi_round_trip(phi):
     s = np.sin(np.deg2rad(phi))
     assert abs(float(1 + M) - np.tan(np.pi / 4 + np.deg2rad(phi) / 2) ** 2) < 1e-10
     assert abs(float(1 + M) - (1 + s) / (1 - s)) < 1e-10
+
+
+def test_principal_descending_is_the_sort_by_selects():
+    """The selects that replace ``jnp.sort(sigma)[::-1]`` in the unloading zone give its
+    values exactly, ties and permutations included, and each entry's tangent is one
+    input's (an identity row of the Jacobian where the values are distinct)."""
+    import itertools
+
+    import jax
+
+    from granjax._conventions import principal_descending
+
+    rng = np.random.default_rng(3)
+    cases = [rng.uniform(-5, 5, 3) for _ in range(50)]
+    cases += [np.array(p, dtype=float) for base in ((1.0, 2.0, 3.0), (2.0, 2.0, 1.0), (1.0, 1.0, 3.0), (4.0, 4.0, 4.0))
+              for p in itertools.permutations(base)]
+    for s in cases:
+        s = jnp.asarray(s)
+        assert np.array_equal(principal_descending(s), jnp.sort(s)[::-1]), s
+    batch = jnp.asarray(np.stack(cases))
+    assert np.array_equal(principal_descending(batch), jnp.sort(batch, axis=-1)[:, ::-1])
+    for s in cases[:50]:  # distinct values: the Jacobian is the sort's permutation
+        J = jax.jacfwd(principal_descending)(jnp.asarray(s))
+        assert np.array_equal(J, np.eye(3)[np.argsort(-s)])

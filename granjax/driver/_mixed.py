@@ -30,10 +30,32 @@ the law's kind.
 
 from __future__ import annotations
 
+import functools
+import operator
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+
+def _mv(A, x):
+    """``A @ x`` for a small matrix, as a sum of its columns times ``x``'s entries.
+
+    The zone solve's products are 3x6 and 6x3: as ``dot``s, XLA:CPU runs each as a
+    kernel of its own, and under ``vmap`` as one tiny matrix product per lane (with a
+    ``jnp.sum``, a YNNPACK reduction kernel where that is on). Written out, they are
+    multiplies and adds that XLA fuses with their neighbours: a batched zone solve takes
+    about 330 ns per lane instead of 840 (benchmarks/RESULTS.md, issue 29's fourth part).
+    """
+    terms = [A[..., :, k] * x[..., None, k] for k in range(A.shape[-1])]
+    return functools.reduce(operator.add, terms)
+
+
+def _mm(A, B):
+    """``A @ B`` for small matrices, written out as :func:`_mv`."""
+    terms = [A[..., :, k, None] * B[..., None, k, :] for k in range(A.shape[-1])]
+    return functools.reduce(operator.add, terms)
 
 
 def _adjugate(M):
@@ -46,8 +68,8 @@ def solve3(M, r):
     derivative stays finite at singular matrices, which the implicit differentiation of
     the bifurcation event needs)."""
     adj = _adjugate(M)
-    det = jnp.dot(M[0], adj[:, 0])
-    return (adj @ r) / det, det
+    det = M[0, 0] * adj[0, 0] + M[0, 1] * adj[1, 0] + M[0, 2] * adj[2, 0]
+    return _mv(adj, r) / det, det
 
 
 def _inv3(M):
@@ -119,9 +141,9 @@ def solve_zone(red: Reduction, A, B, b):
     """Increments ``(dsig, deps)`` of one zone ``A dsig + B deps = 0`` under the reduced
     control rows, and the scaled determinant of its mixed system."""
     D = jnp.concatenate([A * red.scale, B], axis=1)  # (3, 6)
-    zp = red.P @ b
-    u, det = _equilibrated_solve(D @ red.N, -(D @ zp))
-    z = zp + red.N @ u
+    zp = _mv(red.P, b)
+    u, det = _equilibrated_solve(_mm(D, red.N), -_mv(D, zp))
+    z = zp + _mv(red.N, u)
     return z[:3] * red.scale, z[3:], det * red.sign
 
 

@@ -38,7 +38,7 @@ from typing import ClassVar
 import equinox as eqx
 import jax.numpy as jnp
 
-from .._conventions import mean_stress
+from .._conventions import mean_stress, principal_descending
 from ._base import AbstractLaw, Zones
 from ._nu import AbstractNuLaw, Rowe
 from ._parameters import (
@@ -137,7 +137,7 @@ class _EvesqueBase(AbstractLaw):
             # Unloading: negative work, or a deviatoric strain increment against q
             # (a union, listed as three entries of the same zone 2).
             Nu = isotropic_N(params["nu_u"])
-            Eu = params["k_u"] * self.stiffness.reference(params, jnp.sort(sigma)[::-1], v)
+            Eu = params["k_u"] * self.stiffness.reference(params, principal_descending(sigma), v)
             for cond, act in (((-w, zero), True), ((-dev, zero), q >= -tol), ((dev, zero), q <= tol)):
                 A.append(Nu)
                 B.append(-Eu * eye)
