@@ -71,8 +71,9 @@ def test_configure_runtime_is_the_one_opt_in(tmp_path):
     assert got["applied"]["nan_checks"] == "True"
     import jaxlib
 
-    if jaxlib.__version__.startswith("0.10."):  # the versions the flag was measured on
+    if jaxlib.__version__.startswith("0.10."):  # the versions the flags were measured on
         assert "xla_cpu_use_fusion_emitters=false" in got["flags"]
+        assert "xla_cpu_experimental_ynn_fusion_type=-reduce" in got["flags"]
 
 
 def _imports(path: Path):

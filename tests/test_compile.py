@@ -140,20 +140,25 @@ def test_a_sweep_over_the_initial_state_compiles_without_xla_error_lines():
     assert "algebraic_simplifier" not in r.stderr and "circular" not in r.stderr, r.stderr[-2000:]
 
 
-def test_classic_cpu_emitters_are_preferred_only_where_safe():
-    from granjax._runtime._xla import FLAG, prefer_classic_cpu_emitters as prefer
+def test_the_measured_cpu_flags_are_preferred_only_where_safe():
+    from granjax._runtime._xla import FLAGS, prefer_measured_cpu_flags as prefer
 
+    settings = " ".join(setting for _, setting in FLAGS)
     env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     assert prefer(env, "0.10.2", started=False)
-    assert env["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=2 {FLAG}"  # appended, the rest kept
-    assert not prefer(env, "0.10.2", started=False) and env["XLA_FLAGS"].count(FLAG) == 1  # once
+    assert env["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=2 {settings}"  # appended, the rest kept
+    assert not prefer(env, "0.10.2", started=False) and env["XLA_FLAGS"].count(FLAGS[0][1]) == 1  # once
     for version in ("0.9.2", "0.11.0", "1.0.0"):  # untested jaxlibs: XLA aborts on an unknown flag
         assert not prefer({}, version, started=False)
     assert not prefer({}, "0.10.2", started=True)  # the backend read XLA_FLAGS already
-    assert not prefer({"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}, "0.10.2", started=False)
+    # a flag the user named is theirs; the other one is still appended
+    mine = {"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}
+    assert prefer(mine, "0.10.2", started=False)
+    assert mine["XLA_FLAGS"] == f"--xla_cpu_use_fusion_emitters=true {FLAGS[1][1]}"
+    assert not prefer({"XLA_FLAGS": " ".join(f"--{name}=x" for name, _ in FLAGS)}, "0.10.2", started=False)
     assert not prefer({"GRANJAX_XLA_DEFAULTS": "0"}, "0.10.2", started=False)
     empty = {}
-    assert prefer(empty, "0.10.0rc1", started=False) and empty["XLA_FLAGS"] == FLAG
+    assert prefer(empty, "0.10.0rc1", started=False) and empty["XLA_FLAGS"] == settings
 
 
 def test_configure_runtime_sets_the_flag_before_the_backend_starts_and_import_does_not():
@@ -163,7 +168,7 @@ def test_configure_runtime_sets_the_flag_before_the_backend_starts_and_import_do
 
     import jaxlib
 
-    from granjax._runtime._xla import FLAG, TESTED, _version
+    from granjax._runtime._xla import FLAGS, TESTED, _version
 
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "GRANJAX_XLA_DEFAULTS")}
     for call, expected in (("", False), ("granjax.configure_runtime(compilation_cache=False); ",
@@ -173,7 +178,7 @@ def test_configure_runtime_sets_the_flag_before_the_backend_starts_and_import_do
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
         total, flags = (out.splitlines() + [""])[:2]
         assert float(total) == 3.0
-        assert (FLAG in flags) == expected, (call, flags)
+        assert all((setting in flags) == expected for _, setting in FLAGS), (call, flags)
 
 
 def test_leaf_jit_takes_numbers_as_inputs_and_keys_on_everything_else():

@@ -165,7 +165,10 @@ def test_sharded_over_four_devices_equals_one_device():
         assert np.all(s1 == 0) and np.all(np.isfinite(q1))
         print("identical", q1.shape)
     """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+    # the suite's XLA flags too (tests/conftest.py), so that the one-device runs share
+    # the cache's programs
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4".strip()
+    env = dict(os.environ, XLA_FLAGS=flags,
                PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
     r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -289,8 +292,9 @@ def test_two_host_sweep_equals_one_process(tmp_path):
     with socket.socket() as s:
         s.bind(("localhost", 0))
         port = str(s.getsockname()[1])
+    # the hosts inherit this process's environment: its XLA flags (tests/conftest.py's
+    # configure_runtime) and the suite's XLA setting, so they compile the same programs
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
-    env.pop("XLA_FLAGS", None)
     script = str(ROOT / "tests" / "_multihost_sweep.py")
     procs = [subprocess.Popen([sys.executable, script, str(r), port, str(tmp_path)], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for r in (0, 1)]
@@ -303,8 +307,7 @@ def test_two_host_sweep_equals_one_process(tmp_path):
 
     s, x = case()
     q, _ = sw.evaluate_sweep(s, x, chunk=3)
-    # the hosts inherit this process's XLA setting (tests/conftest.py): the same program
-    assert np.array_equal(q, q0)
+    assert np.array_equal(q, q0)  # the same programs as this process's
 
 
 def test_the_first_pass_with_a_small_step_budget_changes_no_result(monkeypatch):

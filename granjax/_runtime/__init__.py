@@ -1,7 +1,8 @@
 """The command line's runtime: the settings of a whole process that make granjax's
 programs cheap to get, which the library itself never applies.
 
-* XLA:CPU's classic kernel emitters (:mod:`._xla`): about a third less compile time;
+* two XLA:CPU kernel choices (:mod:`._xla`): the classic emitters (about a third less
+  compile time) and XLA's own loops for reductions (batches about a quarter faster);
 * JAX's persistent compilation cache (:mod:`._cache`): a program compiled once is read
   back by every later process;
 * exported programs (:mod:`._export`): a program traced once is read back too;
@@ -17,7 +18,7 @@ from __future__ import annotations
 from ._cache import enable_compilation_cache
 from ._checks import prefer_nan_checks
 from ._export import enable_exports
-from ._xla import prefer_classic_cpu_emitters
+from ._xla import prefer_measured_cpu_flags
 
 
 def configure_runtime(compilation_cache=True, exports=True, xla_flags=True, nan_checks=True) -> dict:
@@ -33,7 +34,8 @@ def configure_runtime(compilation_cache=True, exports=True, xla_flags=True, nan_
         compilation_cache: keep compiled programs on disk (``~/.cache/granjax`` or
             ``GRANJAX_CACHE_DIR``).
         exports: keep the exported (traced) programs of simulations and fits there too.
-        xla_flags: XLA:CPU's classic kernel emitters (on the jaxlib versions measured).
+        xla_flags: XLA:CPU's classic kernel emitters and XLA's own reductions (on the
+            jaxlib versions measured: :data:`granjax._runtime._xla.FLAGS`).
         nan_checks: equinox's run-time checks return NaN instead of raising through a
             host callback, so that derivatives can be cached and exported.
 
@@ -41,7 +43,7 @@ def configure_runtime(compilation_cache=True, exports=True, xla_flags=True, nan_
         What was applied: ``{"compilation_cache": folder or None, "exports": folder or
         None, "xla_flags": bool, "nan_checks": bool}``.
     """
-    applied = {"xla_flags": prefer_classic_cpu_emitters() if xla_flags else False,
+    applied = {"xla_flags": prefer_measured_cpu_flags() if xla_flags else False,
                "nan_checks": prefer_nan_checks() if nan_checks else False}
     applied["compilation_cache"] = enable_compilation_cache() if compilation_cache else None
     applied["exports"] = enable_exports() if exports and applied["compilation_cache"] is not None else None

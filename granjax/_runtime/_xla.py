@@ -1,21 +1,27 @@
-"""The one XLA setting the command line applies: XLA:CPU's classic kernel emitters.
+"""The XLA settings the command line applies: two XLA:CPU kernel choices, measured.
 
 A driver program is one diffrax while loop whose body holds a few hundred tiny fused
-kernels (3-vectors, 3x3 solves, event conditions). On XLA:CPU with jaxlib 0.10 the new
-fusion emitters compile each of them much more slowly than the classic emitters do, and
-the kernels they produce are no faster here: with ``--xla_cpu_use_fusion_emitters=false``
-a driver program compiles in about two thirds of the time, runs as fast or faster, and
-gives the same results (benchmarks/RESULTS.md has the measurements).
+kernels (3-vectors, 3x3 solves, event conditions). With jaxlib 0.10, XLA:CPU makes two
+choices for such kernels that cost more than they give here:
 
-(The fusion emitters' compile cost on XLA:CPU is a known upstream problem, e.g.
-openxla/xla#41173.)
+* **the new fusion emitters** compile each kernel much more slowly than the classic
+  emitters do, and the kernels they produce are no faster: with
+  ``--xla_cpu_use_fusion_emitters=false`` a driver program compiles in about two thirds
+  of the time, runs as fast or faster, and gives the same results. (The fusion
+  emitters' compile cost on XLA:CPU is a known upstream problem, e.g. openxla/xla#41173.)
+* **YNNPACK reductions**: XLA hands each reduction (a norm, a sum over a 3-vector's
+  entries) to a YNNPACK kernel of its own, which under ``vmap`` costs about 20 ns per
+  output value, against a few for the same sum fused into XLA's own loop. With
+  ``--xla_cpu_experimental_ynn_fusion_type=-reduce`` a batched drained path runs about a
+  quarter faster and compiles in the same time (benchmarks/RESULTS.md, issue 29's fourth
+  part).
 
 ``import granjax`` leaves ``XLA_FLAGS`` alone (it would change how XLA compiles a host
-program's own computations); the command line and the test suite apply the flag, and a
+program's own computations); the command line and the test suite apply the flags, and a
 library user opts in with :func:`granjax.configure_runtime`.
 
 XLA reads ``XLA_FLAGS`` once, when JAX creates its CPU backend (the first computation,
-not ``import jax``). So :func:`prefer_classic_cpu_emitters` appends the flag only
+not ``import jax``). So :func:`prefer_measured_cpu_flags` appends each flag only
 
 * when the backend has not started yet (otherwise it would have no effect);
 * when ``XLA_FLAGS`` does not already name the flag (the user's choice wins);
@@ -30,7 +36,11 @@ import os
 
 from ._cache import switched_off
 
-FLAG = "--xla_cpu_use_fusion_emitters=false"
+#: the flags, each as ``(name, setting)``: a flag is left out where ``XLA_FLAGS`` names it
+FLAGS = (
+    ("xla_cpu_use_fusion_emitters", "--xla_cpu_use_fusion_emitters=false"),
+    ("xla_cpu_experimental_ynn_fusion_type", "--xla_cpu_experimental_ynn_fusion_type=-reduce"),
+)
 #: jaxlib versions ``[low, high)`` on which the flag exists and was measured
 TESTED = ((0, 10), (0, 11))
 
@@ -53,15 +63,16 @@ def _backend_started() -> bool:
     return bool(getattr(xla_bridge, "_backends", {"?": None}))
 
 
-def prefer_classic_cpu_emitters(environ=None, jaxlib_version: str | None = None, started: bool | None = None) -> bool:
-    """Append :data:`FLAG` to ``XLA_FLAGS`` where it is safe and useful (module
-    docstring); returns whether it did. ``environ``, ``jaxlib_version`` and ``started``
-    default to this process's."""
+def prefer_measured_cpu_flags(environ=None, jaxlib_version: str | None = None, started: bool | None = None) -> bool:
+    """Append the settings of :data:`FLAGS` to ``XLA_FLAGS`` where it is safe and
+    useful (module docstring); returns whether it appended any. ``environ``,
+    ``jaxlib_version`` and ``started`` default to this process's."""
     environ = os.environ if environ is None else environ
     if switched_off(environ.get("GRANJAX_XLA_DEFAULTS")):
         return False
     flags = environ.get("XLA_FLAGS", "")
-    if "xla_cpu_use_fusion_emitters" in flags:
+    missing = [setting for name, setting in FLAGS if name not in flags]
+    if not missing:
         return False
     if jaxlib_version is None:
         import jaxlib
@@ -71,5 +82,5 @@ def prefer_classic_cpu_emitters(environ=None, jaxlib_version: str | None = None,
         return False
     if _backend_started() if started is None else started:
         return False
-    environ["XLA_FLAGS"] = f"{flags} {FLAG}".strip()
+    environ["XLA_FLAGS"] = " ".join([flags] + missing).strip()
     return True
