@@ -60,9 +60,9 @@ def kfs():
 # --- XLA compilations of this process, counted (benchmarks/: suite_benchmark) ------------
 _COMPILES = [0]
 # GRANJAX_TEST_PROFILE=<folder>: one JSON line per test and worker, with its XLA compile
-# and lowering seconds, its compilations (loads from the cache included) and the cache's hits (what a
+# lowering and tracing seconds, its compilations (loads from the cache included) and the cache's hits (what a
 # fixture set of shared program structures would save: benchmarks/README.md)
-_PROFILE = {"compile_s": 0.0, "lower_s": 0.0, "compiles": 0, "cache_hits": 0}
+_PROFILE = {"compile_s": 0.0, "lower_s": 0.0, "trace_s": 0.0, "compiles": 0, "cache_hits": 0}
 
 
 def _count_compile(event, duration, **kwargs):
@@ -72,6 +72,8 @@ def _count_compile(event, duration, **kwargs):
         _PROFILE["compile_s"] += duration
     elif event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
         _PROFILE["lower_s"] += duration
+    elif event == "/jax/core/compile/jaxpr_trace_duration":
+        _PROFILE["trace_s"] += duration
 
 
 def _count_event(event, **kwargs):
