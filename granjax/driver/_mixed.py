@@ -147,6 +147,15 @@ def solve_zone(red: Reduction, A, B, b):
     return z[:3] * red.scale, z[3:], det * red.sign
 
 
+def _rows(a, index):
+    """``a[index]`` for a static integer ``index``: slices, which XLA fuses, where indexing
+    by an array is a gather (under ``vmap``, a kernel of its own)."""
+    index = [int(i) for i in index]
+    if index == list(range(len(index))):
+        return a[: len(index)]
+    return jnp.concatenate([a[i:i + 1] for i in index])
+
+
 def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=False):
     """Solve every zone under the reduced rows, pick the admissible one.
 
@@ -168,8 +177,8 @@ def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=Fal
         first = inverse = np.arange(zones.A.shape[0])
     else:
         uniq, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
-    dsig, deps, det = jax.vmap(lambda A, B: solve_zone(red, A, B, b))(zones.A[first], zones.B[first])
-    dsig, deps, det = dsig[inverse], deps[inverse], det[inverse]
+    dsig, deps, det = jax.vmap(lambda A, B: solve_zone(red, A, B, b))(_rows(zones.A, first), _rows(zones.B, first))
+    dsig, deps, det = _rows(dsig, inverse), _rows(deps, inverse), _rows(det, inverse)
     if red.ref is not None:
         det = det * red.ref
     crit = jnp.sum(zones.g_sig * dsig[:, None, :], axis=-1) + jnp.sum(zones.g_eps * deps[:, None, :], axis=-1)
