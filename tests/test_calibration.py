@@ -204,6 +204,41 @@ def test_fit_argument_errors():
         cal.fit(gj.EvesqueIsotropic(), tests, method="bfgs", max_iter=1, log=None)
 
 
+def test_a_fit_runs_first_with_a_small_step_budget_and_falls_back_where_a_run_needs_more(monkeypatch):
+    """Each evaluation of a fit runs first with FIRST_PASS_STEPS steps per phase; once a
+    run ran out of them, the fit evaluates with the options' own max_steps (that
+    evaluation and every later one). The result is a fit's without a first pass: the
+    same to round-off (programs of two budgets, compiled apart), and bit for bit once it
+    fell back."""
+    from granjax.calibration import _fit
+
+    budgets = []
+    call = _fit.call_exported
+
+    def recording(name, fn, args, *a, **k):
+        if name == "residuals_and_jacobian":
+            budgets.append(args[4].max_steps)
+        return call(name, fn, args, *a, **k)
+
+    monkeypatch.setattr(_fit, "call_exported", recording)
+    tests = _synthetic(TRUE, CASES[:1])
+    kw = dict(free=("M",), start=dict(TRUE, M=2.0), n_points=10, max_iter=4, log=None, evaluate_tests=False)
+    full, first = cal.FIT_OPTIONS.max_steps, _fit.FIRST_PASS_STEPS
+    assert first < full
+    runs = {}
+    for first_pass in (10**9, first, 8):  # none, the default, too small
+        monkeypatch.setattr(_fit, "FIRST_PASS_STEPS", first_pass)
+        budgets.clear()
+        runs[first_pass] = (cal.fit(gj.EvesqueIsotropic(), tests, **kw), list(budgets))
+    none, default, small = runs.values()
+    assert set(none[1]) == {full}
+    assert set(default[1]) == {first}  # a drained path to 20 %: a few dozen steps
+    assert small[1][:2] == [8, full] and set(small[1][2:]) == {full}  # one fallback, then the full budget
+    assert default[0].params["M"] == pytest.approx(none[0].params["M"], rel=1e-12)
+    assert default[0].loss == pytest.approx(none[0].loss, rel=1e-10)
+    assert small[0].params == none[0].params and small[0].loss == none[0].loss
+
+
 def test_residuals_and_jacobian_match_finite_differences():
     """The LM Jacobian (jacfwd through the vmapped group) equals central differences."""
     import jax

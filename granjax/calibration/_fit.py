@@ -22,6 +22,7 @@ import numpy as np
 
 from .._state import MaterialState, as_leaves
 from .._status import Status
+from ..driver._options import FIRST_PASS_STEPS, with_max_steps
 from ..driver._simulate import simulate
 from ._labdata import LabTest
 from ._optimise import adam, levenberg_marquardt
@@ -185,10 +186,18 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     options = as_leaves(options)
 
     # exported where the command line enables it (its programs hold no host callback,
-    # granjax/_checks.py); otherwise a plain call
+    # granjax/_checks.py); otherwise a plain call. Each evaluation runs first with the
+    # first pass's step budget (a smaller dense-output buffer per run: half the time of
+    # an evaluation), and with the options' own once a run needed more: the same values.
+    budget = [with_max_steps(options, min(FIRST_PASS_STEPS, options.max_steps))]
+
     def r_and_J(th):
-        return call_exported("residuals_and_jacobian", _residuals_and_jacobian,
-                             (law, base_leaves, space, key_groups, options, th))
+        while True:
+            r, J, ran_out = call_exported("residuals_and_jacobian", _residuals_and_jacobian,
+                                          (law, base_leaves, space, key_groups, budget[0], th))
+            if not bool(ran_out) or budget[0].max_steps == options.max_steps:
+                return r, J
+            budget[0] = options  # from here on, for the rest of this fit
 
     theta0 = space.to_theta(base)
     # the evaluation's programs (scores and curves of every fitted and predicted test)
@@ -197,7 +206,7 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     # compiles without Python's lock; tracing holds it, so the fit's program is traced
     # first, where it is exported)
     prepare_exported("residuals_and_jacobian", _residuals_and_jacobian,
-                     (law, base_leaves, space, key_groups, options, theta0))
+                     (law, base_leaves, space, key_groups, budget[0], theta0))
     prefetch = Background(groups_trajectories_jit, law, base, prepare_tests(list(tests) + list(predict), SCORE_POINTS),
                           options) if evaluate_tests else None
     rng = np.random.default_rng(seed)

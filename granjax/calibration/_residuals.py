@@ -12,6 +12,7 @@ import numpy as np
 
 from .._runtime._background import Background
 from .._state import MaterialState, as_leaves
+from .._status import Status
 from .._runtime._export import call_exported, trajectory_unflatten
 from ..driver._simulate import simulate
 from ._programs import FIT_OPTIONS, Prepared, _with_stops
@@ -114,25 +115,33 @@ def residuals(law, params, groups, options=FIT_OPTIONS):
     of ``law`` and ``params``: differentiate it with respect to the parameters, or to a
     law's own arrays (a neural nu-law) with ``eqx.filter_grad`` (use
     ``Options(adjoint="auto")``, which takes the reverse mode for many parameters)."""
-    parts = []
+    return _residuals_and_ran_out(law, params, groups, options)[0]
+
+
+def _residuals_and_ran_out(law, params, groups, options):
+    """:func:`residuals`, and whether a run of a group ran out of ``options.max_steps``."""
+    parts, ran_out = [], jnp.asarray(False)
     for g in groups:
-        vals, _ = group_model(law, params, g, options)
+        vals, status = group_model(law, params, g, options)
+        ran_out = ran_out | jnp.any(status == Status.MAX_STEPS.code)
         for q in g.data:
             parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
-    return jnp.concatenate(parts)
+    return jnp.concatenate(parts), ran_out
 
 
 @eqx.filter_jit
 def _residuals_and_jacobian(law, base, space, groups, options, theta):
-    """``(r, dr/dtheta)`` in one forward-mode pass (the value rides along as ``aux``):
-    one compilation per problem structure, reused by every start, iteration and fit."""
+    """``(r, dr/dtheta, ran_out)`` in one forward-mode pass (the value rides along as
+    ``aux``): one compilation per problem structure, reused by every start, iteration
+    and fit. ``ran_out``: a run ran out of ``options.max_steps`` (a fit's first-pass
+    budget, :data:`~granjax.driver._options.FIRST_PASS_STEPS`, is then not enough)."""
 
     def r(th):
-        res = residuals(law, dict(base, **space.to_phys(th)), groups, options)
-        return res, res
+        res, ran_out = _residuals_and_ran_out(law, dict(base, **space.to_phys(th)), groups, options)
+        return res, (res, ran_out)
 
-    J, res = jax.jacfwd(r, has_aux=True)(theta)
-    return res, J
+    J, (res, ran_out) = jax.jacfwd(r, has_aux=True)(theta)
+    return res, J, ran_out
 
 
 @eqx.filter_jit

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 
 from .._state import _is_traced
@@ -39,3 +41,21 @@ class Options(eqx.Module):
             raise ValueError(f"options.n_save = {self.n_save}; needs at least 2")
         if not _is_traced((self.rtol, self.atol)) and not (self.rtol > 0 and self.atol > 0):
             raise ValueError(f"options.rtol = {self.rtol}, atol = {self.atol}: both must be > 0")
+
+
+#: The step budget per stage phase of a first pass. A run keeps diffrax's dense output in
+#: a buffer of ``max_steps`` entries, filled once per solve and, under ``vmap``, carried
+#: per lane: at the default 4096 it was about half of a drained path's time in a sweep's
+#: batch and half of a fit's Jacobian (KFS drained tests: 137-160 ms against 71 ms with
+#: 512 steps), and most paths take a few dozen steps. So sweeps (:mod:`granjax.sweep`)
+#: and fits (:mod:`granjax.calibration`) run first with this budget, and again with the
+#: options' own ``max_steps`` only where a run ran out of it (``MAX_STEPS``). A run's
+#: steps do not depend on the budget, so the results are the same: bit for bit in a
+#: sweep (tests/test_sweep.py), to round-off in a fit, whose two budgets' Jacobians XLA
+#: compiles apart (6e-14 relative in the KFS recipe's loss).
+FIRST_PASS_STEPS = 256
+
+
+def with_max_steps(options: Options, max_steps: int) -> Options:
+    """``options`` with another step budget per stage phase."""
+    return dataclasses.replace(options, max_steps=max_steps)

@@ -30,25 +30,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._status import Status
+from ..driver._options import FIRST_PASS_STEPS, with_max_steps
 from ._designs import Design
 from ._model import Sweep
 
 
 _BATCH = eqx.filter_jit(lambda sweep, xs: jax.vmap(sweep.evaluate)(xs))
 
-#: The step budget per stage phase of a sweep's first pass. Each run of a batch keeps
-#: diffrax's dense output in a buffer of ``max_steps`` entries, filled once per solve:
-#: at the default 4096 it was about half of a drained path's time in a batch, and most
-#: paths take a few dozen steps. So a chunk runs first with this budget, and only its
-#: runs that ran out of steps (``MAX_STEPS``) run again with the sweep's own
-#: ``max_steps``. A run's steps do not depend on the budget, so the results are the
-#: same, bit for bit; a chunk where most runs need the second pass sends the rest of the
-#: sweep straight to it.
-FIRST_PASS_STEPS = 256
-
-
 def _with_max_steps(sweep: Sweep, max_steps: int) -> Sweep:
-    return eqx.tree_at(lambda s: s.options, sweep, dataclasses.replace(sweep.options, max_steps=max_steps))
+    return eqx.tree_at(lambda s: s.options, sweep, with_max_steps(sweep.options, max_steps))
 
 
 def _padded(xc, chunk):
