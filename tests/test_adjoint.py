@@ -74,3 +74,20 @@ def test_auto_under_vmap_and_value_and_grad():
     for M, v, g in zip(Ms, vals, grads):
         v1, g1 = jax.value_and_grad(f)(M)
         np.testing.assert_allclose([v, g], [v1, g1], rtol=1e-10)
+
+
+def test_jacfwd_and_jvp_with_the_default_adjoint_run_in_forward_mode():
+    """``jax.jacfwd``/``jax.jvp`` of a path with the default options (``"auto"``, a
+    custom_vjp JAX cannot push forward) run as ``adjoint="forward"``: the same program,
+    so the same numbers bit for bit; other errors are not caught."""
+    def q_end(M, adjoint):
+        return gj.simulate(LAW, dict(BASE, M=M), PROG, gj.initial_state(p=100.0, e=0.72),
+                           gj.Options(adjoint=adjoint, **TIGHT)).final("q")
+
+    auto = jax.jacfwd(lambda M: q_end(M, "auto"))(2.0)
+    forward = jax.jacfwd(lambda M: q_end(M, "forward"))(2.0)
+    assert np.isfinite(float(auto)) and float(auto) > 0 and np.array_equal(auto, forward)
+    (_, t_auto), (_, t_fwd) = (jax.jvp(lambda M, a=a: q_end(M, a), (2.0,), (1.0,)) for a in ("auto", "forward"))
+    assert np.array_equal(t_auto, t_fwd) and np.array_equal(t_auto, auto)
+    with pytest.raises(TypeError):  # a user's own error inside a derivative still surfaces
+        jax.jacfwd(lambda M: q_end(M, "auto") + "x")(2.0)

@@ -15,8 +15,9 @@ neural ν-law's weights), it is diffrax's reverse mode, as ``adjoint="reverse"``
 Both give the exact derivative of the same discrete solution, so ``"auto"`` equals
 ``"reverse"`` to round-off (6e-14 relative on the undrained loss of
 benchmarks/programs.py; tests/test_adjoint.py checks both branches against central
-differences). ``jax.jvp``/``jax.jacfwd`` need
-``adjoint="forward"``, as before.
+differences). JAX cannot push a ``custom_vjp`` forward, so under ``jax.jvp`` /
+``jax.jacfwd`` :func:`granjax.simulate` runs ``"auto"`` as ``"forward"`` (the rule's own
+choice for a few inputs, and the same program).
 """
 
 from __future__ import annotations

@@ -48,6 +48,8 @@ are differentiated through the root finder.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -226,7 +228,8 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     Pure and jitted (:func:`granjax._dispatch.leaf_jit`: arrays and numbers are
     inputs, the rest keys the compilation): composes with ``jax.vmap`` (over params,
     initial states, program values), ``jax.grad`` (``adjoint="auto"`` or ``"reverse"``) and
-    ``jax.jacfwd`` (``Options(adjoint="forward")``). A second call with new values of
+    ``jax.jacfwd``/``jax.jvp`` (``"auto"``, which then runs as ``"forward"``, or
+    ``"forward"``). A second call with new values of
     the same shapes does not recompile. Failures are per-stage ``status`` codes; call
     :func:`check` to raise them.
     """
@@ -234,6 +237,20 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     validate(law, params, program, state0)
     # numbers are inputs of the compiled program (leaf_jit); names and stop quantities
     # leave the jit key (Program.structural)
-    return _simulate_jit(law, params, Program.structural(program), state0, options)
+    args = (law, params, Program.structural(program), state0)
+    try:
+        return _simulate_jit(*args, options)
+    except TypeError as err:
+        if options.adjoint != "auto" or not _is_jvp_of_custom_vjp(err):
+            raise
+    # jax.jvp / jax.jacfwd through the "auto" rule, a custom_vjp that JAX cannot push
+    # forward: forward mode is the rule's own choice for a few inputs (the same values)
+    return _simulate_jit(*args, dataclasses.replace(options, adjoint="forward"))
+
+
+def _is_jvp_of_custom_vjp(err: TypeError) -> bool:
+    """JAX's error for ``jax.jvp`` of a ``custom_vjp`` function (jax 0.10's wording)."""
+    text = str(err)
+    return "forward-mode autodiff" in text and "custom_vjp" in text
 
 
