@@ -91,3 +91,19 @@ def test_jacfwd_and_jvp_with_the_default_adjoint_run_in_forward_mode():
     assert np.array_equal(t_auto, t_fwd) and np.array_equal(t_auto, auto)
     with pytest.raises(TypeError):  # a user's own error inside a derivative still surfaces
         jax.jacfwd(lambda M: q_end(M, "auto") + "x")(2.0)
+
+
+def test_hessian_with_the_default_adjoint_matches_differences_of_the_gradient():
+    """``jax.hessian`` (forward over reverse) through the default rule: the reverse pass
+    is the rule's forward-mode Jacobian, which JAX pushes forward again. Central
+    differences of ``jax.jacfwd`` (forward mode) give the same second derivative."""
+    def q_end(M, adjoint="auto"):
+        return gj.simulate(LAW, dict(BASE, M=M), PROG, gj.initial_state(p=100.0, e=0.72),
+                           gj.Options(adjoint=adjoint, **TIGHT)).final("q")
+
+    H = float(jax.hessian(q_end)(2.0))
+    d = jax.jacfwd(lambda M: q_end(M, "forward"))
+    h = 1e-4
+    fd = (float(d(2.0 + h)) - float(d(2.0 - h))) / (2 * h)
+    assert np.isfinite(H) and H != 0.0
+    assert abs(H - fd) <= 1e-5 * abs(fd), (H, fd)
