@@ -191,13 +191,16 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     # an evaluation), and with the options' own once a run needed more: the same values.
     budget = [with_max_steps(options, min(FIRST_PASS_STEPS, options.max_steps))]
 
+    def evaluate_with(opts, th):
+        return call_exported("residuals_and_jacobian", _residuals_and_jacobian,
+                             (law, base_leaves, space, key_groups, opts, th))
+
     def r_and_J(th):
-        while True:
-            r, J, ran_out = call_exported("residuals_and_jacobian", _residuals_and_jacobian,
-                                          (law, base_leaves, space, key_groups, budget[0], th))
-            if not bool(ran_out) or budget[0].max_steps == options.max_steps:
-                return r, J
+        r, J, ran_out = evaluate_with(budget[0], th)
+        if budget[0].max_steps < options.max_steps and bool(ran_out):
             budget[0] = options  # from here on, for the rest of this fit
+            r, J, _ = evaluate_with(options, th)
+        return r, J
 
     theta0 = space.to_theta(base)
     # the evaluation's programs (scores and curves of every fitted and predicted test)

@@ -46,8 +46,8 @@ class Options(eqx.Module):
 #: The step budget per stage phase of a first pass. A run keeps diffrax's dense output in
 #: a buffer of ``max_steps`` entries, filled once per solve and, under ``vmap``, carried
 #: per lane: at the default 4096 it was about half of a drained path's time in a sweep's
-#: batch and half of a fit's Jacobian (KFS drained tests: 137-160 ms against 71 ms with
-#: 512 steps), and most paths take a few dozen steps. So sweeps (:mod:`granjax.sweep`)
+#: batch and half of a fit's Jacobian (KFS drained tests: 146-162 ms against 71-90 ms
+#: with this budget), and most paths take a few dozen steps. So sweeps (:mod:`granjax.sweep`)
 #: and fits (:mod:`granjax.calibration`) run first with this budget, and again with the
 #: options' own ``max_steps`` only where a run ran out of it (``MAX_STEPS``). A run's
 #: steps do not depend on the budget, so the results are the same: bit for bit in a
