@@ -1,5 +1,6 @@
 """Property tests (hypothesis) over random admissible parameters and stress states."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from hypothesis import assume, event, given, settings
@@ -86,18 +87,27 @@ def test_power_nu_is_monotone_and_half_at_characteristic(M, lo, hi, x1, x2):
     assert nu(x1) >= nu(x2)
 
 
+@jax.jit
+def _dissipation_values(M, r):
+    """The test's values in one compiled program (an eager Newton solve retraces its
+    closure at every call: a quarter of a second each)."""
+    params = {"M": M}
+    sigma = jnp.array([r * 100.0, 100.0, 100.0])
+    K = 2 * gj.schofield_wroth().nu(params, sigma) - 1
+    s_c = jnp.array([(1 + M) * 100.0, 100.0, 100.0])
+    return (gj.rowe_by_dissipation().nu(params, sigma), gj.Rowe().nu(params, sigma), K,
+            gj.schofield_wroth_dissipation(params, sigma[0], sigma[2], K), gj.schofield_wroth().nu(params, s_c))
+
+
 @SETTINGS
 @given(M=M_, r=R)
 def test_dissipation_laws(M, r):
-    params = {"M": M}
-    sigma = jnp.array([r * 100.0, 100.0, 100.0])
-    assert abs(float(gj.rowe_by_dissipation().nu(params, sigma)) - float(gj.Rowe().nu(params, sigma))) < 1e-11
-    K = 2 * float(gj.schofield_wroth().nu(params, sigma)) - 1
-    D = float(gj.schofield_wroth_dissipation(params, sigma[0], sigma[2], K))
-    assert abs(float(sigma[0] - sigma[2] * (1 + K)) - D) < 1e-9 * float(sigma[0])
+    nu_d, nu_rowe, K, D, nu_c = (float(a) for a in _dissipation_values(M, r))
+    assert abs(nu_d - nu_rowe) < 1e-11
+    s1, s3 = r * 100.0, 100.0
+    assert abs(s1 - s3 * (1 + K) - D) < 1e-9 * s1
     # same characteristic state r = 1 + M for both
-    s_c = jnp.array([(1 + M) * 100.0, 100.0, 100.0])
-    assert abs(float(gj.schofield_wroth().nu(params, s_c)) - 0.5) < 1e-12
+    assert abs(nu_c - 0.5) < 1e-12
 
 
 @SETTINGS

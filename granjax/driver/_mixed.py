@@ -38,6 +38,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._jit import leaf_jit
+
 
 def _mv(A, x):
     """``A @ x`` for a small matrix, as a sum of its columns times ``x``'s entries.
@@ -305,14 +307,27 @@ def increments(law, params, S, E, b, sigma, v, x, before_switch=False):
     return law_response(law, params, red, b, sigma, v, x, before_switch)
 
 
+def _response(law, params, S, E, b, sigma, v, x):
+    sigma = jnp.asarray(sigma, dtype=float)
+    v = jnp.asarray(v, dtype=float)
+    x = law.init_internal(params, sigma, v) if x is None else x
+    dsig, deps, zone, n_adm, _ = increments(law, params, S, E, b, sigma, v, x)
+    return dsig, deps, zone, n_adm
+
+
+#: one compiled program per law structure (leaf_jit: the rows, the state and the
+#: parameters' values are its inputs): an eager call costs microseconds, not the
+#: hundreds of eager operations of the zone solve (about 0.2 s a call)
+_response_jit = leaf_jit(_response, static_numbers=(0,), frozen=(0,))
+
+
 def response(law, params, stage, sigma, v, x=None, tau=0.0):
     """Instantaneous increments ``(dsig, deps, zone, n_admissible)`` of a stage at a state.
 
     The exact tangent response of the mixed system (per unit ``t``), e.g. the
-    dilatancy ``-depsv/deps1`` at the origin of a drained test.
+    dilatancy ``-depsv/deps1`` at the origin of a drained test. Jitted: the law's
+    structure keys the compilation; the stage's rows, the state and the parameters are
+    inputs, so any stage of one law shares one program (under ``jit``, ``vmap`` or
+    ``grad`` too).
     """
-    sigma = jnp.asarray(sigma, dtype=float)
-    v = jnp.asarray(v, dtype=float)
-    x = law.init_internal(params, sigma, v) if x is None else x
-    dsig, deps, zone, n_adm, _ = increments(law, params, stage.S, stage.E, stage.rate(tau), sigma, v, x)
-    return dsig, deps, zone, n_adm
+    return _response_jit(law, params, stage.S, stage.E, stage.rate(tau), sigma, v, x)
