@@ -172,9 +172,10 @@ CASES = [(50.0, 0.95), (200.0, 0.93), (100.0, 0.76), (200.0, 0.74)]
 
 
 @pytest.mark.slow
-def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights():
+def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights(monkeypatch):
     """Drained and undrained tests fitted together: a kind weight scales that kind's
-    residual weights (and nothing else), and the joint fit recovers the parameters."""
+    residual weights (and nothing else), and the joint fit recovers the parameters. Its
+    evaluation simulates no fitted test again."""
     drained = _synthetic(TRUE, CASES[2:3])
     law = gj.EvesqueIsotropic()
     prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))
@@ -187,11 +188,28 @@ def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights():
         np.testing.assert_allclose(weighted["undrained"].weight[q], 0.25 * plain["undrained"].weight[q], rtol=1e-15)
     for q in ("q", "epsv"):
         np.testing.assert_array_equal(weighted["drained"].weight[q], plain["drained"].weight[q])
+    simulated = []  # the groups the evaluation simulates apart from the fit
+    run_groups = cal.groups_trajectories_jit
+
+    def recording(law_, params_, groups_, options_):
+        simulated.extend(groups_)
+        return run_groups(law_, params_, groups_, options_)
+
+    monkeypatch.setattr(cal, "groups_trajectories_jit", recording)
     res = cal.fit(law, tests, free=("M", "E_ref"), start=dict(TRUE, M=2.0, E_ref=20_000.0), n_points=20,
-                  kind_weights={"undrained": 0.5}, log=None, evaluate_tests=False)
+                  kind_weights={"undrained": 0.5}, log=None)
     assert {g.kind for g in res.groups} == {"drained", "undrained"}
     assert res.params["M"] == pytest.approx(TRUE["M"], rel=1e-4)
     assert res.params["E_ref"] == pytest.approx(TRUE["E_ref"], rel=1e-4)
+    # every test is fitted, so the evaluation's trajectories are the ones the last
+    # Jacobian rode on (at the optimum): nothing is simulated again, and the curves are
+    # the single-path driver's at the fitted parameters
+    assert simulated == []
+    for t in tests:
+        c = gj.check(gj.simulate(law, res.params, cal.program_for(t)[0], gj.initial_state(p=t.p0, e=t.e0),
+                                 cal.FIT_OPTIONS)).columns()
+        for q in ("eps1", "q", "p", "epsv"):
+            np.testing.assert_allclose(res.evaluation.curves[t.id][q], c[q], rtol=1e-9, atol=1e-9 * np.abs(c[q]).max())
 
 
 def test_fit_argument_errors():

@@ -204,11 +204,17 @@ def _export(path, fn, static, treedef, leaves, unflatten):
     return jax.export.deserialize(bytearray(blob))
 
 
-def trajectory_unflatten(x0):
-    """Rebuild a :class:`Trajectory` (batched or not) from its leaves: its structure is
-    that of the internal variables ``x0`` (any one state's)."""
+def trajectory_structure(x0):
+    """The pytree structure of a :class:`Trajectory` (batched or not) whose internal
+    variables have the structure of ``x0`` (any one state's)."""
     like = Trajectory(**{f.name: 0 for f in dataclasses.fields(Trajectory) if f.name != "x"}, x=x0)
-    structure = jax.tree_util.tree_structure(like)
+    return jax.tree_util.tree_structure(like)
+
+
+def trajectory_unflatten(x0):
+    """Rebuild a :class:`Trajectory` (batched or not) from its leaves (the structure of
+    :func:`trajectory_structure`)."""
+    structure = trajectory_structure(x0)
     return lambda leaves: jax.tree_util.tree_unflatten(structure, leaves)
 
 

@@ -32,6 +32,7 @@ from ._residuals import (
     _residuals_and_jacobian,
     group_model_jit,
     groups_trajectories_jit,
+    jacobian_unflatten,
     jit_key,
     model_values,
     residuals,
@@ -191,15 +192,19 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     # an evaluation), and with the options' own once a run needed more: the same values.
     budget = [with_max_steps(options, min(FIRST_PASS_STEPS, options.max_steps))]
 
+    unflatten = jacobian_unflatten(law, base_leaves, key_groups)
+    runs = {}  # the fitted groups' trajectories at the last theta evaluated
+
     def evaluate_with(opts, th):
         return call_exported("residuals_and_jacobian", _residuals_and_jacobian,
-                             (law, base_leaves, space, key_groups, opts, th))
+                             (law, base_leaves, space, key_groups, opts, th), unflatten)
 
     def r_and_J(th):
-        r, J, ran_out = evaluate_with(budget[0], th)
+        r, J, ran_out, trs = evaluate_with(budget[0], th)
         if budget[0].max_steps < options.max_steps and bool(ran_out):
             budget[0] = options  # from here on, for the rest of this fit
-            r, J, _ = evaluate_with(options, th)
+            r, J, _, trs = evaluate_with(options, th)
+        runs["last"] = trs
         return r, J
 
     theta0 = space.to_theta(base)
@@ -209,8 +214,11 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     # compiles without Python's lock; tracing holds it, so the fit's program is traced
     # first, where it is exported)
     prepare_exported("residuals_and_jacobian", _residuals_and_jacobian,
-                     (law, base_leaves, space, key_groups, budget[0], theta0))
-    prefetch = Background(groups_trajectories_jit, law, base, prepare_tests(list(tests) + list(predict), SCORE_POINTS),
+                     (law, base_leaves, space, key_groups, budget[0], theta0), unflatten)
+    # (the fitted groups' own trajectories come with the Jacobian at the optimum: only
+    # the scoring groups that are not a fitted group's tests are simulated apart)
+    prefetch = Background(groups_trajectories_jit, law, base,
+                          _not_fitted(prepare_tests(list(tests) + list(predict), SCORE_POINTS), groups),
                           options) if evaluate_tests else None
     rng = np.random.default_rng(seed)
     results = []
@@ -244,6 +252,7 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     # standard errors in physical parameters, by the chain rule from the same Jacobian:
     # dr/dphi = dr/dtheta / (dphi/dtheta) (the map is diagonal)
     r_opt, J_theta = r_and_J(best["theta"])
+    fitted_runs = list(zip(groups, runs["last"]))
     dphi = np.asarray(jax.jvp(space.to_phys_vector, (best["theta"],), (jnp.ones_like(best["theta"]),))[1])
     J = np.asarray(J_theta) / np.where(dphi != 0, dphi, np.nan)[None, :]
     m = J.shape[0]
@@ -257,7 +266,8 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
                      starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],
                      history=best["history"], groups=groups, seconds=time.perf_counter() - t0,
                      n_residuals=m, method=method, stop_reason=best["stop_reason"], diagnostics=diagnostics,
-                     evaluation=evaluate(law, params, tests, predict, groups) if evaluate_tests else None)
+                     evaluation=evaluate(law, params, tests, predict, groups, options, fitted_runs)
+                     if evaluate_tests else None)
 
 
 # --- scores and predictions -----------------------------------------------------------------
@@ -325,7 +335,19 @@ def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
 _model_values = eqx.filter_jit(model_values)
 
 
-def evaluate(law, params, fitted, predicted=(), groups=(), options=None) -> Evaluation:
+def _same_paths(a, b) -> bool:
+    """Whether two prepared groups hold the same tests in the same order (so the same
+    paths: a group's programs, initial states and stops are its tests')."""
+    return (a.kind, a.n_seg) == (b.kind, b.n_seg) and len(a.tests) == len(b.tests) and all(
+        s is t for s, t in zip(a.tests, b.tests))
+
+
+def _not_fitted(score_groups, groups):
+    """The scoring groups whose trajectories no fitted group already holds."""
+    return [g for g in score_groups if not any(_same_paths(g, f) for f in groups)]
+
+
+def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_runs=()) -> Evaluation:
     """Everything a report shows of ``law`` with ``params``, each model run once.
 
     Args:
@@ -335,7 +357,11 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None) -> Eval
         predicted: the tests predicted, never fitted.
         groups: the fit's own prepared groups (:attr:`FitResult.groups`), whose sampled
             model values the residuals' plot shows.
-        options: the driver's options (default: the fit's).
+        options: the driver's options (default: :data:`FIT_OPTIONS`; :func:`fit` passes
+            its own).
+        fitted_runs: ``[(group, trajectories)]`` already computed (:func:`fit`'s
+            groups at the optimum, from its last Jacobian): a scoring group of the same
+            tests takes them instead of being simulated again.
 
     Returns:
         An :class:`Evaluation`. Each test is simulated once, in one batched run per
@@ -346,7 +372,10 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None) -> Eval
     fitted, predicted = tuple(fitted), tuple(predicted)
     out_scores, curves, runs = {}, {}, {}
     score_groups = prepare_tests(list(fitted) + list(predicted), SCORE_POINTS)
-    for g, tr in zip(score_groups, groups_trajectories_jit(law, params, score_groups, options)):
+    known = {id(g): tr for g in score_groups for f, tr in fitted_runs if _same_paths(g, f)}
+    simulated = iter(groups_trajectories_jit(law, params, [g for g in score_groups if id(g) not in known], options))
+    for g in score_groups:
+        tr = known[id(g)] if id(g) in known else next(simulated)
         vals = _model_values(tr, jit_key([g])[0])
         tr = jax.tree_util.tree_map(np.asarray, tr)  # sliced per test on the host
         for i, t in enumerate(g.tests):

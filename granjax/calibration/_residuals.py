@@ -13,7 +13,7 @@ import numpy as np
 from .._runtime._background import Background
 from .._state import MaterialState, as_leaves
 from .._status import Status
-from .._runtime._export import call_exported, trajectory_unflatten
+from .._runtime._export import call_exported, trajectory_structure, trajectory_unflatten
 from ..driver._simulate import simulate
 from ._programs import FIT_OPTIONS, Prepared, _with_stops
 from ._space import Space
@@ -68,6 +68,14 @@ def jit_key(groups):
     return [dataclasses.replace(g, tests=()) for g in groups]
 
 
+def path_key(g: Prepared) -> Prepared:
+    """A group with only what its trajectories read (its program, initial states and
+    stops): the measured points, data and weights leave, so that the trajectories of
+    one set of paths compile once whatever the points compared along them (a fit's
+    ``n_points``, its weights, the report's scores and figures)."""
+    return dataclasses.replace(g, x=None, seg=None, data={}, weight={}, tests=())
+
+
 _group_trajectories = eqx.filter_jit(group_trajectories)
 
 
@@ -77,7 +85,7 @@ def group_trajectories_jit(law, params, g: Prepared, options):
     (:func:`granjax._aot.call_exported`)."""
     params, options = as_leaves(({k: np.asarray(v, dtype=float) for k, v in params.items()}, options))
     x0 = jax.eval_shape(law.init_internal, params, g.state0.sigma[0], g.state0.v[0])  # its structure
-    return call_exported("group_trajectories", _group_trajectories, (law, params, jit_key([g])[0], options),
+    return call_exported("group_trajectories", _group_trajectories, (law, params, path_key(g), options),
                          trajectory_unflatten(x0))
 
 
@@ -120,28 +128,54 @@ def residuals(law, params, groups, options=FIT_OPTIONS):
 
 def _residuals_and_ran_out(law, params, groups, options):
     """:func:`residuals`, and whether a run of a group ran out of ``options.max_steps``."""
-    parts, ran_out = [], jnp.asarray(False)
+    res, ran_out, _ = _residuals_ran_out_and_runs(law, params, groups, options)
+    return res, ran_out
+
+
+def _residuals_ran_out_and_runs(law, params, groups, options):
+    """:func:`_residuals_and_ran_out`, and each group's trajectories."""
+    parts, runs, ran_out = [], [], jnp.asarray(False)
     for g in groups:
-        vals, status = group_model(law, params, g, options)
-        ran_out = ran_out | jnp.any(status == Status.MAX_STEPS.code)
+        tr = group_trajectories(law, params, g, options)
+        vals = model_values(tr, g)
+        ran_out = ran_out | jnp.any(tr.status == Status.MAX_STEPS.code)
         for q in g.data:
             parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
-    return jnp.concatenate(parts), ran_out
+        runs.append(tr)
+    return jnp.concatenate(parts), ran_out, tuple(runs)
 
 
 @eqx.filter_jit
 def _residuals_and_jacobian(law, base, space, groups, options, theta):
-    """``(r, dr/dtheta, ran_out)`` in one forward-mode pass (the value rides along as
-    ``aux``): one compilation per problem structure, reused by every start, iteration
+    """``(r, dr/dtheta, ran_out, runs)`` in one forward-mode pass (the value rides along
+    as ``aux``): one compilation per problem structure, reused by every start, iteration
     and fit. ``ran_out``: a run ran out of ``options.max_steps`` (a fit's first-pass
-    budget, :data:`~granjax.driver._options.FIRST_PASS_STEPS`, is then not enough)."""
+    budget, :data:`~granjax.driver._options.FIRST_PASS_STEPS`, is then not enough).
+    ``runs``: each group's trajectories at ``theta`` (the primal runs the Jacobian
+    rides on), so that the evaluation at the optimum simulates no fitted group again."""
 
     def r(th):
-        res, ran_out = _residuals_and_ran_out(law, dict(base, **space.to_phys(th)), groups, options)
-        return res, (res, ran_out)
+        res, ran_out, runs = _residuals_ran_out_and_runs(law, dict(base, **space.to_phys(th)), groups, options)
+        return res, (res, ran_out, runs)
 
-    J, (res, ran_out) = jax.jacfwd(r, has_aux=True)(theta)
-    return res, J, ran_out
+    J, (res, ran_out, runs) = jax.jacfwd(r, has_aux=True)(theta)
+    return res, J, ran_out, runs
+
+
+def jacobian_unflatten(law, params, groups):
+    """Rebuild :func:`_residuals_and_jacobian`'s output from an exported program's list
+    of leaves (its trajectories are modules: :func:`trajectory_unflatten` per group)."""
+    structures = [trajectory_structure(jax.eval_shape(law.init_internal, params, g.state0.sigma[0], g.state0.v[0]))
+                  for g in groups]
+
+    def unflatten(leaves):
+        res, J, ran_out, rest, runs = leaves[0], leaves[1], leaves[2], leaves[3:], []
+        for structure in structures:
+            runs.append(jax.tree_util.tree_unflatten(structure, rest[:structure.num_leaves]))
+            rest = rest[structure.num_leaves:]
+        return res, J, ran_out, tuple(runs)
+
+    return unflatten
 
 
 @eqx.filter_jit
