@@ -137,6 +137,20 @@ def test_a_failed_stage_reports_the_status_by_name():
     assert info.value.status == gj.Status.T_MAX
 
 
+def test_a_stage_that_reaches_its_time_limit_ends_there():
+    """The time limit is an event in the phase's own time (diffrax integrates from 0 to a
+    constant end, granjax/driver/_phase.py): a later stage that never meets its stop
+    condition ends at its start plus ``t_max``, to the event tolerance."""
+    law = gj.EvesqueIsotropic()
+    prog = gj.program(gj.isotropic(2.0, "p >= 150"), gj.drained_triaxial(1e-3, "eps1 >= 0.05", t_max=3.0))
+    tr = gj.simulate(law, law.default_params(), prog, gj.initial_state(p=100.0, e=0.7))
+    assert [int(s) for s in tr.status] == [gj.Status.OK, gj.Status.T_MAX]
+    t_end = np.asarray(tr.t_end)
+    assert t_end[0] == pytest.approx(25.0, rel=1e-9)  # (150 - 100) / 2
+    assert t_end[1] - t_end[0] == pytest.approx(3.0, rel=1e-10)
+    assert float(np.asarray(tr.t)[np.asarray(tr.valid)][-1]) == t_end[1]
+
+
 # --- stop criteria and an interrupted calibration ---------------------------------------------
 def _quadratic(target):
     import jax.numpy as jnp

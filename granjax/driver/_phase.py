@@ -104,9 +104,24 @@ def _physical_norm(error):
     return optx.rms_norm(error[0])
 
 
+#: The end of every phase's diffeqsolve, in the phase's own time ``s = t - t0`` (which
+#: starts at the constant 0): a constant beyond any stage's time limit. The phase's own
+#: limit ``t1`` is an event. diffrax computes its step-clipping threshold (its ``t1``
+#: less 100 ULPs: a hundred ``prevbefore`` in a row, about 1500 XLA instructions in every
+#: program, 15-25 % of a driver program: benchmarks/RESULTS.md) from its ``t0`` and
+#: ``t1``; from constants, XLA folds it away.
+T_END = 1e30
+
+
 def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     """One diffeqsolve from ``t0`` to at most ``t1``; returns the saved grid, the saved
-    states, the final state and time, and the phase's status code."""
+    states, the final state and time, and the phase's status code.
+
+    diffrax integrates in the phase's own time ``s = t - t0``, from 0 to :data:`T_END`
+    (constants); the functions below take the physical time ``t``. The time limit ``t1``
+    is the last event (a root found like the others, so the phase ends at ``t1`` to
+    ``event_tol``); a phase with ``t1 <= t0`` (a skipped one) stops at its first point,
+    as the marker's event stops a phase without a zone."""
     # imported where a program is traced: a process that only runs exported programs
     # (a warm ``granjax simulate``) never imports diffrax
     import diffrax as dfx
@@ -130,12 +145,17 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         return jax.lax.cond(args.watch_bif, lambda: phase_response(law, params, args, t, y[0])[4],
                             lambda: jnp.ones((), dtype=float))
 
+    empty = t1 <= t0  # nothing to integrate (a skipped phase): stop at the first point
+
     def no_zone_fn(t, y, args, **kw):
         # No zone solve here: the right-hand side integrates a marker ``lost`` whose rate
         # is 1 wherever no zone is admissible: it is nonzero after a step one of whose
         # stages (the step's end among them, c6 = 1 in Tsit5) lost every zone. A phase
         # whose first state has no zone starts with the marker set (and stops there).
-        return y[1] != 0.0
+        return (y[1] != 0.0) | empty
+
+    def time_fn(t, y, args, **kw):
+        return t - t1
 
     def switch_fn(t, y, args, **kw):
         sigma, _, v, x = y[0]
@@ -147,32 +167,41 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     # surface or the bifurcation comes before the domain's edge (a heavily
     # over-consolidated undrained Cam-clay sample stepped over its yield point onto
     # sigma3 = 0 when the domain event came first).
+    # The time limit comes last: an event of the same step found before it wins, as when
+    # the step was clipped at t1.
     cond = (stop_fn,) + ((switch_fn,) if switching else ()) + ((bif_fn,) if bifurcation else ()) + (
-        domain_fn, no_zone_fn)
+        domain_fn, no_zone_fn, time_fn)
+
+    def in_phase_time(fn):  # diffrax passes the phase's time s (as ``t=``)
+        return lambda t, y, args, **kw: fn(t + t0, y, args, **kw)
+
+    rhs = _rhs(law, params)
     root = EventBisection(rtol=options.event_tol, atol=options.event_tol)
     adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(_rhs(law, params)),
+        dfx.ODETerm(in_phase_time(rhs)),
         dfx.Tsit5(),
-        t0,
-        t1,
+        0.0,
+        T_END,
         None,
         (y0, jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0)),
         args=phase,
         saveat=dfx.SaveAt(t1=True, dense=True),
         stepsize_controller=dfx.PIDController(
             rtol=options.rtol, atol=options.atol, norm=_physical_norm,
-            jump_ts=None if stage.table_t is None else phase.t_stage0 + stage.table_t,
+            jump_ts=None if stage.table_t is None else phase.t_stage0 - t0 + stage.table_t,
         ),
-        event=dfx.Event(cond, root_finder=root),
+        event=dfx.Event(tuple(in_phase_time(fn) for fn in cond), root_finder=root),
         max_steps=options.max_steps,
         throw=False,
         adjoint=adjoint,
     )
-    t_last = sol.ts[-1]
-    t_last = jnp.maximum(jnp.where(jnp.isfinite(t_last), t_last, t0), t0)
-    grid = t0 + (t_last - t0) * jnp.linspace(0.0, 1.0, options.n_save)
-    ys = jax.vmap(lambda t: sol.evaluate(t)[0])(grid)
+    s_last = sol.ts[-1]
+    s_last = jnp.where(empty, 0.0, jnp.maximum(jnp.where(jnp.isfinite(s_last), s_last, 0.0), 0.0))
+    t_last = t0 + s_last
+    s_grid = s_last * jnp.linspace(0.0, 1.0, options.n_save)
+    grid = t0 + s_grid
+    ys = jax.vmap(lambda s: sol.evaluate(s)[0])(s_grid)
     # The first point is the initial state itself (exact chaining between stages), the
     # last the solver's final state.
     y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys[0])
@@ -181,7 +210,8 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     stop_hit = mask.pop(0)
     switch_hit = mask.pop(0) if switching else jnp.asarray(False)
     bif_hit = mask.pop(0) if bifurcation else jnp.asarray(False)
-    dom_hit, zone_lost = mask
+    dom_hit, zone_lost, _ = mask  # the time limit: T_MAX below, as an ended run
+    zone_lost = zone_lost & ~empty
     res = sol.result
     ran_ok = (res == dfx.RESULTS.successful) | (res == dfx.RESULTS.event_occurred)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y_end)]))
