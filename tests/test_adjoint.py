@@ -88,7 +88,9 @@ def test_jacfwd_and_jvp_with_the_default_adjoint_run_in_forward_mode():
     forward = jax.jacfwd(lambda M: q_end(M, "forward"))(2.0)
     assert np.isfinite(float(auto)) and float(auto) > 0 and np.array_equal(auto, forward)
     (_, t_auto), (_, t_fwd) = (jax.jvp(lambda M, a=a: q_end(M, a), (2.0,), (1.0,)) for a in ("auto", "forward"))
-    assert np.array_equal(t_auto, t_fwd) and np.array_equal(t_auto, auto)
+    assert np.array_equal(t_auto, t_fwd)
+    # jvp and jacfwd (a vmap of jvp over the basis) are two programs: equal to round-off
+    np.testing.assert_allclose(t_auto, auto, rtol=1e-12)
     with pytest.raises(TypeError):  # a user's own error inside a derivative still surfaces
         jax.jacfwd(lambda M: q_end(M, "auto") + "x")(2.0)
 
