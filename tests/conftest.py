@@ -117,6 +117,7 @@ def _log_cache_keys(folder):
 
 
 if os.environ.get("GRANJAX_TEST_PROFILE"):
+    Path(os.environ["GRANJAX_TEST_PROFILE"]).mkdir(parents=True, exist_ok=True)  # the folder may be new
     _log_cache_keys(os.environ["GRANJAX_TEST_PROFILE"])
 
 
