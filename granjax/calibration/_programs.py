@@ -2,7 +2,7 @@
 its cell pressure, undrained, oedometric with its loading / unloading / reloading
 segments) and compared at ``n_points`` measured values of its control (the kinds' table,
 :mod:`._kinds`). Tests of one kind and one segment count form a **group** that is
-simulated in one ``vmap`` (one compilation, whatever the number of tests).
+simulated by one program (a loop over its tests: one compilation, whatever their number).
 
 A residual is ``w_test w_qty w_kind (model - data) / (scale sqrt(n_points))``; ``scale``
 is the test's largest |value| for stresses and the group's largest range for strains and

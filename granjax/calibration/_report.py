@@ -24,16 +24,18 @@ OEDOMETER_RULE = (f"oedometers are modelled and scored from where their first lo
 def _versions():
     import diffrax
     import jax
-    import optax
 
     from importlib.metadata import PackageNotFoundError, version
 
-    try:
-        granjax_version = version("granjax")
-    except PackageNotFoundError:  # a source tree on sys.path, not installed
-        granjax_version = "0+unknown"
-    return {"granjax": granjax_version, "jax": jax.__version__, "diffrax": diffrax.__version__,
-            "optax": optax.__version__, "numpy": np.__version__, "python": platform.python_version()}
+    def installed(name, fallback="0+unknown"):
+        try:
+            return version(name)
+        except PackageNotFoundError:  # a source tree on sys.path, not installed
+            return fallback
+
+    # optax by its metadata: a Levenberg-Marquardt fit never imports it (0.5-0.8 s)
+    return {"granjax": installed("granjax"), "jax": jax.__version__, "diffrax": diffrax.__version__,
+            "optax": installed("optax"), "numpy": np.__version__, "python": platform.python_version()}
 
 
 def convergence(res):

@@ -39,13 +39,22 @@ def _interp_column(tr, x, seg, kind, quantity, n_seg):
 
 
 def group_trajectories(law, params, g: Prepared, options):
-    """Trajectories of every test of a group along its measured path (one vmap)."""
+    """Trajectories of every test of a group along its measured path, one test after the
+    other (``lax.map``: one copy of the path's program, whatever the number of tests).
 
-    def one(sigma, v, stops):
+    Not ``vmap``: a batched ``while_loop`` is traced and batched again until JAX knows
+    which of its carries are batched, at every level of diffrax's nested loops, and then
+    every lane runs until the slowest has finished. For a lab group (2 to 30 tests) the
+    loop over tests traces in a third to two thirds of the time, compiles faster and
+    runs faster (benchmarks/RESULTS.md, issue 29's fifth part); a sweep's thousands of
+    paths are where ``vmap`` pays (:mod:`granjax.sweep`)."""
+
+    def one(inputs):
+        sigma, v, stops = inputs
         prog = _with_stops(g.program, stops)
         return simulate(law, params, prog, MaterialState(sigma=sigma, eps=jnp.zeros(3), v=v, x=None), options)
 
-    return jax.vmap(one)(g.state0.sigma, g.state0.v, g.stops)
+    return jax.lax.map(one, (g.state0.sigma, g.state0.v, g.stops))
 
 
 def model_values(tr, g: Prepared):
