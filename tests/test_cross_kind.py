@@ -54,6 +54,31 @@ def test_the_oedometer_seating_rule(tmp_path):
         read_csv_tests(bad, "oedometric", test_id="test", units={"eps1": "-"}, strain="logarithmic")
 
 
+def test_an_oedometer_point_at_a_reversal_takes_its_own_segments_end():
+    """A measured point at the reversal stress (the stop of its segment) takes the model's
+    value at the end of its own segment, wherever the event located that end within its
+    tolerance: a model segment ending 1e-9 kPa short of the point once took the value at
+    the end of the whole trajectory (the last reloading's void ratio), which made the
+    oedometers' scores depend on round-off."""
+    from types import SimpleNamespace
+
+    from granjax.calibration._residuals import _interp_column
+
+    s1 = np.concatenate([np.linspace(10.0, 400.0 - 1e-9, 20), np.linspace(400.0 - 1e-9, 50.0, 10),
+                         np.linspace(50.0, 800.0, 15), np.full(5, 800.0)])
+    e = np.concatenate([np.linspace(0.80, 0.75, 20), np.linspace(0.75, 0.76, 10), np.linspace(0.76, 0.70, 15),
+                        np.full(5, 0.70)])
+    stage = np.concatenate([np.zeros(20), np.ones(10), np.full(15, 2), np.full(5, 2)]).astype(int)
+    tr = SimpleNamespace(valid=np.arange(50) < 45, e=e, stage=stage,
+                         sigma=np.stack([s1, s1 / 2, s1 / 2], axis=1))
+    x = np.array([10.0, 200.0, 400.0, 400.0, 50.0, 50.0, 800.0])
+    seg = np.array([0, 0, 0, 1, 1, 2, 2])
+    got = np.asarray(_interp_column(tr, x, seg, "oedometric", "e", 3))
+    # linear in s1 along each segment
+    expect = [0.80, 0.80 - 0.05 * 190.0 / (390.0 - 1e-9), 0.75, 0.75, 0.76, 0.76, 0.70]
+    np.testing.assert_allclose(got, expect, atol=1e-9)
+
+
 def test_kind_table_medians_worsts_and_rows():
     class T:
         def __init__(self, i, kind):

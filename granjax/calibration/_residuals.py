@@ -34,8 +34,20 @@ def _interp_column(tr, x, seg, kind, quantity, n_seg):
         # loading segments have increasing s1, unloading decreasing: interpolate on +-s1
         sign = jnp.where(jnp.sum(jnp.where(in_k, jnp.sign(jnp.gradient(s1)), 0.0)) >= 0, 1.0, -1.0)
         xp = jax.lax.cummax(jnp.where(in_k, sign * s1, -1e30))
-        out = jnp.where(seg == k, jnp.interp(sign * x, xp, col), out)
+        out = jnp.where(seg == k, jnp.interp(sign * x, xp, _held_outside(col, in_k)), out)
     return out
+
+
+def _held_outside(col, inside):
+    """``col`` with its first value inside the mask held before it and its last value
+    after it: a point at or beyond a segment's end (a reversal, which the segment's event
+    reaches only to its tolerance) takes the segment's own end value, not a later
+    segment's."""
+    idx = jnp.arange(col.shape[0])
+    first = jnp.min(jnp.where(inside, idx, col.shape[0] - 1))
+    last = jnp.max(jnp.where(inside, idx, 0))
+    held = jnp.where(idx < first, col[first], jnp.where(idx > last, col[last], col))
+    return jnp.where(jnp.any(inside), held, col)  # a segment the run never reached: as before
 
 
 def group_trajectories(law, params, g: Prepared, options):
