@@ -40,7 +40,12 @@ def _is_input(a, numbers=True) -> bool:
 def _as_input(a):
     # a Python number is a float64 scalar, the type granjax._state.as_leaves gives it:
     # 2, 2.0, np.float64(2) and jnp.asarray(2.0) are one input to one compiled program
-    return np.float64(a) if isinstance(a, (int, float)) else a
+    # (jnp.asarray of a Python number is weakly typed, which jax.jit would key apart)
+    if isinstance(a, (int, float)):
+        return np.float64(a)
+    if getattr(a, "weak_type", False):
+        return jax.lax.convert_element_type(a, a.dtype)
+    return a
 
 
 class _Flat:

@@ -253,3 +253,27 @@ def test_running_an_exported_program_imports_no_diffrax(tmp_path):
     assert first.stdout.split()[-2:] == ["True", "True"]  # traced and exported
     second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert second.stdout.split()[-2:] == ["False", "False"]
+
+
+def test_eager_residuals_at_new_parameter_values_trace_nothing_again():
+    """``gj.residuals`` called eagerly (a research loop, finite differences) runs a group's
+    tests by one compiled loop whose inputs are the parameters: new values, as Python
+    numbers or arrays, trace nothing again (a loop over the tests that closed over the
+    parameters traced, lowered and compiled once per value)."""
+    from granjax.calibration._demo import demo_config
+
+    traces = []
+
+    def nu_fn(params, sigma):
+        traces.append(1)
+        return sigma[0] / (2.0 * (1.0 + params["M"]) * sigma[2])
+
+    law = gj.EvesqueIsotropic(nu_law=gj.CallableNu(fn=nu_fn))
+    groups = gj.prepare_tests(demo_config()["validate"], 10)
+    r0 = gj.residuals(law, P, groups)
+    n = len(traces)
+    assert n > 0
+    r1 = gj.residuals(law, dict(P, M=2.1), groups)
+    r2 = gj.residuals(law, dict(P, M=jnp.asarray(2.2)), groups)
+    assert len(traces) == n, "a new parameter value traced the group's loop again"
+    assert np.all(np.isfinite(r1)) and not np.array_equal(r0, r1) and not np.array_equal(r1, r2)

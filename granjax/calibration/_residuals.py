@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._jit import leaf_jit
 from .._runtime._background import Background
 from .._state import MaterialState, as_leaves
 from .._status import Status
@@ -61,12 +62,21 @@ def group_trajectories(law, params, g: Prepared, options):
     runs faster (benchmarks/RESULTS.md, issue 29's fifth part); a sweep's thousands of
     paths are where ``vmap`` pays (:mod:`granjax.sweep`)."""
 
+    return _tests_loop(law, params, g.program, g.state0.sigma, g.state0.v, g.stops, options)
+
+
+def _tests_of_a_group(law, params, program, sigma, v, stops, options):
     def one(inputs):
         sigma, v, stops = inputs
-        prog = _with_stops(g.program, stops)
+        prog = _with_stops(program, stops)
         return simulate(law, params, prog, MaterialState(sigma=sigma, eps=jnp.zeros(3), v=v, x=None), options)
 
-    return jax.lax.map(one, (g.state0.sigma, g.state0.v, g.stops))
+    return jax.lax.map(one, (sigma, v, stops))
+
+
+# jitted as simulate is (granjax/_jit.py: parameters, Python numbers included, are inputs):
+# a loop traced eagerly would hold them as constants, one program per value
+_tests_loop = leaf_jit(_tests_of_a_group, static_numbers=(0,), frozen=(0, 2, 6))
 
 
 def model_values(tr, g: Prepared):
