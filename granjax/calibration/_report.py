@@ -25,17 +25,13 @@ def _versions():
     import diffrax
     import jax
 
-    from importlib.metadata import PackageNotFoundError, version
+    import granjax
 
-    def installed(name, fallback="0+unknown"):
-        try:
-            return version(name)
-        except PackageNotFoundError:  # a source tree on sys.path, not installed
-            return fallback
+    from importlib.metadata import version
 
     # optax by its metadata: a Levenberg-Marquardt fit never imports it (0.5-0.8 s)
-    return {"granjax": installed("granjax"), "jax": jax.__version__, "diffrax": diffrax.__version__,
-            "optax": installed("optax"), "numpy": np.__version__, "python": platform.python_version()}
+    return {"granjax": granjax.__version__, "jax": jax.__version__, "diffrax": diffrax.__version__,
+            "optax": version("optax"), "numpy": np.__version__, "python": platform.python_version()}
 
 
 def convergence(res):
