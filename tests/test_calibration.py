@@ -208,8 +208,11 @@ def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights(monkeypatch)
     for t in tests:
         c = gj.check(gj.simulate(law, res.params, cal.program_for(t)[0], gj.initial_state(p=t.p0, e=t.e0),
                                  cal.FIT_OPTIONS)).columns()
+        # (atol: an undrained test's epsv is zero to round-off, 1e-16, in two programs
+        # that XLA compiles apart)
         for q in ("eps1", "q", "p", "epsv"):
-            np.testing.assert_allclose(res.evaluation.curves[t.id][q], c[q], rtol=1e-9, atol=1e-9 * np.abs(c[q]).max())
+            np.testing.assert_allclose(res.evaluation.curves[t.id][q], c[q], rtol=1e-9,
+                                       atol=1e-9 * np.abs(c[q]).max() + 1e-14)
 
 
 def test_fit_argument_errors():

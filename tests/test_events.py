@@ -1,5 +1,5 @@
-"""The event root finder (bisection on the step's bracket, then a secant step) and the
-background runner the calibration compiles beside."""
+"""The event root finder (regula falsi (Anderson-Bjorck) on the step's bracket, then a secant
+step) and the background runner the calibration compiles beside."""
 
 import jax
 import jax.numpy as jnp
@@ -9,12 +9,16 @@ import pytest
 
 import granjax as gj
 from granjax._runtime._background import Background
-from granjax.driver._events import EventBisection
+from granjax.driver._events import EventRegulaFalsi
+
+
+def _solve(fn, a, lower, upper, tol=1e-12):
+    return optx.root_find(lambda t, args: fn(t, args), EventRegulaFalsi(rtol=tol, atol=tol), jnp.asarray(upper),
+                          args=a, options={"lower": lower, "upper": upper}, throw=False)
 
 
 def _root(fn, a, lower, upper, tol=1e-12):
-    sol = optx.root_find(lambda t, args: fn(t, args), EventBisection(rtol=tol, atol=tol), jnp.asarray(upper),
-                         args=a, options={"lower": lower, "upper": upper}, throw=False)
+    sol = _solve(fn, a, lower, upper, tol)
     return sol.value, sol.result
 
 
@@ -39,6 +43,31 @@ def test_bisection_of_a_decreasing_function_and_of_no_event():
     # no event triggered: diffrax passes the distance to the step's end, root at its end
     t, _ = _root(lambda t, a: ((a - t, a - t), None), 2.0, 0.0, 2.0)
     assert float(t) == pytest.approx(2.0, abs=1e-12)
+
+
+def test_the_root_finder_takes_a_few_evaluations_not_a_bisections_forty():
+    # each step is one evaluation of the dense output and every event function (the
+    # bifurcation's zone solve among them): bisection to 1e-12 from a unit bracket took 40
+    def steps(fn, a, lower, upper):
+        sol = _solve(fn, a, lower, upper)
+        assert sol.result == optx.RESULTS.successful
+        return int(sol.stats["num_steps"]), float(sol.value)
+
+    # a boolean event or the time limit: a line, found by the first secant step
+    n, t = steps(lambda t, a: ((jnp.zeros(()), a - t), None), 2.0, 0.0, 2.0)
+    assert n <= 2 and t == 2.0
+    n, t = steps(lambda t, a: ((t - a,), None), 0.3, 0.0, 1.0)
+    assert n <= 3 and abs(t - 0.3) < 1e-15
+    # smooth and strongly curved over the bracket (regula falsi alone keeps one end for
+    # dozens of steps; Anderson-Bjorck scales the kept end's value): 10 and 15 steps
+    for fn, a, root, most in ((lambda t, a: ((jnp.exp(8.0 * t) - a,), None), 2.0, np.log(2.0) / 8.0, 12),
+                              (lambda t, a: ((t ** 3 - a,), None), 0.2, 0.2 ** (1 / 3), 16)):
+        n, t = steps(fn, a, 0.0, 1.0)
+        assert n <= most and abs(t - root) < 1e-12, (n, t, root)
+    # ends of one sign (no root in the bracket): bisects towards the upper end, as diffrax
+    # expects of a step that triggered nothing
+    n, t = steps(lambda t, a: ((t + a,), None), 1.0, 0.0, 1.0)
+    assert abs(t - 1.0) < 1e-11
 
 
 def test_the_event_time_is_smooth_in_the_inputs():

@@ -1,21 +1,25 @@
 """The root finder that locates a phase's events within the step that triggered one.
 
 diffrax hands its event root finder one function of ``t`` for all of a phase's events
-(stop, switch, bifurcation, domain, lost zone), a tuple with one entry per event, in
-which every entry but the first triggered one is zero (diffrax keeps one triggered
-event per step; with none triggered every entry is the distance to the step's end). The
-sum of the entries is therefore the triggered event's own function, a scalar, and the
-event time is its root in ``[t_prev, t_next]``, where it changes sign.
+(stop, switch, bifurcation, domain, lost zone, time limit), a tuple with one entry per
+event, in which every entry but the first triggered one is zero (diffrax keeps one
+triggered event per step; with none triggered every entry is the distance to the step's
+end). The sum of the entries is therefore the triggered event's own function, a scalar,
+and the event time is its root in ``[t_prev, t_next]``, where it changes sign.
 
 Newton's method (``optx.Newton``) linearises the whole tuple at every iterate, the
-bifurcation's zone solve included, and JAX traced that derivative into every program:
-without it the undrained program's jaxpr is about 30 % shorter and traces about a third
-faster (benchmarks/RESULTS.md; XLA had already removed most of it from the compiled
-program, whose size moved by 1 %). Bisection on the bracket the step gives needs only values: about
-35 halvings from one step to ``event_tol`` relative, each one evaluation of the dense
-output and of the triggered event's function, once per phase. Its evaluations share
-one ``vmap`` over two times (:class:`EventBisection`), so the program holds one copy of
-the event functions for the root finder instead of three.
+bifurcation's zone solve included, and JAX traced that derivative into every program
+(benchmarks/RESULTS.md, issue 29's first part). A bracketing method needs only values.
+Bisection took about 35 halvings from one step to ``event_tol``, each one evaluation of
+the dense output and of the event functions: most of a short path's run (a drained path
+to ``eps1 = 1e-7`` ran 2500 kernels, 2100 of them in the bisection). Regula falsi with
+Anderson and Björck's scaling (:class:`EventRegulaFalsi`) keeps the bracket and converges
+superlinearly: it finds a boolean event's root (the distance to the step's end, a line)
+and the time limit's in one secant step, a stop condition on a quantity driven at a
+constant rate in two or three, and the bifurcation in a handful. Where the secant point
+falls outside the bracket (ends of one sign), it bisects. Its evaluations share one ``vmap`` over two
+times, so the program holds one copy of the event functions (the bifurcation's zone
+solve among them) for the root finder instead of three.
 
 The event time's derivative is unchanged: ``optx.root_find`` differentiates the root
 implicitly (from the event function's derivative at the root), whatever finds it.
@@ -37,6 +41,8 @@ class _State(eqx.Module):
     f_lower: jax.Array
     f_upper: jax.Array
     started: jax.Array  # the bracket's ends have been evaluated
+    moved: jax.Array  # the end the last step replaced: -1 lower, +1 upper, 0 none
+    found: jax.Array  # an evaluation was exactly zero: the root itself
 
 
 def _scalar(fn, y, args):
@@ -45,18 +51,29 @@ def _scalar(fn, y, args):
     return sum(jnp.asarray(a, dtype=float) for a in jax.tree_util.tree_leaves(out)), aux
 
 
-class EventBisection(optx.AbstractRootFinder):
-    """Bisection of the triggered event's function over the step's bracket
+def _secant(lower, upper, f_lower, f_upper):
+    """The secant root of the bracket where it lies strictly inside, else the midpoint."""
+    mid = lower + 0.5 * (upper - lower)
+    df = f_upper - f_lower
+    ok = df != 0
+    t = lower - f_lower * (upper - lower) / jnp.where(ok, df, 1.0)
+    inside = ok & (t > lower) & (t < upper)
+    return jnp.where(inside, t, mid)
+
+
+class EventRegulaFalsi(optx.AbstractRootFinder):
+    """Regula falsi on the triggered event's function over the step's bracket
     ``options["lower"], options["upper"]`` (which diffrax passes), until the bracket is
-    narrower than ``atol + rtol |t|``, then one secant step across it. The side holding
-    the root is found from the signs at the bracket's ends (no error check, so no host
-    callback).
+    narrower than ``atol + rtol |t|`` or an evaluation is zero, then one secant step
+    across it. The side holding the root is found from the signs at the bracket's ends
+    (no error check, so no host callback). When the same end is replaced twice in a row,
+    the other end's value is scaled down (Anderson and Björck; halved in the Illinois
+    rule), so both ends close in on the root.
 
     Every evaluation goes through one ``vmap`` over two times in :meth:`step`: the
-    bracket's ends at the first step, the midpoint (twice) after it. So the program
+    bracket's ends at the first step, the new point (twice) after it. So the program
     holds one copy of the event functions (the bifurcation's zone solve among them) for
-    the root finder, not three (init's two ends and the step's midpoint); the values are
-    the same."""
+    the root finder, not three."""
 
     rtol: Any
     atol: Any
@@ -66,33 +83,43 @@ class EventBisection(optx.AbstractRootFinder):
         lower = jnp.asarray(options["lower"], dtype=float)
         upper = jnp.asarray(options["upper"], dtype=float)
         zero = jnp.zeros((), dtype=float)
-        return _State(lower=lower, upper=upper, f_lower=zero, f_upper=zero, started=jnp.asarray(False))
+        return _State(lower=lower, upper=upper, f_lower=zero, f_upper=zero, started=jnp.asarray(False),
+                      moved=jnp.zeros((), dtype=jnp.int32), found=jnp.asarray(False))
 
     def step(self, fn, y, args, options, state, tags):
-        mid = state.lower + 0.5 * (state.upper - state.lower)
-        at = jnp.where(state.started, jnp.stack([mid, mid]), jnp.stack([state.lower, state.upper]))
+        new = _secant(state.lower, state.upper, state.f_lower, state.f_upper)
+        at = jnp.where(state.started, jnp.stack([new, new]), jnp.stack([state.lower, state.upper]))
         values, aux = jax.vmap(lambda t: _scalar(fn, t, args))(at)
         aux = jax.tree_util.tree_map(lambda a: a[0], aux)
         value = values[0]
         # the root lies on the side where the sign differs from the lower end's
         left = jnp.sign(value) != jnp.sign(state.f_lower)
-        bisected = _State(lower=jnp.where(left, state.lower, mid), upper=jnp.where(left, mid, state.upper),
-                          f_lower=jnp.where(left, state.f_lower, value), f_upper=jnp.where(left, value, state.f_upper),
-                          started=jnp.asarray(True))
+        zero = value == 0
+        # Anderson-Bjorck: where the new point replaces the end the last step replaced,
+        # the kept end's value is scaled by m = 1 - f_new / f_replaced (by 1/2 if m <= 0)
+        f_out = jnp.where(left, state.f_upper, state.f_lower)
+        m = 1.0 - value / jnp.where(f_out != 0, f_out, 1.0)
+        m = jnp.where(m > 0, m, 0.5)
+        f_lower = jnp.where(left & (state.moved == 1), m * state.f_lower, state.f_lower)
+        f_upper = jnp.where(~left & (state.moved == -1), m * state.f_upper, state.f_upper)
+        narrowed = _State(lower=jnp.where(left & ~zero, state.lower, new), upper=jnp.where(left | zero, new, state.upper),
+                          f_lower=jnp.where(left & ~zero, f_lower, value), f_upper=jnp.where(left | zero, value, f_upper),
+                          started=jnp.asarray(True), moved=jnp.where(left, 1, -1).astype(jnp.int32), found=zero)
         ends = _State(lower=state.lower, upper=state.upper, f_lower=values[0], f_upper=values[1],
-                      started=jnp.asarray(True))
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(state.started, a, b), bisected, ends)
-        return new.upper, new, aux
+                      started=jnp.asarray(True), moved=jnp.zeros((), dtype=jnp.int32), found=values[1] == 0)
+        ends = eqx.tree_at(lambda s: s.lower, ends, jnp.where(ends.found, state.upper, state.lower))
+        out = jax.tree_util.tree_map(lambda a, b: jnp.where(state.started, a, b), narrowed, ends)
+        return out.upper, out, aux
 
     def terminate(self, fn, y, args, options, state, tags):
         small = jnp.abs(state.upper - state.lower) < self.atol + self.rtol * jnp.abs(state.upper)
-        return state.started & small, optx.RESULTS.successful
+        return state.started & (small | state.found), optx.RESULTS.successful
 
     def postprocess(self, fn, y, aux, args, options, state, tags, result):
-        # one secant step across the final bracket: the bracket's ends move in steps of
-        # its width as the inputs change, the secant root smoothly (finite differences of
-        # an event time see a smooth function, as after Newton's method)
+        # one secant step across the final bracket: the bracket's ends move in steps as
+        # the inputs change, the secant root smoothly (finite differences of an event
+        # time see a smooth function, as after Newton's method)
         df = state.f_upper - state.f_lower
-        ok = df != 0
+        ok = (df != 0) & ~state.found
         t = state.lower - state.f_lower * (state.upper - state.lower) / jnp.where(ok, df, 1.0)
         return jnp.clip(jnp.where(ok, t, state.upper), state.lower, state.upper), aux, {}

@@ -20,7 +20,7 @@ class Options(eqx.Module):
 
     ``rtol``/``atol``: PID step-size control on ``(sigma [kPa], eps, v)``;
     ``event_tol``: relative and absolute tolerance on the time of an event (a stop
-    condition, the bifurcation), located by bisection (:mod:`granjax.driver._events`);
+    condition, the bifurcation), located by regula falsi (:mod:`granjax.driver._events`);
     these three are leaves (new values never recompile). Static, because they change
     the compiled program's shape: ``max_steps`` (per stage phase), ``n_save`` (saved
     points per stage phase, uniform in time, from the dense output) and ``adjoint``

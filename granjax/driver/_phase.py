@@ -126,7 +126,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     # (a warm ``granjax simulate``) never imports diffrax
     import diffrax as dfx
 
-    from ._events import EventBisection
+    from ._events import EventRegulaFalsi
 
     stage = phase.stage
 
@@ -176,7 +176,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         return lambda t, y, args, **kw: fn(t + t0, y, args, **kw)
 
     rhs = _rhs(law, params)
-    root = EventBisection(rtol=options.event_tol, atol=options.event_tol)
+    root = EventRegulaFalsi(rtol=options.event_tol, atol=options.event_tol)
     adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
     sol = dfx.diffeqsolve(
         dfx.ODETerm(in_phase_time(rhs)),

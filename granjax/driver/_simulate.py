@@ -8,7 +8,7 @@ driver solves every zone's mixed system (reduced to 3x3 once per phase,
 ``y = (sigma, eps, v, x)`` is integrated with diffrax (Tsit5, PID step control with
 ``rtol``/``atol`` from :class:`Options`); ``dv = -v depsv`` (:mod:`granjax._phase`).
 
-Stages end on their stop condition, located by a diffrax event (bisection of the
+Stages end on their stop condition, located by a diffrax event (regula falsi on the
 step that crossed it, then a secant step: :mod:`granjax.driver._events`); the next
 stage starts from the state reached. Because Runge-Kutta steps and their dense output
 are linear combinations of right-hand sides, the imposed rows hold at every saved
