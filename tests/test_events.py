@@ -23,7 +23,7 @@ def _root(fn, a, lower, upper, tol=1e-12):
 
 
 @pytest.mark.parametrize("lower, upper", [(0.5, 3.0), (1.9, 2.2)])
-def test_bisection_finds_a_root_and_its_derivative(lower, upper):
+def test_the_root_finder_finds_a_root_and_its_derivative(lower, upper):
     # the tuple diffrax passes: the triggered event's value, zeros for the others
     def f(t, a):
         return (jnp.zeros(()), t ** 2 - a, jnp.zeros(())), None
@@ -37,7 +37,7 @@ def test_bisection_finds_a_root_and_its_derivative(lower, upper):
     assert abs(float(g) - 0.25) < 1e-12
 
 
-def test_bisection_of_a_decreasing_function_and_of_no_event():
+def test_the_root_of_a_decreasing_function_and_of_no_event():
     t, _ = _root(lambda t, a: ((a - t,), None), 1.25, 0.0, 2.0)  # decreasing through its root
     assert abs(float(t) - 1.25) < 1e-12
     # no event triggered: diffrax passes the distance to the step's end, root at its end
@@ -72,7 +72,7 @@ def test_the_root_finder_takes_a_few_evaluations_not_a_bisections_forty():
 
 def test_the_event_time_is_smooth_in_the_inputs():
     # central differences of the root see a smooth function (the secant step), not the
-    # bisection's grid of width ~tol
+    # grid of a bracketing method's ends, of width ~tol
     def f(t, a):
         return ((jnp.exp(t) - a,), None)
 

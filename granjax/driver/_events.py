@@ -12,14 +12,15 @@ bifurcation's zone solve included, and JAX traced that derivative into every pro
 (benchmarks/RESULTS.md, issue 29's first part). A bracketing method needs only values.
 Bisection took about 35 halvings from one step to ``event_tol``, each one evaluation of
 the dense output and of the event functions: most of a short path's run (a drained path
-to ``eps1 = 1e-7`` ran 2500 kernels, 2100 of them in the bisection). Regula falsi with
+to ``eps1 = 1e-7`` ran 2526 XLA kernels, 1042 with this finder). Regula falsi with
 Anderson and Björck's scaling (:class:`EventRegulaFalsi`) keeps the bracket and converges
 superlinearly: it finds a boolean event's root (the distance to the step's end, a line)
-and the time limit's in one secant step, a stop condition on a quantity driven at a
-constant rate in two or three, and the bifurcation in a handful. Where the secant point
-falls outside the bracket (ends of one sign), it bisects. Its evaluations share one ``vmap`` over two
-times, so the program holds one copy of the event functions (the bifurcation's zone
-solve among them) for the root finder instead of three.
+and the time limit's in one secant step. On the benchmark's paths (benchmarks/RESULTS.md)
+a stop condition takes 3 steps instead of 37-40 (the first evaluates the bracket's two
+ends), and the undrained path's two events (the bifurcation, then the stop) 9 instead of
+78. Where the secant point falls outside the bracket (ends of one sign), it bisects. Its
+evaluations share one ``vmap`` over two times, so the program holds one copy of the event
+functions (the bifurcation's zone solve among them) for the root finder instead of three.
 
 The event time's derivative is unchanged: ``optx.root_find`` differentiates the root
 implicitly (from the event function's derivative at the root), whatever finds it.
