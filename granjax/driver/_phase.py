@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
-import jax.flatten_util
 import jax.numpy as jnp
 
 from .._status import Status
@@ -84,52 +83,25 @@ def phase_response(law, params, phase: Phase, t, y):
     return law_response(law, params, phase.red, b, sigma, v, x, phase.watch_switch)
 
 
-class _Packing(eqx.Module):
-    """``(y, lost)`` as one flat vector ``[sigma, eps, v, x..., lost]``, the state diffrax
-    integrates. One array instead of five leaves: diffrax keeps a stage buffer, a dense
-    output buffer, an update and an interpolation per leaf, each a kernel of its own at
-    every right-hand side, step and saved point (benchmarks/RESULTS.md, issue 29's sixth
-    part)."""
-
-    n_x: int = eqx.field(static=True)
-    unravel_x: object = eqx.field(static=True)
-
-    def pack(self, y, lost):
-        sigma, eps, v, x = y
-        x_flat = jax.flatten_util.ravel_pytree(x)[0]
-        return jnp.concatenate([sigma, eps, jnp.reshape(v, (1,)), x_flat.astype(sigma.dtype), jnp.reshape(lost, (1,))])
-
-    def unpack(self, z):
-        """``((sigma, eps, v, x), lost)`` of a flat state."""
-        x = self.unravel_x(z[7:7 + self.n_x])
-        return (z[0:3], z[3:6], z[6], x), z[7 + self.n_x]
-
-
-def _packing(y) -> _Packing:
-    x_flat, unravel = jax.flatten_util.ravel_pytree(y[3])
-    return _Packing(n_x=int(x_flat.shape[0]), unravel_x=unravel)
-
-
-def _rhs(law, params, packing: _Packing):
-    """The right-hand side of the flat ``(y, lost)``: ``y``'s rates, and ``lost``'s rate, 1
-    where no zone admits the increment (0 elsewhere)."""
-    def f(t, z, phase):
-        y, _ = packing.unpack(z)
+def _rhs(law, params):
+    """The right-hand side of ``(y, lost)``: ``y``'s rates, and ``lost``'s rate, 1 where
+    no zone admits the increment (0 elsewhere)."""
+    def f(t, y_lost, phase):
+        y, _ = y_lost
         sigma, eps, v, x = y
         dsig, deps, zone, n_adm, _ = phase_response(law, params, phase, t, y)
         dv = -v * jnp.sum(deps)
         dx = law.internal_rate(params, sigma, v, x, dsig, deps, zone)
-        return packing.pack((dsig, deps, dv, dx), jnp.where(n_adm == 0, 1.0, 0.0))
+        return (dsig, deps, dv, dx), jnp.where(n_adm == 0, 1.0, 0.0)
 
     return f
 
 
 def _physical_norm(error):
-    """diffrax's RMS norm over ``y`` alone (the flat state without its last entry): the
-    ``lost`` marker never steers the steps."""
+    """diffrax's RMS norm over ``y`` alone: the ``lost`` marker never steers the steps."""
     import optimistix as optx
 
-    return optx.rms_norm(error[:-1])
+    return optx.rms_norm(error[0])
 
 
 #: The end of every phase's diffeqsolve, in the phase's own time ``s = t - t0`` (which
@@ -158,13 +130,11 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
 
     stage = phase.stage
 
-    packing = _packing(y0)
-
     def stop_fn(t, y, args, **kw):
-        return stop_residual(stage, packing.unpack(y)[0], t, args.u_ref)
+        return stop_residual(stage, y[0], t, args.u_ref)
 
     def domain_fn(t, y, args, **kw):
-        sigma, _, v, x = packing.unpack(y)[0]
+        sigma, _, v, x = y[0]
         return law.domain(params, sigma, v, x)
 
     def bif_fn(t, y, args, **kw):
@@ -172,7 +142,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         # where, so that such a phase (the characteristic line's) solves no zone here.
         # ``watch_bif`` comes from the row set's index, never from a batched value, so the
         # cond stays a branch under vmap too.
-        return jax.lax.cond(args.watch_bif, lambda: phase_response(law, params, args, t, packing.unpack(y)[0])[4],
+        return jax.lax.cond(args.watch_bif, lambda: phase_response(law, params, args, t, y[0])[4],
                             lambda: jnp.ones((), dtype=float))
 
     empty = t1 <= t0  # nothing to integrate (a skipped phase): stop at the first point
@@ -182,13 +152,13 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         # is 1 wherever no zone is admissible: it is nonzero after a step one of whose
         # stages (the step's end among them, c6 = 1 in Tsit5) lost every zone. A phase
         # whose first state has no zone starts with the marker set (and stops there).
-        return (packing.unpack(y)[1] != 0.0) | empty
+        return (y[1] != 0.0) | empty
 
     def time_fn(t, y, args, **kw):
         return t - t1
 
     def switch_fn(t, y, args, **kw):
-        sigma, _, v, x = packing.unpack(y)[0]
+        sigma, _, v, x = y[0]
         return jnp.where(args.watch_switch, law.switch(params, sigma, v, x), -1.0)
 
     switching = law.max_switches > 0
@@ -205,7 +175,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     def in_phase_time(fn):  # diffrax passes the phase's time s (as ``t=``)
         return lambda t, y, args, **kw: fn(t + t0, y, args, **kw)
 
-    rhs = _rhs(law, params, packing)
+    rhs = _rhs(law, params)
     root = EventRegulaFalsi(rtol=options.event_tol, atol=options.event_tol)
     adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
     sol = dfx.diffeqsolve(
@@ -214,7 +184,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         0.0,
         T_END,
         None,
-        packing.pack(y0, jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0)),
+        (y0, jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0)),
         args=phase,
         saveat=dfx.SaveAt(t1=True, dense=True),
         stepsize_controller=dfx.PIDController(
@@ -231,10 +201,10 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     t_last = t0 + s_last
     s_grid = s_last * jnp.linspace(0.0, 1.0, options.n_save)
     grid = t0 + s_grid
-    ys = jax.vmap(lambda s: packing.unpack(sol.evaluate(s))[0])(s_grid)
+    ys = jax.vmap(lambda s: sol.evaluate(s)[0])(s_grid)
     # The first point is the initial state itself (exact chaining between stages), the
     # last the solver's final state.
-    y_end = packing.unpack(sol.ys[-1])[0]
+    y_end = jax.tree_util.tree_map(lambda a: a[-1], sol.ys[0])
     ys = jax.tree_util.tree_map(lambda a, b0, b1: a.at[0].set(b0).at[-1].set(b1), ys, y0, y_end)
     mask = list(sol.event_mask)
     stop_hit = mask.pop(0)
