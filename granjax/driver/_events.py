@@ -52,14 +52,18 @@ def _scalar(fn, y, args):
     return sum(jnp.asarray(a, dtype=float) for a in jax.tree_util.tree_leaves(out)), aux
 
 
-def _secant(lower, upper, f_lower, f_upper):
-    """The secant root of the bracket where it lies strictly inside, else the midpoint."""
-    mid = lower + 0.5 * (upper - lower)
+def _secant_root(lower, upper, f_lower, f_upper):
+    """The root of the line through the bracket's ends, and whether it exists."""
     df = f_upper - f_lower
     ok = df != 0
-    t = lower - f_lower * (upper - lower) / jnp.where(ok, df, 1.0)
+    return lower - f_lower * (upper - lower) / jnp.where(ok, df, 1.0), ok
+
+
+def _secant(lower, upper, f_lower, f_upper):
+    """The secant root of the bracket where it lies strictly inside, else the midpoint."""
+    t, ok = _secant_root(lower, upper, f_lower, f_upper)
     inside = ok & (t > lower) & (t < upper)
-    return jnp.where(inside, t, mid)
+    return jnp.where(inside, t, lower + 0.5 * (upper - lower))
 
 
 class EventRegulaFalsi(optx.AbstractRootFinder):
@@ -93,9 +97,10 @@ class EventRegulaFalsi(optx.AbstractRootFinder):
         values, aux = jax.vmap(lambda t: _scalar(fn, t, args))(at)
         aux = jax.tree_util.tree_map(lambda a: a[0], aux)
         value = values[0]
-        # the root lies on the side where the sign differs from the lower end's
-        left = jnp.sign(value) != jnp.sign(state.f_lower)
         zero = value == 0
+        # the root lies on the side where the sign differs from the lower end's; a zero
+        # is the root itself, kept as the upper end (which postprocess returns)
+        left = (jnp.sign(value) != jnp.sign(state.f_lower)) | zero
         # Anderson-Bjorck: where the new point replaces the end the last step replaced,
         # the kept end's value is scaled by m = 1 - f_new / f_replaced (by 1/2 if m <= 0)
         f_out = jnp.where(left, state.f_upper, state.f_lower)
@@ -103,12 +108,11 @@ class EventRegulaFalsi(optx.AbstractRootFinder):
         m = jnp.where(m > 0, m, 0.5)
         f_lower = jnp.where(left & (state.moved == 1), m * state.f_lower, state.f_lower)
         f_upper = jnp.where(~left & (state.moved == -1), m * state.f_upper, state.f_upper)
-        narrowed = _State(lower=jnp.where(left & ~zero, state.lower, new), upper=jnp.where(left | zero, new, state.upper),
-                          f_lower=jnp.where(left & ~zero, f_lower, value), f_upper=jnp.where(left | zero, value, f_upper),
+        narrowed = _State(lower=jnp.where(left, state.lower, new), upper=jnp.where(left, new, state.upper),
+                          f_lower=jnp.where(left, f_lower, value), f_upper=jnp.where(left, value, f_upper),
                           started=jnp.asarray(True), moved=jnp.where(left, 1, -1).astype(jnp.int32), found=zero)
         ends = _State(lower=state.lower, upper=state.upper, f_lower=values[0], f_upper=values[1],
                       started=jnp.asarray(True), moved=jnp.zeros((), dtype=jnp.int32), found=values[1] == 0)
-        ends = eqx.tree_at(lambda s: s.lower, ends, jnp.where(ends.found, state.upper, state.lower))
         out = jax.tree_util.tree_map(lambda a, b: jnp.where(state.started, a, b), narrowed, ends)
         return out.upper, out, aux
 
@@ -120,7 +124,5 @@ class EventRegulaFalsi(optx.AbstractRootFinder):
         # one secant step across the final bracket: the bracket's ends move in steps as
         # the inputs change, the secant root smoothly (finite differences of an event
         # time see a smooth function, as after Newton's method)
-        df = state.f_upper - state.f_lower
-        ok = (df != 0) & ~state.found
-        t = state.lower - state.f_lower * (state.upper - state.lower) / jnp.where(ok, df, 1.0)
-        return jnp.clip(jnp.where(ok, t, state.upper), state.lower, state.upper), aux, {}
+        t, ok = _secant_root(state.lower, state.upper, state.f_lower, state.f_upper)
+        return jnp.clip(jnp.where(ok & ~state.found, t, state.upper), state.lower, state.upper), aux, {}
