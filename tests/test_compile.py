@@ -255,6 +255,23 @@ def test_running_an_exported_program_imports_no_diffrax(tmp_path):
     assert second.stdout.split()[-2:] == ["False", "False"]
 
 
+def test_a_reports_version_table_imports_neither_diffrax_nor_optax():
+    """A warm calibration runs exported programs only; the versions its report names
+    come from the packages' metadata, so writing them imports neither diffrax (0.4-1.4 s)
+    nor optax."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from granjax.calibration._report import _versions; v = _versions(); "
+            "print('diffrax' in sys.modules, 'optax' in sys.modules, v['diffrax'], v['optax'])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out[:2] == ["False", "False"], out
+    import diffrax
+    from importlib.metadata import version
+
+    assert out[2:] == [diffrax.__version__, version("optax")]
+
+
 def test_eager_residuals_at_new_parameter_values_trace_nothing_again():
     """``gj.residuals`` called eagerly (a research loop, finite differences) runs a group's
     tests by one compiled loop whose inputs are the parameters: new values, as Python

@@ -22,15 +22,15 @@ OEDOMETER_RULE = (f"oedometers are modelled and scored from where their first lo
 
 
 def _versions():
-    import diffrax
     import jax
 
     import granjax
 
     from importlib.metadata import version
 
-    # optax by its metadata: a Levenberg-Marquardt fit never imports it (0.5-0.8 s)
-    return {"granjax": granjax.__version__, "jax": jax.__version__, "diffrax": diffrax.__version__,
+    # diffrax and optax by their metadata: a run of exported programs never imports
+    # diffrax (0.4-1.4 s), a Levenberg-Marquardt fit never imports optax (0.5-0.8 s)
+    return {"granjax": granjax.__version__, "jax": jax.__version__, "diffrax": version("diffrax"),
             "optax": version("optax"), "numpy": np.__version__, "python": platform.python_version()}
 
 
