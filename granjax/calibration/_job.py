@@ -214,6 +214,14 @@ def run(cfg, out, log=print, resume=False):
     """Fit, compare, write the report to ``out``. Every accepted step of the main fit is
     checkpointed to ``out/progress.json`` (best parameters, loss history); a run that
     is interrupted (Ctrl-C, a kill) keeps it, and ``resume=True`` starts from it."""
+    from ._figure_worker import FigureWorker
+
+    # the report's second figure process, started first: its imports run beside the fit
+    with FigureWorker() as figures:
+        return _run(cfg, out, log, resume, figures)
+
+
+def _run(cfg, out, log, resume, figure_worker):
     from .._io import write_json
     from ._report import write_report
 
@@ -268,7 +276,8 @@ def run(cfg, out, log=print, resume=False):
     settings = {k: cfg[k] for k in ("free", "method", "starts", "seed", "n_points", "max_iter",
                                     "test_weights", "quantity_weights", "kind_weights", "source", "title")}
     settings["bounds"] = {k: list(v) for k, v in cfg["bounds"].items()}
-    doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None, protocol=protocol)
+    doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None, protocol=protocol,
+                       figure_worker=figure_worker)
     if log:
         w = max(len(k) for k in res.free)
         log(f"\nfitted in {res.seconds:.1f} s (loss {res.loss:.4e}, {res.n_residuals} residuals):")

@@ -252,7 +252,8 @@ def _as_list(compare):
     return list(compare) if isinstance(compare, (list, tuple)) else [compare]
 
 
-def write_report(out, res, tests=None, validate=None, settings=None, compare=None, log=print, protocol=None):
+def write_report(out, res, tests=None, validate=None, settings=None, compare=None, log=print, protocol=None,
+                 figure_worker=None):
     """Write the report folder ``out`` from what the fits computed.
 
     Args:
@@ -268,6 +269,9 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
         log: where the list of written files goes (``None``: nowhere).
         protocol: the cross-kind protocol's rows (``granjax calibrate --cross-kind``),
             stored under ``cross_kind.protocol`` and shown in ``report.html``.
+        figure_worker: a :class:`~granjax.calibration._figure_worker.FigureWorker` that
+            draws the per-kind test figures while this process draws the others (the
+            command line's calibration passes one); the same files either way.
 
     Returns:
         The ``fit.json`` document.
@@ -311,13 +315,16 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     rows = summary_rows(doc, everything, roles)
     write_rows_csv(out / "summary.csv", rows + cross_kind_rows(doc["cross_kind"]["table"]))
     names = [doc["law"]] + [c["law"] for c in comparisons if "fit" in c]
+    # the per-kind test figures (about half of the drawing) in the worker, if there is one
+    per_kind = (figure_worker.submit(plot_tests, doc, everything, roles, curves, out) if figure_worker is not None
+                else None)
     plot_summary(rows, out / "summary.png", title="R² per test: " + ", ".join(names))
     plot_fit(res, tests, out / "fit.png", curves, compare=drawn[0] if drawn else None)
-    figures = [p.name for p in plot_tests(doc, everything, roles, curves, out)]
     M = res.params.get("M") if res.law.name.startswith("evesque") else None
-    if plot_stress_dilatancy(doc, everything, roles, curves, out / "stress_dilatancy.png", M=M):
-        figures.append("stress_dilatancy.png")
+    dilatancy = plot_stress_dilatancy(doc, everything, roles, curves, out / "stress_dilatancy.png", M=M)
     plot_residuals(ev.sampled, out / "residuals.png")
+    per_kind = per_kind.result() if per_kind is not None else plot_tests(doc, everything, roles, curves, out)
+    figures = [p.name for p in per_kind] + (["stress_dilatancy.png"] if dilatancy else [])
     files = ["fit.json", "summary.csv", "summary.png", "model_curves.csv", "fit.png", *figures, "residuals.png"]
     write_html(out / "report.html", doc, rows, figures=["summary.png", "fit.png", *figures, "residuals.png"])
     files.append("report.html")
