@@ -34,7 +34,10 @@ def _report_inputs():
 def test_the_worker_runs_the_call_in_its_own_process():
     with FigureWorker() as worker:
         assert worker.submit(os.getpid).result() != os.getpid()
-        assert worker.submit(math.factorial, 7).result() == 5040
+        # calls submitted before the first returns are answered in turn, each its own
+        calls = [worker.submit(math.factorial, n) for n in (7, 8, 9)]
+        assert [c.result() for c in calls] == [5040, 40320, 362880]
+        assert all(c.ran_in_worker for c in calls)
 
 
 def test_the_worker_draws_the_same_files_as_this_process(tmp_path):

@@ -28,6 +28,7 @@ class FigureWorker:
 
     def __init__(self, timeout=300.0):
         self.timeout = float(timeout)
+        self._lock = threading.Lock()  # one call at a time on the pipes
         env = dict(os.environ, MPLBACKEND="Agg")
         try:
             self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
@@ -69,17 +70,20 @@ class _Call:
             return
         try:
             payload = pickle.dumps((fn.__module__, fn.__qualname__, args), protocol=pickle.HIGHEST_PROTOCOL)
-            proc.stdin.write(len(payload).to_bytes(8, "little") + payload)
-            proc.stdin.flush()
-        except Exception:  # noqa: BLE001 - not picklable, or the worker is gone: done here
+        except Exception:  # noqa: BLE001 - not picklable: done here
             return
-        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        # written from the thread: a worker still importing reads nothing yet, and a
+        # payload larger than the pipe's buffer would block this process until it does
+        self._thread = threading.Thread(target=self._exchange, args=(worker._lock, proc, payload), daemon=True)
         self._thread.start()
 
-    def _read(self, proc):
+    def _exchange(self, lock, proc, payload):
         try:
-            n = int.from_bytes(_read_exactly(proc.stdout, 8), "little")
-            self._reply = pickle.loads(_read_exactly(proc.stdout, n))
+            with lock:
+                proc.stdin.write(len(payload).to_bytes(8, "little") + payload)
+                proc.stdin.flush()
+                n = int.from_bytes(_read_exactly(proc.stdout, 8), "little")
+                self._reply = pickle.loads(_read_exactly(proc.stdout, n))
         except Exception:  # noqa: BLE001 - no answer: the call is made here
             self._reply = None
 
