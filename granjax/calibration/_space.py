@@ -39,9 +39,13 @@ class Space(eqx.Module):
 
     @property
     def bounds(self):
-        return {k: (float(self.lo[i]), float(self.hi[i])) if self.bounded[i] else None
-                for i, k in enumerate(self.names)}
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)  # on the host: no eager op per entry
+        return {k: (float(lo[i]), float(hi[i])) if self.bounded[i] else None for i, k in enumerate(self.names)}
 
+    # one compiled program for the map (and one for its derivative), where the fit calls
+    # it eagerly (each iteration's log, the standard errors' chain rule): eagerly, each of
+    # its operations was a compile of its own the first time in a process
+    @eqx.filter_jit
     def to_phys_vector(self, theta):
         # clipped so that a parameter driven to its bound stays strictly inside it
         sig = self.lo + (self.hi - self.lo) * jax.nn.sigmoid(jnp.clip(theta, -30.0, 30.0))
