@@ -103,3 +103,11 @@ def test_background_returns_the_value_or_raises_the_error():
     with pytest.raises(ValueError, match="bad field = 3"):
         job.result()
     assert np.isfinite(Background(np.sqrt, 2.0).result())
+    import threading
+
+    gate = threading.Event()
+    slow = Background(gate.wait)
+    with pytest.raises(TimeoutError, match="not finished within 0.05 s"):
+        slow.result(timeout=0.05)
+    gate.set()
+    assert slow.result(timeout=5) is True

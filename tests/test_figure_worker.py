@@ -26,7 +26,7 @@ def _report_inputs():
     e = 0.8 - 0.02 * np.log(sig1)
     tests.append(LabTest(id="O1", kind="oedometric", data={"sig1": sig1, "e": e + 1e-3}, p0=10.0, e0=0.8))
     curves["O1"] = {"sig1": sig1, "e": e}
-    doc = {"law": "evesque", "fit": {k: v for k, v in fit.items()}, "validation": {"O1": {"e": {"R2": 0.95}}}}
+    doc = {"law": "evesque", "fit": fit, "validation": {"O1": {"e": {"R2": 0.95}}}}
     roles = {"D1": "fitted", "D2": "fitted", "O1": "predicted"}
     return doc, tests, roles, {"main": curves}
 
@@ -65,7 +65,7 @@ def test_a_call_the_worker_cannot_make_is_made_here(tmp_path):
         call = worker.submit(math.sqrt, -1.0)  # fails there, then here
         with pytest.raises(ValueError, match="math domain error"):
             call.result()
-        assert call.ran_in_worker is False and call._reply[0] == "error"
+        assert call.ran_in_worker is False and call.reply[0] == "error"
         assert worker.submit(os.getpid).result() != os.getpid()  # the worker still serves
     # no process at all (closed): here
     worker = FigureWorker()

@@ -28,9 +28,12 @@ class Background:
         self._thread = threading.Thread(target=run, daemon=True, name=f"granjax-{getattr(fn, '__name__', 'work')}")
         self._thread.start()
 
-    def result(self):
-        """The call's value once it has finished; its exception, re-raised, if it failed."""
-        self._thread.join()
+    def result(self, timeout=None):
+        """The call's value once it has finished; its exception, re-raised, if it failed;
+        ``TimeoutError`` if it has not finished within ``timeout`` seconds (``None``: wait)."""
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise TimeoutError(f"{self._thread.name}: not finished within {timeout} s")
         if self._error is not None:
             raise self._error
         return self._value

@@ -22,6 +22,8 @@ import subprocess
 import sys
 import threading
 
+from .._runtime._background import Background
+
 
 class FigureWorker:
     """A figure process, started now; a context manager (``close`` ends the process)."""
@@ -29,10 +31,9 @@ class FigureWorker:
     def __init__(self, timeout=300.0):
         self.timeout = float(timeout)
         self._lock = threading.Lock()  # one call at a time on the pipes
-        env = dict(os.environ, MPLBACKEND="Agg")
         try:
             self._proc = subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.PIPE,
-                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
+                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         except OSError:
             self._proc = None
 
@@ -61,42 +62,38 @@ class FigureWorker:
 
 class _Call:
     def __init__(self, worker, fn, args):
-        self._fn, self._args, self._reply = fn, args, None
+        self._fn, self._args, self._timeout = fn, args, worker.timeout
         self.ran_in_worker = None  # known once result() has returned
+        self._exchange = None
         proc = worker._proc
-        self._timeout = worker.timeout
-        self._thread = None
         if proc is None or proc.poll() is not None:
             return
         try:
             payload = pickle.dumps((fn.__module__, fn.__qualname__, args), protocol=pickle.HIGHEST_PROTOCOL)
         except Exception:  # noqa: BLE001 - not picklable: done here
             return
-        # written from the thread: a worker still importing reads nothing yet, and a
-        # payload larger than the pipe's buffer would block this process until it does
-        self._thread = threading.Thread(target=self._exchange, args=(worker._lock, proc, payload), daemon=True)
-        self._thread.start()
-
-    def _exchange(self, lock, proc, payload):
-        try:
-            with lock:
-                proc.stdin.write(len(payload).to_bytes(8, "little") + payload)
-                proc.stdin.flush()
-                n = int.from_bytes(_read_exactly(proc.stdout, 8), "little")
-                self._reply = pickle.loads(_read_exactly(proc.stdout, n))
-        except Exception:  # noqa: BLE001 - no answer: the call is made here
-            self._reply = None
+        # written from a thread: a worker still importing reads nothing yet, and a payload
+        # larger than the pipe's buffer would block this process until it does
+        self._exchange = Background(_exchange, worker._lock, proc, payload)
 
     def result(self):
         """The call's value: the worker's, or (where it has none) the call's made here."""
-        if self._thread is not None:
-            self._thread.join(self._timeout)
-            reply = self._reply
-            if reply is not None and reply[0] == "ok":
-                self.ran_in_worker = True
-                return reply[1]
-        self.ran_in_worker = False
-        return self._fn(*self._args)
+        try:
+            reply = self._exchange.result(self._timeout) if self._exchange is not None else None
+        except Exception:  # noqa: BLE001 - a broken pipe, no reply in time: the call is made here
+            reply = None
+        self.reply = reply
+        self.ran_in_worker = reply is not None and reply[0] == "ok"
+        return reply[1] if self.ran_in_worker else self._fn(*self._args)
+
+
+def _exchange(lock, proc, payload):
+    """Send one call, read its reply ``("ok", value)`` or ``("error", repr)``."""
+    with lock:
+        proc.stdin.write(len(payload).to_bytes(8, "little") + payload)
+        proc.stdin.flush()
+        n = int.from_bytes(_read_exactly(proc.stdout, 8), "little")
+        return pickle.loads(_read_exactly(proc.stdout, n))
 
 
 def _read_exactly(stream, n):
