@@ -16,7 +16,8 @@ Importing granjax changes one process-wide setting: JAX computes in float64
 (``jax_enable_x64``), which the physics needs (a float32 program of your own still runs
 in float32). It changes nothing else: XLA's flags, the persistent compilation cache and
 equinox's error mode are the command line's choices, and yours through
-:func:`configure_runtime`.
+:func:`configure_runtime`; without it, granjax's own calls outside any trace of yours
+carry the command line's two XLA settings per program (:func:`compiler_options`).
 """
 
 import jax as _jax
@@ -35,6 +36,7 @@ from ._conventions import (  # noqa: E402
 )
 from ._plot import plot_trajectory as plot_trajectory  # noqa: E402
 from ._runtime import configure_runtime as configure_runtime  # noqa: E402
+from ._xla import compiler_options as compiler_options  # noqa: E402
 from ._status import ConfigError as ConfigError, SimulationError as SimulationError, Status as Status  # noqa: E402
 from .calibration import (  # noqa: E402
     DataWarning as DataWarning,

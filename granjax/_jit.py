@@ -12,6 +12,10 @@ cost more than a short path itself. This module holds the two cures:
   lookup.
 * :func:`per_instance`: memoise a method of an immutable object (an ``eqx.Module``) on
   the object's identity (a law's parameter table, a program's structural form).
+
+Both jits, and :func:`filter_jit` (``eqx.filter_jit`` for the library's other top-level
+programs), compile with :func:`granjax._xla.compiler_options`: the command
+line's XLA settings, per program, where the process's ``XLA_FLAGS`` does not set them.
 """
 
 from __future__ import annotations
@@ -20,8 +24,12 @@ import functools
 import threading
 from collections import OrderedDict
 
+import equinox as eqx
 import jax
 import numpy as np
+
+from ._xla import compiler_options
+
 
 #: how many compiled structures one :func:`leaf_jit` keeps (each holds jax's own cache)
 MAX_STRUCTURES = 256
@@ -109,7 +117,7 @@ def leaf_jit(fn, static_numbers=(), frozen=()):
                 args.append(jax.tree_util.tree_unflatten(treedef, leaves))
             return fn(*args)
 
-        return jax.jit(flat)
+        return _Jit(flat, jax.jit)
 
     @functools.wraps(fn)
     def call(*args):
@@ -156,3 +164,51 @@ def per_instance(method, keep=None):
         return value
 
     return wrapper
+
+
+def _top_level() -> bool:
+    """No trace is active: an eager call from the caller's own code, the one place where
+    ``jax.jit`` takes compiler options (a jit traced inside another one, or inside
+    ``jax.grad``'s linearisation, raises on them). A JAX without the check: never."""
+    try:
+        from jax._src.core import trace_state_clean
+    except ImportError:  # pragma: no cover - a JAX that moved it
+        return False
+    return trace_state_clean()
+
+
+class _Jit:
+    """``make(fn)`` (``jax.jit``, ``eqx.filter_jit``) twice, each made at its first use:
+    with :func:`~granjax._xla.compiler_options` for a call made outside any
+    trace, plain inside one (the caller's trace compiles it, with its own options)."""
+
+    __slots__ = ("fn", "make", "plain", "top")
+
+    def __init__(self, fn, make):
+        self.fn, self.make, self.plain, self.top = fn, make, None, None
+
+    def _plain(self):
+        if self.plain is None:
+            self.plain = self.make(self.fn)
+        return self.plain
+
+    def __call__(self, *args, **kwargs):
+        if not _top_level():
+            return self._plain()(*args, **kwargs)
+        if self.top is None:
+            options = compiler_options()
+            self.top = self.make(self.fn, compiler_options=options) if options else self._plain()
+        return self.top(*args, **kwargs)
+
+
+def filter_jit(fn):
+    """``eqx.filter_jit(fn)``, with :func:`~granjax._xla.compiler_options` where
+    it is called outside any trace (:class:`_Jit`); a plain function, so that it binds as
+    a method too."""
+    jitted = _Jit(fn, eqx.filter_jit)
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        return jitted(*args, **kwargs)
+
+    return call

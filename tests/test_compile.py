@@ -141,7 +141,7 @@ def test_a_sweep_over_the_initial_state_compiles_without_xla_error_lines():
 
 
 def test_the_measured_cpu_flags_are_preferred_only_where_safe():
-    from granjax._runtime._xla import FLAGS, prefer_measured_cpu_flags as prefer
+    from granjax._xla import FLAGS, prefer_measured_cpu_flags as prefer
 
     settings = " ".join(setting for _, setting in FLAGS)
     env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
@@ -168,7 +168,7 @@ def test_configure_runtime_sets_the_flag_before_the_backend_starts_and_import_do
 
     import jaxlib
 
-    from granjax._runtime._xla import FLAGS, TESTED, _version
+    from granjax._xla import FLAGS, TESTED, _version
 
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "GRANJAX_XLA_DEFAULTS")}
     for call, expected in (("", False), ("granjax.configure_runtime(compilation_cache=False); ",
@@ -294,3 +294,73 @@ def test_eager_residuals_at_new_parameter_values_trace_nothing_again():
     r2 = gj.residuals(law, dict(P, M=jnp.asarray(2.2)), groups)
     assert len(traces) == n, "a new parameter value traced the group's loop again"
     assert np.all(np.isfinite(r1)) and not np.array_equal(r0, r1) and not np.array_equal(r1, r2)
+
+
+
+
+_UNCONFIGURED_USER = """
+import sys, jax, jax.numpy as jnp, numpy as np
+import granjax as gj
+law = gj.EvesqueIsotropic()
+P = law.default_params()
+prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.01"))
+s0 = gj.initial_state(p=100.0, e=0.8)
+opts = gj.Options(n_save=5)
+def loss(M):
+    return jnp.sum(gj.simulate(law, dict(P, M=M), prog, s0, opts).q ** 2)
+sweep = gj.make_sweep(law, P, prog, {"p": 100.0, "e": 0.8}, ["initial.e"], ["peak_eta"], opts)
+peaks = gj.evaluate_sweep(sweep, np.array([[0.75], [0.8]]), chunk=2)[0].ravel().tolist()
+print(float(loss(2.0)), *peaks)
+# inside a trace (jax.grad's linearisation, the user's own jit) the calls stay plain jits
+print(float(jax.grad(loss)(2.0)), float(jax.jit(loss)(2.0)))
+"""
+
+
+def test_a_library_users_eager_calls_compile_with_the_measured_settings_without_xla_flags(tmp_path):
+    """A user who never calls configure_runtime still gets the command line's XLA
+    settings, per program, on granjax's calls made outside any trace (an eager simulate,
+    a sweep); ``XLA_FLAGS`` itself is left alone. Inside a trace (``jax.grad``, the
+    user's own jit) jax.jit takes no options (it raises on a nested one): those calls
+    run, as plain jits."""
+    import os
+    import subprocess
+    import sys
+
+    import jaxlib
+
+    from granjax._xla import TESTED, _version
+
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "GRANJAX_XLA_DEFAULTS")}
+    env["XLA_FLAGS"] = f"--xla_dump_to={tmp_path}"
+    r = subprocess.run([sys.executable, "-c", _UNCONFIGURED_USER], capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = [np.array(line.split(), dtype=float) for line in r.stdout.splitlines()[:2]]
+    assert np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1]))
+    np.testing.assert_allclose(out[1][1], out[0][0], rtol=1e-12)  # the user's jit: the eager value
+    # the driver's programs (a loop in their optimised HLO), by their XLA debug options
+    programs = []
+    for opts in sorted(tmp_path.glob("*.debug_options")):
+        hlo = tmp_path / (opts.name[: -len(".debug_options")] + ".cpu_after_optimizations.txt")
+        if hlo.exists() and " while(" in hlo.read_text():
+            programs.append(opts.read_text())
+    with_settings = [t for t in programs if "xla_cpu_use_fusion_emitters: false" in t
+                     and "xla_cpu_experimental_ynn_fusion_type: LIBRARY_FUSION_TYPE_DOT" in t]
+    expected = 2 if TESTED[0] <= _version(jaxlib.__version__)[:2] < TESTED[1] else 0
+    # the eager simulate and the sweep's batch; grad's and the user's jit's programs are plain
+    assert len(with_settings) >= expected and len(programs) > len(with_settings), programs
+
+
+def test_the_per_program_settings_leave_out_what_xla_flags_names_and_untested_jaxlibs():
+    from granjax._xla import FLAGS, SETTINGS, compiler_options as options
+
+    every = {name: option for name, _, option in SETTINGS}
+    assert options({}, "0.10.2") == every
+    assert options({"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}, "0.10.2") == every
+    # a flag in XLA_FLAGS (configure_runtime's, or the user's own setting) wins
+    assert options({"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}, "0.10.2") == {
+        SETTINGS[1][0]: SETTINGS[1][2]}
+    assert options({"XLA_FLAGS": " ".join(setting for _, setting in FLAGS)}, "0.10.2") == {}
+    assert options({"GRANJAX_XLA_DEFAULTS": "0"}, "0.10.2") == {}
+    for version in ("0.9.2", "0.11.0", "1.0.0"):  # XLA rejects an option it does not know
+        assert options({}, version) == {}

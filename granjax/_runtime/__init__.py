@@ -1,8 +1,10 @@
 """The command line's runtime: the settings of a whole process that make granjax's
-programs cheap to get, which the library itself never applies.
+programs cheap to get, which the library itself never applies to the process.
 
-* two XLA:CPU kernel choices (:mod:`._xla`): the classic emitters (about a third less
-  compile time) and XLA's own loops for reductions (batches about a quarter faster);
+* two XLA:CPU kernel choices (:mod:`granjax._xla`): the classic emitters (about a third
+  less compile time) and XLA's own loops for reductions (batches about a quarter faster).
+  Where they are not in ``XLA_FLAGS``, granjax's own calls made outside any trace carry
+  them per program instead (:func:`granjax.compiler_options`);
 * JAX's persistent compilation cache (:mod:`._cache`): a program compiled once is read
   back by every later process;
 * exported programs (:mod:`._export`): a program traced once is read back too;
@@ -18,7 +20,7 @@ from __future__ import annotations
 from ._cache import enable_compilation_cache
 from ._checks import prefer_nan_checks
 from ._export import enable_exports
-from ._xla import prefer_measured_cpu_flags
+from .._xla import prefer_measured_cpu_flags
 
 
 def configure_runtime(compilation_cache=True, exports=True, xla_flags=True, nan_checks=True) -> dict:
@@ -35,7 +37,7 @@ def configure_runtime(compilation_cache=True, exports=True, xla_flags=True, nan_
             ``GRANJAX_CACHE_DIR``).
         exports: keep the exported (traced) programs of simulations and fits there too.
         xla_flags: XLA:CPU's classic kernel emitters and XLA's own reductions (on the
-            jaxlib versions measured: :data:`granjax._runtime._xla.FLAGS`).
+            jaxlib versions measured: :data:`granjax._xla.FLAGS`).
         nan_checks: equinox's run-time checks return NaN instead of raising through a
             host callback, so that derivatives can be cached and exported.
 

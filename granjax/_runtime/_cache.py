@@ -44,14 +44,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from .._env import switched_off
+
 #: The folder size :func:`trim` keeps by default (``GRANJAX_CACHE_MAX_BYTES`` overrides).
 DEFAULT_MAX_BYTES = 2 * 1024**3
-
-
-def switched_off(value: str | None) -> bool:
-    """Whether an on/off environment setting (``GRANJAX_COMPILATION_CACHE``,
-    ``GRANJAX_XLA_DEFAULTS``) says off: ``0``, ``off``, ``false`` or ``no``."""
-    return value is not None and value.strip().lower() in ("0", "off", "false", "no")
 
 
 def cache_dir(root: str | os.PathLike | None = None) -> Path | None:

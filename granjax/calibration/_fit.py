@@ -15,11 +15,11 @@ import dataclasses
 import time
 from dataclasses import dataclass
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._jit import filter_jit
 from .._state import MaterialState, as_leaves
 from .._status import Status
 from ..driver._options import FIRST_PASS_STEPS, with_max_steps
@@ -332,7 +332,7 @@ def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
 
 #: the model at a group's sampled points, one compiled program per group structure (not
 #: a dozen eager operations, each a compilation the first time in a process)
-_model_values = eqx.filter_jit(model_values)
+_model_values = filter_jit(model_values)
 
 
 def _same_paths(a, b) -> bool:

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import dataclasses
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._jit import leaf_jit
+from .._jit import filter_jit, leaf_jit
 from .._runtime._background import Background
 from .._state import MaterialState, as_leaves
 from .._status import Status
@@ -107,7 +106,7 @@ def path_key(g: Prepared) -> Prepared:
     return dataclasses.replace(g, x=None, seg=None, data={}, weight={}, tests=())
 
 
-_group_trajectories = eqx.filter_jit(group_trajectories)
+_group_trajectories = filter_jit(group_trajectories)
 
 
 def group_trajectories_jit(law, params, g: Prepared, options):
@@ -176,7 +175,7 @@ def _residuals_ran_out_and_runs(law, params, groups, options):
     return jnp.concatenate(parts), ran_out, tuple(runs)
 
 
-@eqx.filter_jit
+@filter_jit
 def _residuals_and_jacobian(law, base, space, groups, options, theta):
     """``(r, dr/dtheta, ran_out, runs)`` in one forward-mode pass (the value rides along
     as ``aux``): one compilation per problem structure, reused by every start, iteration
@@ -209,6 +208,6 @@ def jacobian_unflatten(law, params, groups):
     return unflatten
 
 
-@eqx.filter_jit
+@filter_jit
 def _loss_and_grad(law, base, space, groups, options, theta):
     return jax.value_and_grad(lambda th: jnp.sum(residuals(law, dict(base, **space.to_phys(th)), groups, options) ** 2))(theta)

@@ -10,6 +10,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._jit import filter_jit
+
 
 def fit_bounds(law, overrides=None) -> dict:
     """The box a fit searches for each of ``law``'s parameters (its parameter table's
@@ -45,7 +47,7 @@ class Space(eqx.Module):
     # one compiled program for the map (and one for its derivative), where the fit calls
     # it eagerly (each iteration's log, the standard errors' chain rule): eagerly, each of
     # its operations was a compile of its own the first time in a process
-    @eqx.filter_jit
+    @filter_jit
     def to_phys_vector(self, theta):
         # clipped so that a parameter driven to its bound stays strictly inside it
         sig = self.lo + (self.hi - self.lo) * jax.nn.sigmoid(jnp.clip(theta, -30.0, 30.0))

@@ -29,13 +29,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._jit import filter_jit
 from .._status import Status
 from ..driver._options import FIRST_PASS_STEPS, with_max_steps
 from ._designs import Design
 from ._model import Sweep
 
 
-_BATCH = eqx.filter_jit(lambda sweep, xs: jax.vmap(sweep.evaluate)(xs))
+_BATCH = filter_jit(lambda sweep, xs: jax.vmap(sweep.evaluate)(xs))
 
 def _with_max_steps(sweep: Sweep, max_steps: int) -> Sweep:
     return eqx.tree_at(lambda s: s.options, sweep, with_max_steps(sweep.options, max_steps))
@@ -155,8 +156,8 @@ def local_sensitivities(sweep: Sweep, x0):
     and the normalised elasticities ``(x_j / q_i) d q_i / d x_j``."""
     fwd = eqx.tree_at(lambda s: s.options, sweep, dataclasses.replace(sweep.options, adjoint="forward"))
     x0 = jnp.asarray(x0, dtype=float)
-    q0, status = eqx.filter_jit(fwd.evaluate)(x0)
-    J = eqx.filter_jit(jax.jacfwd(lambda x: fwd.evaluate(x)[0]))(x0)
+    q0, status = filter_jit(fwd.evaluate)(x0)
+    J = filter_jit(jax.jacfwd(lambda x: fwd.evaluate(x)[0]))(x0)
     q0, J = np.asarray(q0), np.asarray(J)
     with np.errstate(divide="ignore", invalid="ignore"):
         elasticity = J * np.asarray(x0)[None, :] / q0[:, None]

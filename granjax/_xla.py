@@ -18,7 +18,15 @@ choices for such kernels that cost more than they give here:
 
 ``import granjax`` leaves ``XLA_FLAGS`` alone (it would change how XLA compiles a host
 program's own computations); the command line and the test suite apply the flags, and a
-library user opts in with :func:`granjax.configure_runtime`.
+library user opts in with :func:`granjax.configure_runtime`. Where the flags are not set
+(a library user who never calls it, or calls it after JAX's first computation),
+granjax's own calls made outside any trace (an eager ``simulate``, a sweep, a fit) carry
+the same settings as per-program compile options (:func:`compiler_options`, passed to
+their ``jax.jit`` by :mod:`granjax._jit`): they compile and run as the command line's
+do, and nothing else in the process changes. JAX takes compile options on the outermost
+jit only (it raises on a nested one), so a call inside a trace of the user's
+(``jax.grad``, their own ``jax.jit``) stays a plain jit; the user's own jit can take
+:func:`compiler_options` itself.
 
 XLA reads ``XLA_FLAGS`` once, when JAX creates its CPU backend (the first computation,
 not ``import jax``). So :func:`prefer_measured_cpu_flags` appends each flag only
@@ -34,13 +42,17 @@ from __future__ import annotations
 
 import os
 
-from ._cache import switched_off
+from ._env import switched_off
 
-#: the flags, each as ``(name, setting)``: a flag is left out where ``XLA_FLAGS`` names it
-FLAGS = (
-    ("xla_cpu_use_fusion_emitters", "--xla_cpu_use_fusion_emitters=false"),
-    ("xla_cpu_experimental_ynn_fusion_type", "--xla_cpu_experimental_ynn_fusion_type=-reduce"),
+#: the settings, each as ``(name, value in XLA_FLAGS, value as a per-program compile
+#: option)``. XLA:CPU's default YNNPACK fusions are dots and reductions: the flag's
+#: ``-reduce`` takes reductions out, and an option names the set that is left.
+SETTINGS = (
+    ("xla_cpu_use_fusion_emitters", "false", False),
+    ("xla_cpu_experimental_ynn_fusion_type", "-reduce", "LIBRARY_FUSION_TYPE_DOT"),
 )
+#: the flags, each as ``(name, setting)``: a flag is left out where ``XLA_FLAGS`` names it
+FLAGS = tuple((name, f"--{name}={flag}") for name, flag, _ in SETTINGS)
 #: jaxlib versions ``[low, high)`` on which the flag exists and was measured
 TESTED = ((0, 10), (0, 11))
 
@@ -84,3 +96,29 @@ def prefer_measured_cpu_flags(environ=None, jaxlib_version: str | None = None, s
         return False
     environ["XLA_FLAGS"] = " ".join([flags] + missing).strip()
     return True
+
+
+def compiler_options(environ=None, jaxlib_version: str | None = None) -> dict:
+    """The settings of :data:`SETTINGS` that ``XLA_FLAGS`` does not name, as
+    ``jax.jit(..., compiler_options=...)`` takes them: ``{}`` where the flags are set
+    (:func:`prefer_measured_cpu_flags` appended them, or the user named them: theirs
+    wins), on an untested jaxlib (XLA rejects an option it does not know) and with
+    ``GRANJAX_XLA_DEFAULTS=0``. ``environ`` and ``jaxlib_version`` default to this
+    process's.
+
+    Pass it to your own ``jax.jit`` around granjax calls: an outer jit compiles the whole
+    program, granjax's calls inside it included, with the outer jit's options."""
+    environ = os.environ if environ is None else environ
+    if switched_off(environ.get("GRANJAX_XLA_DEFAULTS")):
+        return {}
+    flags = environ.get("XLA_FLAGS", "")
+    options = {name: option for name, _, option in SETTINGS if name not in flags}
+    if not options:
+        return {}
+    if jaxlib_version is None:
+        import jaxlib
+
+        jaxlib_version = jaxlib.__version__
+    if not TESTED[0] <= _version(jaxlib_version)[:2] < TESTED[1]:
+        return {}
+    return options
