@@ -109,3 +109,22 @@ def test_hessian_with_the_default_adjoint_matches_differences_of_the_gradient():
     fd = (float(d(2.0 + h)) - float(d(2.0 - h))) / (2 * h)
     assert np.isfinite(H) and H != 0.0
     assert abs(H - fd) <= 1e-5 * abs(fd), (H, fd)
+
+
+def test_forward_mode_through_the_default_adjoint_traces_the_driver_once():
+    """Under ``jax.jacfwd`` the default rule (a custom_vjp, which JAX runs before it
+    refuses to push it forward) is skipped: the forward-mode driver is traced once, not
+    the rule's forward pass first and then the driver again."""
+    from granjax.driver._simulate import num_traces
+
+    opts = gj.Options(n_save=13, **TIGHT)  # a saving layout no other test uses: a new structure
+
+    def q_end(M):
+        return gj.simulate(LAW, dict(BASE, M=M), PROG, gj.initial_state(p=100.0, e=0.72), opts).final("q")
+
+    n0 = num_traces()
+    d = jax.jacfwd(q_end)(2.0)
+    assert num_traces() == n0 + 1
+    forward = jax.jacfwd(lambda M: gj.simulate(LAW, dict(BASE, M=M), PROG, gj.initial_state(p=100.0, e=0.72),
+                                               gj.Options(n_save=13, adjoint="forward", **TIGHT)).final("q"))(2.0)
+    assert np.array_equal(d, forward) and num_traces() == n0 + 1  # the same program

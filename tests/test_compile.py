@@ -311,7 +311,8 @@ def loss(M):
 sweep = gj.make_sweep(law, P, prog, {"p": 100.0, "e": 0.8}, ["initial.e"], ["peak_eta"], opts)
 peaks = gj.evaluate_sweep(sweep, np.array([[0.75], [0.8]]), chunk=2)[0].ravel().tolist()
 print(float(loss(2.0)), *peaks)
-# inside a trace (jax.grad's linearisation, the user's own jit) the calls stay plain jits
+# an eager grad: the "auto" rule's Jacobian program is called from outside any trace;
+# inside the user's own jit the calls stay plain jits
 print(float(jax.grad(loss)(2.0)), float(jax.jit(loss)(2.0)))
 """
 
@@ -319,9 +320,9 @@ print(float(jax.grad(loss)(2.0)), float(jax.jit(loss)(2.0)))
 def test_a_library_users_eager_calls_compile_with_the_measured_settings_without_xla_flags(tmp_path):
     """A user who never calls configure_runtime still gets the command line's XLA
     settings, per program, on granjax's calls made outside any trace (an eager simulate,
-    a sweep); ``XLA_FLAGS`` itself is left alone. Inside a trace (``jax.grad``, the
-    user's own jit) jax.jit takes no options (it raises on a nested one): those calls
-    run, as plain jits."""
+    a sweep, the Jacobian an eager ``jax.grad`` computes under ``adjoint="auto"``);
+    ``XLA_FLAGS`` itself is left alone. Inside the user's own jit, jax.jit takes no
+    options (it raises on a nested one): those calls run, as plain jits."""
     import os
     import subprocess
     import sys
@@ -346,8 +347,8 @@ def test_a_library_users_eager_calls_compile_with_the_measured_settings_without_
             programs.append(opts.read_text())
     with_settings = [t for t in programs if "xla_cpu_use_fusion_emitters: false" in t
                      and "xla_cpu_experimental_ynn_fusion_type: LIBRARY_FUSION_TYPE_DOT" in t]
-    expected = 2 if TESTED[0] <= _version(jaxlib.__version__)[:2] < TESTED[1] else 0
-    # the eager simulate and the sweep's batch; grad's and the user's jit's programs are plain
+    expected = 3 if TESTED[0] <= _version(jaxlib.__version__)[:2] < TESTED[1] else 0
+    # the eager simulate, the sweep's batch and grad's Jacobian; the user's jit's is plain
     assert len(with_settings) >= expected and len(programs) > len(with_settings), programs
 
 

@@ -18,6 +18,14 @@ benchmarks/programs.py; tests/test_adjoint.py checks both branches against centr
 differences). JAX cannot push a ``custom_vjp`` forward, so under ``jax.jvp`` /
 ``jax.jacfwd`` :func:`granjax.simulate` runs ``"auto"`` as ``"forward"`` (the rule's own
 choice for a few inputs, and the same program).
+
+The rule sits outside the driver's jits: its primal calls the jitted driver, and its
+forward pass the jitted program of the forward-mode Jacobian (:func:`jacobian_of`, keyed
+on which inputs are perturbed). Under an eager ``jax.grad`` each of them is then a call
+from outside any trace, compiled as one program with granjax's XLA settings
+(:mod:`granjax._xla`); inside a trace of the caller's they are nested jits, as before.
+A call with no traced input (nothing can differentiate it) skips the rule and runs the
+forward-mode driver directly.
 """
 
 from __future__ import annotations
@@ -36,13 +44,60 @@ from jax.custom_derivatives import CustomVJPPrimal, SymbolicZero
 FORWARD_MODE_MAX_INPUTS = 8
 
 
-def auto_adjoint(solve, args, options):
+class _Slot:
+    """Where a perturbed input sits in the arguments of the Jacobian's program: a static
+    leaf (it keys the compilation), replaced inside by the input it stands for."""
+
+    __slots__ = ("index",)
+
+    def __init__(self, index: int):
+        self.index = index
+
+    def __eq__(self, other):
+        return isinstance(other, _Slot) and other.index == self.index
+
+    def __hash__(self):
+        return hash((_Slot, self.index))
+
+
+def _is_slot(a) -> bool:
+    return isinstance(a, _Slot)
+
+
+def jacobian_of(solve):
+    """``(trajectory, jacobian)`` of ``solve`` (the driver, unjitted) in the inputs its
+    arguments mark with :class:`_Slot`, in forward mode: one ``jvp`` for a single scalar,
+    ``jax.jacfwd`` otherwise. ``jacobian[m][k]``: d(differentiable output m)/d(input k),
+    shaped output + input."""
+    def jacobian(law, params, program, state0, options, xs):
+        tree = (law, params, program, state0, options)
+
+        def of(xs_):
+            args = jax.tree_util.tree_map(lambda a: xs_[a.index] if _is_slot(a) else a, tree, is_leaf=_is_slot)
+            out = solve(*args[:4], dataclasses.replace(args[4], adjoint="forward"))
+            return [a for a in jax.tree_util.tree_leaves(out) if jnp.issubdtype(a.dtype, jnp.inexact)], out
+
+        if len(xs) == 1 and np.size(xs[0]) == 1:  # one scalar: one jvp (jacfwd would vmap it)
+            x = xs[0]
+            (_, out), (tangents, _) = jax.jvp(lambda x_: of([x_]), (x,), (jnp.ones_like(x),))
+            return out, [(jnp.reshape(t, jnp.shape(t) + jnp.shape(x)),) for t in tangents]
+        jac, out = jax.jacfwd(of, has_aux=True)(xs)
+        return out, jac
+
+    return jacobian
+
+
+def auto_adjoint(solve, args, options, jacobian):
     """``solve(*args, options)`` under the ``"auto"`` reverse-mode rule.
 
-    ``solve`` is the driver (:func:`granjax.driver._simulate._simulate`), ``args`` its
-    inputs before the options. The arrays of ``args`` and ``options`` are the rule's
-    inputs; the rest (static fields, names) is closed over, and so is what the forward
-    pass learns about the structure (``custom_vjp`` residuals are arrays only)."""
+    ``solve`` is the jitted driver (:func:`granjax.simulate`'s program) and ``jacobian``
+    the jitted program of :func:`jacobian_of`; ``args`` are the driver's inputs before
+    the options. The rule sits outside both jits, so that under an eager ``jax.grad``
+    each of them is a call from outside any trace, compiled with granjax's XLA settings
+    (:mod:`granjax._xla`), and inside a trace of the caller's both are plain nested jits.
+    The arrays of ``args`` and ``options`` are the rule's inputs; the rest (static
+    fields, names) is closed over, and so is what the forward pass learns about the
+    structure (``custom_vjp`` residuals are arrays only)."""
     dynamic, static = eqx.partition((args, options), eqx.is_array)
 
     def run(dyn, adjoint):
@@ -60,32 +115,32 @@ def auto_adjoint(solve, args, options):
     def fwd(dyn):
         leaves, in_def = jax.tree_util.tree_flatten(dyn, is_leaf=lambda a: isinstance(a, CustomVJPPrimal))
         values = [leaf.value for leaf in leaves]
-        where = [i for i, leaf in enumerate(leaves) if leaf.perturbed and jnp.issubdtype(leaf.value.dtype, jnp.inexact)]
-
-        def of(xs, adjoint):
-            vals = list(values)
-            for i, x in zip(where, xs):
-                vals[i] = x
-            out_leaves, out_def = jax.tree_util.tree_flatten(run(jax.tree_util.tree_unflatten(in_def, vals), adjoint))
-            diff_at = [k for k, a in enumerate(out_leaves) if jnp.issubdtype(a.dtype, jnp.inexact)]
-            seen.update(out_def=out_def, diff_at=diff_at, diff_shapes=[jnp.shape(out_leaves[k]) for k in diff_at],
-                        diff_dtypes=[out_leaves[k].dtype for k in diff_at])
-            return [out_leaves[k] for k in diff_at], out_leaves
-
+        where = [i for i, leaf in enumerate(leaves) if leaf.perturbed and jnp.issubdtype(jnp.result_type(leaf.value), jnp.inexact)]
         xs = [values[i] for i in where]
         forward_mode = sum(int(np.prod(np.shape(x))) for x in xs) <= FORWARD_MODE_MAX_INPUTS
         seen.update(in_def=in_def, n_in=len(leaves), where=where, forward_mode=forward_mode)
         if not where:
-            out_leaves, residual = of([], "forward")[1], None  # as the primal
-        elif len(xs) == 1 and np.size(xs[0]) == 1:  # one scalar: one jvp (jacfwd would vmap it)
-            x = xs[0]
-            (_, out_leaves), (tangents, _) = jax.jvp(lambda x: of([x], "forward"), (x,), (jnp.ones_like(x),))
-            residual = [(jnp.reshape(t, jnp.shape(t) + jnp.shape(x)),) for t in tangents]
+            out, residual = run(jax.tree_util.tree_unflatten(in_def, values), "forward"), None  # as the primal
         elif forward_mode:  # the Jacobian in the perturbed inputs, one tangent each
-            residual, out_leaves = jax.jacfwd(lambda xs: of(xs, "forward"), has_aux=True)(xs)
+            marked = list(values)
+            for k, i in enumerate(where):
+                marked[i] = _Slot(k)
+            tree_args, opts = eqx.combine(jax.tree_util.tree_unflatten(in_def, marked), static)
+            out, residual = jacobian(*tree_args, opts, xs)
         else:
-            _, residual, out_leaves = jax.vjp(lambda xs: of(xs, "reverse"), xs, has_aux=True)
-        return jax.tree_util.tree_unflatten(seen["out_def"], out_leaves), residual
+            def of(xs_):
+                vals = list(values)
+                for i, x in zip(where, xs_):
+                    vals[i] = x
+                out = run(jax.tree_util.tree_unflatten(in_def, vals), "reverse")
+                return [a for a in jax.tree_util.tree_leaves(out) if jnp.issubdtype(a.dtype, jnp.inexact)], out
+
+            _, residual, out = jax.vjp(of, xs, has_aux=True)
+        out_leaves, out_def = jax.tree_util.tree_flatten(out)
+        diff_at = [k for k, a in enumerate(out_leaves) if jnp.issubdtype(a.dtype, jnp.inexact)]
+        seen.update(out_def=out_def, diff_at=diff_at, diff_shapes=[jnp.shape(out_leaves[k]) for k in diff_at],
+                    diff_dtypes=[out_leaves[k].dtype for k in diff_at])
+        return out, residual
 
     def bwd(residual, ct):
         ct_leaves = jax.tree_util.tree_leaves(ct, is_leaf=_is_zero)

@@ -62,7 +62,7 @@ from ._mixed import increments as increments, response as response
 from ._phase import _BIFURCATED, characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
 from .._state import MaterialState as MaterialState, _is_traced, check_initial_values, initial_state as initial_state
-from ._adjoint import auto_adjoint
+from ._adjoint import auto_adjoint, jacobian_of
 from ._options import Options as Options
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
 
@@ -159,16 +159,20 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
     return [pc for pcs in outs for pc in pcs], status, y_last, t_last
 
 
-def _simulate_with_adjoint(law, params, program, state0, options):
-    if options.adjoint == "auto":
-        return auto_adjoint(_simulate, (law, params, program, state0), options)
-    return _simulate(law, params, program, state0, options)
-
-
 #: the driver counting its traces (``eqx.debug.get_num_traces``: the tests assert what
 #: compiles once).
-_simulate_counted = eqx.debug.assert_max_traces(_simulate_with_adjoint, max_traces=None)
+_simulate_counted = eqx.debug.assert_max_traces(_simulate, max_traces=None)
 _simulate_jit = leaf_jit(_simulate_counted, static_numbers=(0,), frozen=(0, 2, 4))  # the law's numbers: configuration; law, program, options kept per object
+#: the ``"auto"`` rule's forward-mode Jacobian, one compiled program per structure and
+#: perturbed inputs (their places are static leaves of the arguments)
+_jacobian_jit = leaf_jit(jacobian_of(_simulate_counted), static_numbers=(0,), frozen=(0, 2, 4))
+
+
+@per_instance
+def _as_forward(options: Options) -> Options:
+    """``options`` with ``adjoint="forward"``, one object per options object (so that its
+    flattened inputs are kept, as the options' own are)."""
+    return dataclasses.replace(options, adjoint="forward")
 
 
 def num_traces() -> int:
@@ -238,14 +242,28 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     # numbers are inputs of the compiled program (leaf_jit); names and stop quantities
     # leave the jit key (Program.structural)
     args = (law, params, Program.structural(program), state0)
-    try:
+    if options.adjoint != "auto":
         return _simulate_jit(*args, options)
+    if not _is_traced((law, params, program, state0, options)) or _is_pushed_forward((params, state0, law)):
+        # nothing can differentiate this call; or jax.jvp / jax.jacfwd pushes it forward,
+        # which the rule (a custom_vjp) cannot take, after running its forward pass
+        return _simulate_jit(*args, _as_forward(options))
+    try:
+        return auto_adjoint(_simulate_jit, args, options, _jacobian_jit)
     except TypeError as err:
-        if options.adjoint != "auto" or not _is_jvp_of_custom_vjp(err):
+        if not _is_jvp_of_custom_vjp(err):
             raise
     # jax.jvp / jax.jacfwd through the "auto" rule, a custom_vjp that JAX cannot push
     # forward: forward mode is the rule's own choice for a few inputs (the same values)
     return _simulate_jit(*args, dataclasses.replace(options, adjoint="forward"))
+
+
+def _is_pushed_forward(tree) -> bool:
+    """Whether an input is a forward-mode tracer at the top (``jax.jvp``, ``jax.jacfwd``;
+    ``jax.grad`` linearises, with tracers of its own)."""
+    from jax.interpreters.ad import JVPTracer
+
+    return any(isinstance(a, JVPTracer) for a in jax.tree_util.tree_leaves(tree))
 
 
 def _is_jvp_of_custom_vjp(err: TypeError) -> bool:
