@@ -13,9 +13,10 @@ cost more than a short path itself. This module holds the two cures:
 * :func:`per_instance`: memoise a method of an immutable object (an ``eqx.Module``) on
   the object's identity (a law's parameter table, a program's structural form).
 
-Both jits, and :func:`filter_jit` (``eqx.filter_jit`` for the library's other top-level
-programs), compile with :func:`granjax._xla.compiler_options`: the command
-line's XLA settings, per program, where the process's ``XLA_FLAGS`` does not set them.
+:func:`leaf_jit`, and :func:`filter_jit` (``eqx.filter_jit`` for the library's other
+top-level programs), compile with :func:`granjax._xla.compiler_options` where they are
+called from outside any trace: the command line's XLA settings, per program, where the
+process's ``XLA_FLAGS`` does not set them.
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ import numpy as np
 
 from ._xla import compiler_options
 
+try:  # whether a trace is active: private in jax 0.10, and checked once per call
+    from jax._src.core import trace_state_clean as _trace_state_clean
+except ImportError:  # pragma: no cover - a JAX that moved it: never the options
+    _trace_state_clean = None
 
 #: how many compiled structures one :func:`leaf_jit` keeps (each holds jax's own cache)
 MAX_STRUCTURES = 256
@@ -170,11 +175,7 @@ def _top_level() -> bool:
     """No trace is active: an eager call from the caller's own code, the one place where
     ``jax.jit`` takes compiler options (a jit traced inside another one, or inside
     ``jax.grad``'s linearisation, raises on them). A JAX without the check: never."""
-    try:
-        from jax._src.core import trace_state_clean
-    except ImportError:  # pragma: no cover - a JAX that moved it
-        return False
-    return trace_state_clean()
+    return _trace_state_clean is not None and _trace_state_clean()
 
 
 class _Jit:

@@ -244,7 +244,8 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     args = (law, params, Program.structural(program), state0)
     if options.adjoint != "auto":
         return _simulate_jit(*args, options)
-    if not _is_traced((law, params, program, state0, options)) or _is_pushed_forward((params, state0, law)):
+    inputs = (law, params, program, state0, options)
+    if not _is_traced(inputs) or _is_pushed_forward(inputs):
         # nothing can differentiate this call; or jax.jvp / jax.jacfwd pushes it forward,
         # which the rule (a custom_vjp) cannot take, after running its forward pass
         return _simulate_jit(*args, _as_forward(options))
@@ -255,7 +256,7 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
             raise
     # jax.jvp / jax.jacfwd through the "auto" rule, a custom_vjp that JAX cannot push
     # forward: forward mode is the rule's own choice for a few inputs (the same values)
-    return _simulate_jit(*args, dataclasses.replace(options, adjoint="forward"))
+    return _simulate_jit(*args, _as_forward(options))
 
 
 def _is_pushed_forward(tree) -> bool:
