@@ -75,26 +75,34 @@ def _backend_started() -> bool:
     return bool(getattr(xla_bridge, "_backends", {"?": None}))
 
 
-def prefer_measured_cpu_flags(environ=None, jaxlib_version: str | None = None, started: bool | None = None) -> bool:
-    """Append the settings of :data:`FLAGS` to ``XLA_FLAGS`` where it is safe and
-    useful (module docstring); returns whether it appended any. ``environ``,
-    ``jaxlib_version`` and ``started`` default to this process's."""
-    environ = os.environ if environ is None else environ
+def _missing(environ, jaxlib_version):
+    """The entries of :data:`SETTINGS` granjax may still apply: those ``XLA_FLAGS`` does
+    not name; none with ``GRANJAX_XLA_DEFAULTS=0`` or on an untested jaxlib (XLA aborts
+    on a flag, and rejects an option, it does not know)."""
     if switched_off(environ.get("GRANJAX_XLA_DEFAULTS")):
-        return False
+        return []
     flags = environ.get("XLA_FLAGS", "")
-    missing = [setting for name, setting in FLAGS if name not in flags]
+    missing = [entry for entry in SETTINGS if entry[0] not in flags]
     if not missing:
-        return False
+        return []
     if jaxlib_version is None:
         import jaxlib
 
         jaxlib_version = jaxlib.__version__
     if not TESTED[0] <= _version(jaxlib_version)[:2] < TESTED[1]:
+        return []
+    return missing
+
+
+def prefer_measured_cpu_flags(environ=None, jaxlib_version: str | None = None, started: bool | None = None) -> bool:
+    """Append the settings of :data:`FLAGS` to ``XLA_FLAGS`` where it is safe and
+    useful (module docstring); returns whether it appended any. ``environ``,
+    ``jaxlib_version`` and ``started`` default to this process's."""
+    environ = os.environ if environ is None else environ
+    missing = _missing(environ, jaxlib_version)
+    if not missing or (_backend_started() if started is None else started):
         return False
-    if _backend_started() if started is None else started:
-        return False
-    environ["XLA_FLAGS"] = " ".join([flags] + missing).strip()
+    environ["XLA_FLAGS"] = " ".join([environ.get("XLA_FLAGS", "")] + [f"--{n}={flag}" for n, flag, _ in missing]).strip()
     return True
 
 
@@ -109,16 +117,4 @@ def compiler_options(environ=None, jaxlib_version: str | None = None) -> dict:
     Pass it to your own ``jax.jit`` around granjax calls: an outer jit compiles the whole
     program, granjax's calls inside it included, with the outer jit's options."""
     environ = os.environ if environ is None else environ
-    if switched_off(environ.get("GRANJAX_XLA_DEFAULTS")):
-        return {}
-    flags = environ.get("XLA_FLAGS", "")
-    options = {name: option for name, _, option in SETTINGS if name not in flags}
-    if not options:
-        return {}
-    if jaxlib_version is None:
-        import jaxlib
-
-        jaxlib_version = jaxlib.__version__
-    if not TESTED[0] <= _version(jaxlib_version)[:2] < TESTED[1]:
-        return {}
-    return options
+    return {name: option for name, _, option in _missing(environ, jaxlib_version)}

@@ -60,6 +60,11 @@ class _Slot:
         return hash((_Slot, self.index))
 
 
+def _inexact_leaves(tree) -> list:
+    """The leaves of ``tree`` a derivative reaches (floating point), in order."""
+    return [a for a in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(a.dtype, jnp.inexact)]
+
+
 def _is_slot(a) -> bool:
     return isinstance(a, _Slot)
 
@@ -75,7 +80,7 @@ def jacobian_of(solve):
         def of(xs_):
             args = jax.tree_util.tree_map(lambda a: xs_[a.index] if _is_slot(a) else a, tree, is_leaf=_is_slot)
             out = solve(*args[:4], dataclasses.replace(args[4], adjoint="forward"))
-            return [a for a in jax.tree_util.tree_leaves(out) if jnp.issubdtype(a.dtype, jnp.inexact)], out
+            return _inexact_leaves(out), out
 
         if len(xs) == 1 and np.size(xs[0]) == 1:  # one scalar: one jvp (jacfwd would vmap it)
             x = xs[0]
@@ -133,7 +138,7 @@ def auto_adjoint(solve, args, options, jacobian):
                 for i, x in zip(where, xs_):
                     vals[i] = x
                 out = run(jax.tree_util.tree_unflatten(in_def, vals), "reverse")
-                return [a for a in jax.tree_util.tree_leaves(out) if jnp.issubdtype(a.dtype, jnp.inexact)], out
+                return _inexact_leaves(out), out
 
             _, residual, out = jax.vjp(of, xs, has_aux=True)
         out_leaves, out_def = jax.tree_util.tree_flatten(out)
