@@ -365,3 +365,58 @@ def test_the_per_program_settings_leave_out_what_xla_flags_names_and_untested_ja
     assert options({"GRANJAX_XLA_DEFAULTS": "0"}, "0.10.2") == {}
     for version in ("0.9.2", "0.11.0", "1.0.0"):  # XLA rejects an option it does not know
         assert options({}, version) == {}
+
+
+def _count_scan_transforms(fn, *args):
+    """How many times JAX transforms the body of the undrained stage's scan (its two row
+    sets: ``length=2``) while tracing ``fn``: by ``jvp`` and by ``vmap``."""
+    import collections
+    import sys
+
+    import jax
+    from jax._src.interpreters import ad, batching
+
+    counts = collections.Counter()
+    originals = {"jvp": (ad, "jvp_jaxpr", "_scan_jvp"), "vmap": (batching, "batch_jaxpr", "_scan_batching_rule")}
+
+    def counting(kind, original, caller):
+        def wrapped(jaxpr, *a, **k):
+            frame = sys._getframe(1)
+            if frame.f_code.co_name == caller and frame.f_locals.get("length") == 2:
+                counts[kind] += 1
+            return original(jaxpr, *a, **k)
+        return wrapped
+
+    saved = {kind: getattr(module, name) for kind, (module, name, _) in originals.items()}
+    try:
+        for kind, (module, name, caller) in originals.items():
+            setattr(module, name, counting(kind, saved[kind], caller))
+        jax.jit(fn).trace(*args)
+    finally:
+        for kind, (module, name, _) in originals.items():
+            setattr(module, name, saved[kind])
+    return counts
+
+
+def test_a_stage_scan_is_transformed_once_by_jvp_and_once_by_vmap():
+    """JAX differentiates and batches a ``lax.scan`` by a fixed point over its carry: it
+    transforms the body again each time the body's outputs are perturbed (or batched)
+    where its initial carry was not. The undrained stage's carry starts unperturbed and
+    unbatched (its start time, the initial state, the flags), so its body, a whole
+    diffeqsolve, was transformed twice by ``jvp`` and twice by ``vmap``
+    (``granjax.driver._phase.entangled``)."""
+    import jax
+
+    prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))
+    opts = gj.Options(adjoint="forward")
+
+    def q(M):
+        return gj.simulate(LAW, dict(P, M=M), prog, S0, opts).q
+
+    assert _count_scan_transforms(lambda M: jax.jvp(q, (M,), (1.0,))[1], 2.0)["jvp"] == 1
+    assert _count_scan_transforms(jax.vmap(q), jnp.linspace(1.8, 2.2, 3))["vmap"] == 1
+    # and the derivative through it is the same
+    h = 1e-6
+    d = jax.jvp(lambda M: jnp.sum(q(M)), (2.0,), (1.0,))[1]
+    fd = (jnp.sum(q(2.0 + h)) - jnp.sum(q(2.0 - h))) / (2 * h)
+    np.testing.assert_allclose(float(d), float(fd), rtol=1e-5)

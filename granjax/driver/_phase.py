@@ -259,13 +259,41 @@ def points(law, params, phase: Phase, grid, ys, stage_index, branch, valid):
     )
 
 
-def scan_outputs(body, init, xs, length):
+def entangled(carry, witness):
+    """``carry`` unchanged, each of its leaves made to depend, for JAX's transformations
+    only, on every numeric array leaf of ``witness`` (``select(True, leaf, witness)``,
+    which XLA folds away: the compiled forward programs are the same).
+
+    JAX differentiates and batches a ``lax.scan`` by a fixed point over its carry: it
+    transforms the whole body once with the carry's initial pattern (which leaves have a
+    tangent, which are batched), and again each time the body's outputs widen it. A
+    stage's carry starts from values that are neither perturbed nor batched (its start
+    time, the initial state, the status flags) and leaves the body both, so each
+    transformed scan transformed its body (a whole diffeqsolve) twice. Entangled with what
+    the body reads (the law, its parameters, the stages), the carry is perturbed wherever
+    they are and batched wherever they are, and each transformation takes the body once."""
+    leaves = [a for a in jax.tree_util.tree_leaves(witness)
+              if eqx.is_array(a) and (jnp.issubdtype(a.dtype, jnp.number) or a.dtype == bool)]
+    if not leaves:
+        return carry
+    w = sum(jnp.sum(a.astype(float)) for a in leaves)
+
+    def tie(a):
+        a = jnp.asarray(a)
+        return jax.lax.select(jnp.full(a.shape, True), a, jnp.broadcast_to(w, a.shape).astype(a.dtype))
+
+    return jax.tree_util.tree_map(tie, carry)
+
+
+def scan_outputs(body, init, xs, length, witness=()):
     """``lax.scan(body, init, xs)`` returning the final carry and the list of each
     step's output (unstacked, in order). A scan of length one is a plain call, so a
-    single stage or phase compiles exactly as it would without the scan."""
+    single stage or phase compiles exactly as it would without the scan. ``witness``:
+    what the body reads besides its carry and ``xs`` (see :func:`entangled`)."""
     if length == 1:
         carry, out = body(init, jax.tree_util.tree_map(lambda a: a[0], xs))
         return carry, [out]
+    init = entangled(init, (witness, init, xs))
     carry, stacked = jax.lax.scan(body, init, xs, length=length)
     return carry, [jax.tree_util.tree_map(lambda a, i=i: a[i], stacked) for i in range(length)]
 
@@ -300,6 +328,6 @@ def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif
         return (y, t, go, status, jnp.asarray(False)), piece
 
     init = (y, jnp.asarray(t, dtype=float), go, jnp.asarray(Status.SKIPPED.code, dtype=jnp.int32), jnp.asarray(True))
-    (y, t, _, status, _), pieces = scan_outputs(one, init, None, 1 + law.max_switches)
+    (y, t, _, status, _), pieces = scan_outputs(one, init, None, 1 + law.max_switches, (law, params, stage, S, E))
     status = jnp.where(status == _SWITCHED, Status.MAX_SWITCHES.code, status).astype(jnp.int32)
     return pieces, status, y, t

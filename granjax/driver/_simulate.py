@@ -126,7 +126,8 @@ def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState,
 
         stacked = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(b) for b in a]), *run)
         (y, t, alive, u_ref), outs = scan_outputs(
-            body, (y, t, alive, jnp.asarray(u_ref, dtype=float)), (stacked, jnp.arange(len(run))), len(run))
+            body, (y, t, alive, jnp.asarray(u_ref, dtype=float)), (stacked, jnp.arange(len(run))), len(run),
+            (law, params))
         for pcs, status, t_end in outs:
             pieces += pcs
             statuses.append(status)
@@ -155,7 +156,7 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
 
     init = (stage.S, stage.E, y, jnp.asarray(t, dtype=float), go, jnp.asarray(Status.SKIPPED.code, dtype=jnp.int32),
             alive)
-    (_, _, y_last, t_last, _, status, _), outs = scan_outputs(rowset, init, jnp.arange(2), 2)
+    (_, _, y_last, t_last, _, status, _), outs = scan_outputs(rowset, init, jnp.arange(2), 2, (law, params, stage))
     return [pc for pcs in outs for pc in pcs], status, y_last, t_last
 
 
