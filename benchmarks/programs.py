@@ -26,12 +26,30 @@ import tempfile
 import time
 from pathlib import Path
 
-PROGRAMS = ("drained-forward", "undrained-forward", "oedometric-forward", "drained-jacfwd", "undrained-grad",
-            "undrained-reverse")
+PROGRAMS = ("drained-forward", "undrained-forward", "oedometric-forward", "drained-jacfwd", "drained-jacfwd6",
+            "undrained-grad", "undrained-reverse")
+#: the six parameters of ``drained-jacfwd6`` (those of ``python -m benchmarks``' gradient rows)
+SIX = ("M", "E_ref", "n", "Gamma", "lam", "k_p")
 
 
 def _count(text: str) -> int:
     return sum(1 for line in text.splitlines() if " = " in line)
+
+
+def _kernels(text: str) -> int:
+    """The optimised program's fusions: on XLA:CPU, each is one kernel call per pass
+    through its computation (a loop body's, once per step)."""
+    return sum(1 for line in text.splitlines() if " fusion(" in line)
+
+
+def _cost(compiled) -> dict:
+    """XLA's own count of the program's floating-point operations and bytes moved, each
+    loop body counted once (so per step, for the driver's loops): how much arithmetic a
+    derivative adds to the forward run."""
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    return {"flops": float(cost.get("flops", float("nan"))),
+            "bytes_accessed": float(cost.get("bytes accessed", float("nan")))}
 
 
 def measure(which=PROGRAMS):
@@ -55,24 +73,29 @@ def measure(which=PROGRAMS):
         prog = programs[kind]
         # grad: the default adjoint ("auto"); reverse: jax.grad by diffrax's reverse mode
         opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101,
-                          adjoint={"jacfwd": "forward", "reverse": "reverse"}.get(mode, "auto"))
+                          adjoint={"jacfwd": "forward", "jacfwd6": "forward", "reverse": "reverse"}.get(mode, "auto"))
 
         def q(M, prog=prog, opts=opts):
             return gj.simulate(law, dict(P, M=M), prog, s0, opts).q
 
-        f = {"forward": q, "jacfwd": jax.jacfwd(q),
+        def q6(theta, prog=prog, opts=opts):
+            return gj.simulate(law, dict(P, **{k: theta[i] for i, k in enumerate(SIX)}), prog, s0, opts).q
+
+        f = {"forward": q, "jacfwd": jax.jacfwd(q), "jacfwd6": jax.jacfwd(q6),
              "grad": jax.grad(lambda M, q=q: jnp.sum(q(M) ** 2)),
              "reverse": jax.grad(lambda M, q=q: jnp.sum(q(M) ** 2))}[mode]
+        x = jnp.array([P[k] for k in SIX]) if mode == "jacfwd6" else 2.0
         t0 = time.perf_counter()
-        traced = jax.jit(f).trace(2.0)
+        traced = jax.jit(f).trace(x)
         t1 = time.perf_counter()
         lowered = traced.lower()
         t2 = time.perf_counter()
         compiled = lowered.compile()
         t3 = time.perf_counter()
+        text = compiled.as_text()
         row = {"program": name, "trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2,
                "jaxpr_lines": _count(str(traced.jaxpr)), "stablehlo_ops": _count(lowered.as_text()),
-               "hlo_ops": _count(compiled.as_text())}
+               "hlo_ops": _count(text), "kernels": _kernels(text), **_cost(compiled)}
         out.append(row)
         print(json.dumps(row), flush=True)
     return out
