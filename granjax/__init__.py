@@ -170,10 +170,7 @@ def __getattr__(name):
                       stacklevel=2)
         return globals()[new]
     if name == "__version__":
-        from importlib.metadata import PackageNotFoundError, version
+        from ._version import version
 
-        try:
-            return version("granjax")
-        except PackageNotFoundError:  # a source tree on sys.path, not installed
-            return "0+unknown"
+        return version()
     raise AttributeError(f"module 'granjax' has no attribute {name!r}")

@@ -106,3 +106,72 @@ def test_one_run_commands_compile_without_llvm_passes_and_restore_the_setting(mo
             assert not jax.config.values["jax_disable_most_optimizations"]
     finally:
         jax.config.update("jax_disable_most_optimizations", before)
+
+
+WRONG_SIGN = """[law]
+name = "evesque"
+[initial]
+p = 100.0
+e = 0.7
+[solver]
+max_steps = 64
+[[stages]]
+preset = "drained_triaxial"
+rate = -1.0e-3
+until = "eps1 >= 0.05"
+"""
+
+
+def test_a_rate_of_the_wrong_sign_gets_a_hint_about_the_direction(tmp_path, capsys):
+    program = tmp_path / "wrong.toml"
+    program.write_text(WRONG_SIGN)
+    assert main(["simulate", str(program), "-o", str(tmp_path / "w.csv")]) == 1
+    err = capsys.readouterr().err
+    assert "eps1 moved away from the stop value 0.05" in err and "reverse it" in err
+    assert (tmp_path / "w.csv").is_file()  # the partial trajectory
+
+
+def test_o_before_the_command_is_honoured_and_the_default_output_is_the_working_directory(tmp_path, monkeypatch):
+    src = tmp_path / "examples"
+    src.mkdir()
+    program = src / "short.toml"
+    program.write_text(WRONG_SIGN.replace("rate = -1.0e-3", "rate = 1.0e-3").replace("0.05", "0.002"))
+    given = tmp_path / "given.csv"
+    assert main(["-o", str(given), "simulate", str(program)]) == 0
+    assert given.is_file()
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["simulate", str(program)]) == 0
+    assert (work / "short.csv").is_file()
+    assert sorted(p.name for p in src.iterdir()) == ["short.toml"]  # nothing beside the program
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"granjax {gj.__version__}"
+
+
+def test_a_calibration_refused_on_its_inputs_creates_nothing(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("eps1,q\n0,0\n0.01,10\n0.02,20\n")
+    out = tmp_path / "report"
+    assert main(["calibrate", str(bad), "--kind", "drained", "-o", str(out)]) == 2
+    assert "missing column" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_the_calibration_exit_code_says_when_the_fit_did_not_converge_or_a_comparison_failed(capsys):
+    from granjax._cli import EXIT_CODES, calibration_exit_code
+
+    ok = {"convergence": {"converged": True, "stop_reason": "ftol"}, "comparisons": [{"law": "mcc"}]}
+    assert calibration_exit_code(ok, "out") == 0
+    stalled = {"convergence": {"converged": False, "stop_reason": "max_iter"}}
+    assert calibration_exit_code(stalled, "out") == 3
+    assert "did not converge (stopped on max_iter)" in capsys.readouterr().err
+    failed = dict(ok, comparisons=[{"law": "mcc", "error": "SimulationError: boom"}])
+    assert calibration_exit_code(failed, "out") == 3
+    assert "comparison fit with mcc failed" in capsys.readouterr().err
+    assert 3 in EXIT_CODES and 2 in EXIT_CODES

@@ -51,10 +51,11 @@ def _compare_fit(name, tests, cfg, log, predict=None, start=None):
                log=log, predict=predict)
 
 
-def compare_fits(tests, cfg, log, predict=None, starts=None):
+def compare_fits(tests, cfg, log, predict=None, starts=None, failed=None):
     """Every comparison law of the recipe on ``tests`` (:func:`_compare_fit`); a failed one
-    is logged and left out, so that it does not lose the main fit. ``starts``: ``{name:
-    parameters}`` to start refits from. Returns ``[(name, result)]``."""
+    is logged, recorded in ``failed`` (``{name: message}``) and left out, so that it does
+    not lose the main fit. ``starts``: ``{name: parameters}`` to start refits from.
+    Returns ``[(name, result)]``."""
     out = []
     for name in cfg["compare"]:
         try:
@@ -62,6 +63,8 @@ def compare_fits(tests, cfg, log, predict=None, starts=None):
         except Exception as exc:  # noqa: BLE001 - a comparison must not lose the main fit
             if log:
                 log(f"  comparison fit with {name} failed: {exc}")
+            if failed is not None:
+                failed[name] = f"{type(exc).__name__}: {exc}"
     return out
 
 
@@ -255,8 +258,9 @@ def _run(cfg, out, log, resume, figure_worker):
         log(f"free: {', '.join(cfg['free'])}; method {cfg['method']}, {cfg['starts']} start(s), seed {cfg['seed']}")
     # the comparison laws' fits need nothing of the main fit: they run beside it (their
     # programs compile while the main fit's do), their log held until the main fit's ends
-    held = []
-    comparisons = Background(compare_fits, fitted, cfg, held.append if log else None) if cfg["compare"] else None
+    held, failed = [], {}
+    comparisons = (Background(compare_fits, fitted, cfg, held.append if log else None, None, None, failed)
+                   if cfg["compare"] else None)
     res = fit(cfg["law"], fitted, free=cfg["free"], start=start, bounds=cfg["bounds"],
               n_points=cfg["n_points"], method=cfg["method"], starts=1 if earlier else cfg["starts"],
               seed=cfg["seed"], max_iter=cfg["max_iter"], weights=cfg["test_weights"],
@@ -277,7 +281,7 @@ def _run(cfg, out, log, resume, figure_worker):
                                     "test_weights", "quantity_weights", "kind_weights", "source", "title")}
     settings["bounds"] = {k: list(v) for k, v in cfg["bounds"].items()}
     doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None, protocol=protocol,
-                       figure_worker=figure_worker)
+                       figure_worker=figure_worker, failed=failed)
     if log:
         w = max(len(k) for k in res.free)
         log(f"\nfitted in {res.seconds:.1f} s (loss {res.loss:.4e}, {res.n_residuals} residuals):")

@@ -24,13 +24,13 @@ OEDOMETER_RULE = (f"oedometers are modelled and scored from where their first lo
 def _versions():
     import jax
 
-    import granjax
-
     from importlib.metadata import version
 
+    from .._version import version as granjax_version
+
     # diffrax and optax by their metadata: a run of exported programs never imports
-    # diffrax (0.4-1.4 s), a Levenberg-Marquardt fit never imports optax (0.5-0.8 s)
-    return {"granjax": granjax.__version__, "jax": jax.__version__, "diffrax": version("diffrax"),
+    # diffrax, a Levenberg-Marquardt fit never imports optax
+    return {"granjax": granjax_version(), "jax": jax.__version__, "diffrax": version("diffrax"),
             "optax": version("optax"), "numpy": np.__version__, "python": platform.python_version()}
 
 
@@ -253,7 +253,7 @@ def _as_list(compare):
 
 
 def write_report(out, res, tests=None, validate=None, settings=None, compare=None, log=print, protocol=None,
-                 figure_worker=None):
+                 figure_worker=None, failed=None):
     """Write the report folder ``out`` from what the fits computed.
 
     Args:
@@ -272,6 +272,8 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
         figure_worker: a :class:`~granjax.calibration._figure_worker.FigureWorker` that
             draws the per-kind test figures while this process draws the others (the
             command line's calibration passes one); the same files either way.
+        failed: ``{law name: message}`` of comparison fits that failed (listed under
+            ``comparisons`` with their ``error``).
 
     Returns:
         The ``fit.json`` document.
@@ -303,6 +305,7 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
             drawn.append(other_res)
         except ValueError as exc:  # a comparison must not lose the main report
             comparisons.append({"law": other_res.law.name, "error": str(exc)})
+    comparisons += [{"law": name, "error": message} for name, message in (failed or {}).items()]
     if comparisons:
         doc["comparisons"] = comparisons
         doc["comparison"] = comparisons[0]  # the first, where one comparison is read

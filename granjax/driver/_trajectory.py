@@ -78,6 +78,20 @@ class Trajectory(eqx.Module):
 
 
 
+def _moved_away(cols, k, until) -> str:
+    """A hint when stage ``k`` drove its stop quantity away from the stop value (a rate
+    of the wrong sign), else ``""``."""
+    quantity = getattr(until, "quantity", None)
+    rows = np.flatnonzero(np.asarray(cols["stage"]) == k)
+    if quantity not in cols or rows.size < 2:
+        return ""
+    first, last = (float(cols[quantity][rows[i]]) for i in (0, -1))
+    if until.residual(last) >= until.residual(first):
+        return ""
+    return (f"; {quantity} moved away from the stop value {float(until.value):g} (from {first:.6g} to {last:.6g}): "
+            f"the sign of the stage's rate sets its direction; reverse it")
+
+
 def check(trajectory: Trajectory, program=None) -> Trajectory:
     """Raise :class:`SimulationError` if any stage failed (keeps the partial trajectory)."""
     status = np.asarray(trajectory.status)
@@ -101,5 +115,7 @@ def check(trajectory: Trajectory, program=None) -> Trajectory:
             if s == Status.LEFT_DOMAIN.code:
                 msg += " (sigma_i > 0 required)"
             msg += f"; state reached: {where}"
+            if program is not None and s in (Status.T_MAX.code, Status.MAX_STEPS.code):
+                msg += _moved_away(cols, k, program.stages[k].until)
             raise SimulationError(msg, trajectory, stage=k, status=int(s))
     return trajectory
