@@ -3,6 +3,7 @@
     granjax                         the main job (calibration) on the embedded demo
     granjax calibrate [CONFIG.toml | FILE... --law NAME --validate FILE...] [-o DIR]
     granjax simulate PROGRAM.toml [-o out.csv] [--plot out.png]
+    granjax inspect FILE... [--kind K --columns NAME=HEADER --units NAME=UNIT] [-o raw.png]
     granjax paper [-o DIR]          the paper's claims (claims.json) and figures
     granjax sweep CONFIG.toml [-o DIR] [--fresh]   a sensitivity study (docs/sweep.md)
 
@@ -115,19 +116,8 @@ def _cmd_calibrate(args) -> int:
     else:
         if any(f.endswith(".toml") for f in inputs):
             raise ConfigError("calibrate: give one CONFIG.toml, or data files (.dat/.csv), not both")
-
-        def spec(f):
-            if f.endswith(".csv"):
-                if not args.kind:
-                    raise ConfigError(f"calibrate: {f}: a CSV file needs --kind (drained, undrained, oedometric)")
-                d = {"format": "csv", "path": str(Path(f).resolve()), "kind": args.kind, "test_id": args.test_id}
-            else:
-                d = {"format": "kfs", "path": str(Path(f).resolve())}
-            if args.e_range:
-                d["e_range"] = list(args.e_range)
-            return d
-        doc = {"law": {"name": args.law or "evesque"}, "data": [spec(f) for f in inputs],
-               "validate": [spec(f) for f in (args.validate or [])], "compare": {"law": "mcc"}}
+        doc = {"law": {"name": args.law or "evesque"}, "data": [data_spec(f, args, "calibrate") for f in inputs],
+               "validate": [data_spec(f, args, "calibrate") for f in (args.validate or [])], "compare": {"law": "mcc"}}
         if args.free:
             doc["fit"] = {"free": args.free.split(",")}
         doc.setdefault("fit", {}).update(method=args.method, starts=args.starts, seed=args.seed)
@@ -163,6 +153,64 @@ def calibration_exit_code(doc, out) -> int:
     return 3
 
 
+def _pairs(items, flag):
+    """``["eps1=Axial strain", ...]`` -> ``{"eps1": "Axial strain"}`` (``--columns``, ``--units``)."""
+    out = {}
+    for item in items or []:
+        name, eq, value = item.partition("=")
+        if not eq or not name.strip() or not value.strip():
+            raise ConfigError(f"{flag} {item!r}: expected NAME=VALUE (e.g. {flag} eps1=...)")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def data_spec(f, args, command) -> dict:
+    """A ``[[data]]`` table for a file given on the command line: a CSV file (with
+    ``--kind``, ``--test-id``, ``--columns``, ``--units``, ``--sign``) or a KFS file or
+    folder."""
+    if f.endswith(".csv"):
+        if not args.kind:
+            raise ConfigError(f"{command}: {f}: a CSV file needs --kind (drained, undrained, oedometric)")
+        d = {"format": "csv", "path": str(Path(f).resolve()), "kind": args.kind, "test_id": args.test_id,
+             "columns": _pairs(args.columns, "--columns"), "units": _pairs(args.units, "--units"),
+             "sign": args.sign}
+    else:
+        if args.columns or args.units or args.sign != 1.0:
+            raise ConfigError(f"{command}: {f}: --columns, --units and --sign are for CSV files (a KFS file states "
+                              "its own)")
+        d = {"format": "kfs", "path": str(Path(f).resolve())}
+    if args.e_range:
+        d["e_range"] = list(args.e_range)
+    return d
+
+
+def _cmd_inspect(args) -> int:
+    from .calibration._inspect import inspection, plot_raw
+    from .calibration._recipe import load_tests
+
+    tests = load_tests([data_spec(f, args, "inspect") for f in args.files], Path.cwd(), "inspect")
+    print(inspection(tests))
+    out = plot_raw(tests, check_writable(args.output or "inspect.png", folder=False))
+    print(f"raw curves -> {out}")
+    return 0
+
+
+def _add_reading_options(c):
+    """The options that say how a CSV file is read (``calibrate``, ``inspect``)."""
+    c.add_argument("--columns", action="append", metavar="NAME=HEADER",
+                   help="read the CSV column HEADER as NAME (eps1, epsv, q, p, e, sig1, sig3, cell, u, back, du, "
+                   "load, area, ...); repeat for several")
+    c.add_argument("--units", action="append", metavar="NAME=UNIT",
+                   help="the unit of NAME's column (%%, -, kPa, MPa, Pa, bar, psi, kN, cm2, ...), over the header's; "
+                   "repeat for several")
+    c.add_argument("--sign", type=float, default=1.0, choices=[1.0, -1.0],
+                   help="-1 for a tension-positive CSV file (default 1: compression positive)")
+    c.add_argument("--kind", choices=["drained", "undrained", "oedometric"], help="kind of the CSV tests")
+    c.add_argument("--test-id", dest="test_id", help="CSV column holding the test id")
+    c.add_argument("--e-range", dest="e_range", nargs=2, type=float, metavar=("LO", "HI"),
+                   help="plausible void ratios of the data (default 0.2 2.5; outside is an error)")
+
+
 def _cmd_default(args) -> int:
     """``granjax`` with no command: the demo calibration (``calibrate``'s defaults)."""
     args.inputs, args.validate, args.cross_kind, args.compare_laws = [], [], False, None
@@ -192,8 +240,6 @@ def build_parser():
                    "none: the embedded demo")
     c.add_argument("--law", help="law to fit (default evesque)")
     c.add_argument("--validate", nargs="*", help="data files predicted with the fitted parameters, never fitted")
-    c.add_argument("--kind", choices=["drained", "undrained", "oedometric"], help="kind of the CSV tests")
-    c.add_argument("--test-id", dest="test_id", help="CSV column holding the test id")
     c.add_argument("--free", help="comma-separated free parameters (default: the law's)")
     c.add_argument("--method", default="lm", choices=["lm", "adam"])
     c.add_argument("--starts", type=int, default=1, help="multi-start count")
@@ -204,8 +250,7 @@ def build_parser():
     c.add_argument("--cross-kind", dest="cross_kind", action="store_true",
                    help="also run the cross-kind protocol: each law fitted on drained, on drained + oedometric and "
                    "on all tests (data and validate), the rest predicted; the table goes into the report")
-    c.add_argument("--e-range", dest="e_range", nargs=2, type=float, metavar=("LO", "HI"),
-                   help="plausible void ratios of the data (default 0.2 2.5; outside is an error)")
+    _add_reading_options(c)
     c.add_argument("-o", "--output", default=argparse.SUPPRESS, help="report folder (default: granjax-calibration)")
     c.add_argument("--resume", action="store_true", default=argparse.SUPPRESS,
                    help="continue an interrupted calibration from the report folder's progress.json")
@@ -218,6 +263,12 @@ def build_parser():
     w.add_argument("--chunk", type=int, help="runs per vmapped call (memory is bounded by it)")
     w.add_argument("--no-local", dest="no_local", action="store_true", help="skip the local Jacobians")
     w.set_defaults(func=_cmd_sweep)
+    i = sub.add_parser("inspect", help="how lab files are read (kind, path, units, columns), before any fit")
+    i.add_argument("files", nargs="+", help="data files (KFS .dat or a KFS folder, CSV with --kind)")
+    _add_reading_options(i)
+    i.add_argument("-o", "--output", default=argparse.SUPPRESS,
+                   help="PNG of the raw curves (default: inspect.png in the working directory)")
+    i.set_defaults(func=_cmd_inspect)
     pp = sub.add_parser("paper", help="regenerate the paper's claims table and figures")
     pp.add_argument("-o", "--output", default=argparse.SUPPRESS, help="output folder (default: granjax-paper)")
     pp.set_defaults(func=_cmd_paper)

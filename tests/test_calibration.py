@@ -55,8 +55,8 @@ def test_kfs_reader_errors_on_headers_and_files(tmp_path):
         read_kfs(tmp_path / "missing.dat")
     with pytest.raises(gj.ConfigError, match="not a KFS"):
         read_kfs(_kfs_file(tmp_path, "1\t2\n3\t4\n", head="a\tb\n[-]\t[-]\n\n"))
-    bad_units = DRAINED_HEAD.replace("[kPa]\t[kPa]", "[bar]\t[kPa]")
-    with pytest.raises(gj.ConfigError, match="unknown unit 'bar'"):
+    bad_units = DRAINED_HEAD.replace("[kPa]\t[kPa]", "[atm]\t[kPa]")
+    with pytest.raises(gj.ConfigError, match="unknown unit .atm."):
         read_kfs(_kfs_file(tmp_path, _rows(), head=bad_units))
     und = "eps1 u sigma3 sigma3' sigma1 sigma1' p q\n[%] [kPa] [kPa] [kPa] [kPa] [kPa] [kPa] [kPa]\n\n"
     with pytest.raises(gj.ConfigError, match="no void ratio"):
@@ -88,7 +88,7 @@ def test_csv_reader_column_map_units_sign_and_ids(tmp_path):
     lines = ["id,ax,vol,dev,mean,void"]
     for tid, p0 in (("A", 0.1), ("B", 0.2)):
         for a in range(5):
-            lines.append(f"{tid},{-a},{-0.1 * a},{-(0.05 * a)},{-(p0 + 0.01 * a)},0.8")
+            lines.append(f"{tid},{-a},{-0.1 * a},{-(0.05 * a)},{-(p0 + 0.05 * a / 3)},0.8")
     f.write_text("\n".join(lines) + "\n")
     tests = read_csv_tests(f, "drained", columns={"eps1": "ax", "epsv": "vol", "q": "dev", "p": "mean", "e": "void"},
                            units={"eps1": "%", "epsv": "%", "q": "MPa", "p": "MPa"}, sign=-1, strain="engineering",
@@ -100,10 +100,10 @@ def test_csv_reader_column_map_units_sign_and_ids(tmp_path):
 
 
 @pytest.mark.parametrize("text, kw, msg", [
-    ("eps1,q,p\n0,0,100\n", {}, "missing column 'epsv'"),
+    ("eps1,q,p\n0,0,100\n", {}, "missing column for 'epsv'"),
     ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,x,1,101,0.8\n", {}, "non-numeric cell 'x'"),
     ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,nan,1,101,0.8\n", {}, "NaN in column 'epsv'"),
-    ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,0,1,101,0.8\n0.2,0,2,102,0.8\n", {"units": {"q": "psi"}}, "unknown unit"),
+    ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,0,1,101,0.8\n0.2,0,2,102,0.8\n", {"units": {"q": "atm"}}, "unknown unit"),
     ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,0,1,101,0.8\n0.2,0,2,102,0.8\n", {"units": {"q": "%"}}, "a strain unit for a stress"),
     ("eps1,epsv,q,p\n0,0,0,100\n0.1,0,1,101\n0.2,0,2,102\n", {}, "no initial void ratio"),
     ("eps1,epsv,q,p,e\n0,0,0,100,0.8\n0.1,0,1,101,0.8\n0.2,0,2,102,0.8\n", {"test_id": "test"}, "missing test-id column"),

@@ -191,6 +191,12 @@ def test_the_cross_kind_parameters_predict_the_kfs_undrained_tests(kfs):
     got = scores(law, params, tmu)
     for tid in ("TMU1", "TMU5"):
         assert got[tid]["q"]["R2"] >= 0.7 and got[tid]["p"]["R2"] >= 0.6, (tid, got[tid])
+    # the undrained extension test, read as one (eps1 falls) and predicted along its path:
+    # its q better than the test's mean; its p stays near p0 (the extension zone is the
+    # isotropic law's), where the sample contracts then dilates
+    (tmu7,) = [t for t in tmu if t.id == "TMU7"]
+    assert tmu7.direction == -1 and got["TMU7"]["status"] == ["OK"]
+    assert got["TMU7"]["q"]["R2"] > 0.1, got["TMU7"]
     one_zone = make_law("evesque", nu=spec["nu"], stiffness=spec["stiffness"])
     iso = scores(one_zone, {k: v for k, v in params.items() if k in one_zone.parameter_names()}, tmu)
     assert all(iso[t]["p"]["R2"] < 0.3 for t in ("TMU1", "TMU5"))

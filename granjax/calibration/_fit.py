@@ -338,7 +338,7 @@ _model_values = filter_jit(model_values)
 def _same_paths(a, b) -> bool:
     """Whether two prepared groups hold the same tests in the same order (so the same
     paths: a group's programs, initial states and stops are its tests')."""
-    return (a.kind, a.n_seg) == (b.kind, b.n_seg) and len(a.tests) == len(b.tests) and all(
+    return (a.kind, a.n_seg, a.direction) == (b.kind, b.n_seg, b.direction) and len(a.tests) == len(b.tests) and all(
         s is t for s, t in zip(a.tests, b.tests))
 
 

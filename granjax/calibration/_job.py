@@ -224,6 +224,24 @@ def run(cfg, out, log=print, resume=False):
         return _run(cfg, out, log, resume, figures)
 
 
+def log_reading(tests, log):
+    """How each CSV file's columns were read (once a file), and each extension or
+    non-standard drained test's path: what a user checks before trusting a fit."""
+    from ._labtest import DRAINED_PATHS, column_lines
+
+    seen = set()
+    for t in tests:
+        if t.source not in seen and column_lines(t):
+            seen.add(t.source)
+            log(f"{t.source}:")
+            for line in column_lines(t):
+                log(f"  {line}")
+    odd = [f"{t.id} ({t.kind} extension)" if t.direction < 0 else f"{t.id} (drained, {DRAINED_PATHS[t.path]})"
+           for t in tests if t.direction < 0 or (t.kind == "drained" and t.path != "sig3")]
+    if odd:
+        log("paths other than compression at constant cell pressure: " + ", ".join(odd))
+
+
 def _run(cfg, out, log, resume, figure_worker):
     from .._io import write_json
     from ._report import write_report
@@ -254,6 +272,7 @@ def _run(cfg, out, log, resume, figure_worker):
                         "finished": finished}, out / PROGRESS)
 
     if log:
+        log_reading(list(fitted) + list(cfg["validate"]), log)
         log(f"calibrating {cfg['law'].name} on {len(fitted)} test(s): {', '.join(t.id for t in fitted)}")
         log(f"free: {', '.join(cfg['free'])}; method {cfg['method']}, {cfg['starts']} start(s), seed {cfg['seed']}")
     # the comparison laws' fits need nothing of the main fit: they run beside it (their

@@ -30,7 +30,9 @@ def _segments(x):
 
 
 class Prepared(eqx.Module):
-    """A group of tests simulated in one vmap: arrays are leaves, the rest static."""
+    """A group of tests simulated in one loop: arrays are leaves, the rest static. A
+    group's tests share a kind, a segment count and a path (drained: the stress held;
+    compression or extension: ``direction``)."""
 
     kind: str = eqx.field(static=True)
     n_seg: int = eqx.field(static=True)
@@ -42,6 +44,8 @@ class Prepared(eqx.Module):
     data: dict                     # quantity -> (n_tests, N)
     weight: dict                   # quantity -> (n_tests,)
     tests: tuple = eqx.field(static=True, default=())
+    #: +1 compression (eps1 rises), -1 extension (eps1 falls); oedometers +1
+    direction: int = eqx.field(static=True, default=1)
 
 
 FIT_OPTIONS = Options(rtol=1e-6, atol=1e-8, n_save=201, adjoint="forward")
@@ -57,11 +61,31 @@ def initial_sigma(test: LabTest):
     return jnp.full((3,), float(test.p0))
 
 
+#: a drained stage's rows by the stress it holds: (S, E), the driving row last (deps1)
+_HELD_ROWS = {
+    "sig1": ([[1.0, 0.0, 0.0], [0.0, 1.0, -1.0], [0.0, 0.0, 0.0]],     # ds1 = 0, ds2 - ds3 = 0
+             [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),     # deps1 = rate
+}
+
+
+def drained_stage(held, rate, until):
+    """The drained stage along a test's path: ``deps1 = rate`` (signed) with the cell
+    pressure (``"sig3"``), the axial stress (``"sig1"``) or ``p`` (``"p"``) constant."""
+    if held == "sig3":
+        return st.drained_triaxial(rate, until)
+    if held == "p":
+        return st.constant_p(rate, until)
+    S, E = _HELD_ROWS[held]
+    return st.rows(S, E, [0.0, 0.0, rate], until)
+
+
 def program_for(test: LabTest, rate=1e-3):
-    if test.kind == "drained":
-        return st.program(st.drained_triaxial(rate, f"eps1 >= {float(test.data['eps1'][-1])}")), 1
-    if test.kind == "undrained":
-        return st.program(st.undrained(rate, f"eps1 >= {float(test.data['eps1'][-1])}")), 1
+    """The program that simulates ``test`` along its measured path, and its segment count."""
+    if test.kind in ("drained", "undrained"):
+        d = test.direction
+        until = f"eps1 {'>=' if d > 0 else '<='} {float(test.data['eps1'][-1])}"
+        stage = drained_stage(test.path, d * rate, until) if test.kind == "drained" else st.undrained(d * rate, until)
+        return st.program(stage), 1
     sig = np.maximum(test.data["sig1"], OEDOMETER_SEATING_STRESS * 1.001)
     stages = []
     for a, b, d in _segments(sig):
@@ -84,8 +108,9 @@ def _pick(test: LabTest, n_points):
         idx = np.unique(rows[np.round(np.linspace(0, len(rows) - 1, n_points)).astype(int)])
         idx = np.resize(idx, n_points)
         return np.sort(idx)
+    d = test.direction
     targets = np.linspace(ctrl[0], ctrl[-1], n_points)
-    return np.clip(np.searchsorted(ctrl, targets), 0, len(ctrl) - 1)
+    return np.clip(np.searchsorted(d * ctrl, d * targets), 0, len(ctrl) - 1)
 
 
 def prepare_tests(tests, n_points=40, weights=None, quantity_weights=None, law=None, params=None, kind_weights=None):
@@ -99,9 +124,10 @@ def prepare_tests(tests, n_points=40, weights=None, quantity_weights=None, law=N
     groups = {}
     for t in tests:
         prog, n_seg = program_for(t)
-        groups.setdefault((t.kind, n_seg), []).append((t, prog))
+        path = t.path if t.kind == "drained" else None
+        groups.setdefault((t.kind, n_seg, path, t.direction), []).append((t, prog))
     out = []
-    for (kind, n_seg), items in groups.items():
+    for (kind, n_seg, _, direction), items in groups.items():
         qtys = COMPARED[kind]
         xs, segs, stops, sigmas, vs = [], [], [], [], []
         data = {q: [] for q in qtys}
@@ -143,7 +169,7 @@ def prepare_tests(tests, n_points=40, weights=None, quantity_weights=None, law=N
         out.append(Prepared(kind=kind, n_seg=n_seg, program=items[0][1].structural(), state0=state0,
                              stops=jnp.asarray(stops), x=jnp.asarray(np.stack(xs)), seg=jnp.asarray(np.stack(segs)),
                              data={q: jnp.asarray(np.stack(v)) for q, v in data.items()}, weight=w,
-                             tests=tuple(t for t, _ in items)))
+                             tests=tuple(t for t, _ in items), direction=direction))
     return out
 
 

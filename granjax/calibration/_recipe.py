@@ -69,7 +69,7 @@ def load_tests(specs, base: Path, where="data"):
             if unknown:
                 raise ConfigError(f"{w}: unknown key(s) {', '.join(sorted(unknown))} for format 'kfs'")
             if path.is_dir():
-                got = read_kfs_dir(path, kinds=kinds, e_range=e_range)
+                got = read_kfs_dir(path, kinds=kinds, e_range=e_range, only=only)
             else:
                 meta_path = path.parent.parent / "tests_meta.csv"
                 got = [read_kfs(path, meta=read_meta(meta_path) if meta_path.exists() else None, e_range=e_range)]
@@ -83,10 +83,11 @@ def load_tests(specs, base: Path, where="data"):
                 raise ConfigError(f"{w}: format 'csv' needs kind = one of {', '.join(KINDS)}")
             got = read_csv_tests(path, spec["kind"], columns=spec.get("columns"), units=spec.get("units"),
                                  sign=float(spec.get("sign", 1.0)), strain=spec.get("strain", "logarithmic"),
-                                 test_id=spec.get("test_id"), p0=spec.get("p0"), e0=spec.get("e0"), e_range=e_range)
+                                 test_id=spec.get("test_id"), p0=spec.get("p0"), e0=spec.get("e0"), e_range=e_range,
+                                 only=only)
         else:
             raise ConfigError(f"{w}.format = {fmt!r}: use 'kfs' or 'csv'")
-        if only is not None:
+        if only is not None:  # (the readers read only these; a single KFS file is checked here)
             missing = set(only) - {t.id for t in got}
             if missing:
                 raise ConfigError(f"{w}.tests: {', '.join(sorted(missing))} not found in {path}")

@@ -19,14 +19,15 @@ from ._programs import FIT_OPTIONS, Prepared, _with_stops
 from ._space import Space
 
 
-def _interp_column(tr, x, seg, kind, quantity, n_seg):
-    """Model ``quantity`` at measured control values ``x`` (segment ``seg``)."""
+def _interp_column(tr, x, seg, kind, quantity, n_seg, direction=1):
+    """Model ``quantity`` at measured control values ``x`` (segment ``seg``); ``direction``
+    -1: an extension test, whose ``eps1`` falls."""
     valid = tr.valid
     col = tr.e if quantity == "e" else tr.column(quantity)
     if kind != "oedometric":
-        xp = jax.lax.cummax(jnp.where(valid, tr.eps[:, 0], -jnp.inf))
-        xp = jnp.where(jnp.isfinite(xp), xp, tr.eps[0, 0])
-        return jnp.interp(x, xp, col)
+        xp = jax.lax.cummax(jnp.where(valid, direction * tr.eps[:, 0], -jnp.inf))
+        xp = jnp.where(jnp.isfinite(xp), xp, direction * tr.eps[0, 0])
+        return jnp.interp(direction * x, xp, col)
     out = jnp.zeros_like(x)
     s1 = tr.sigma[:, 0]
     for k in range(n_seg):
@@ -81,7 +82,7 @@ _tests_loop = leaf_jit(_tests_of_a_group, static_numbers=(0,), frozen=(0, 2, 6))
 def model_values(tr, g: Prepared):
     """Model values of every compared quantity at the sampled points (batched trajectories)."""
     def one(tr_i, x, seg):
-        return {q: _interp_column(tr_i, x, seg, g.kind, q, g.n_seg) for q in g.data}
+        return {q: _interp_column(tr_i, x, seg, g.kind, q, g.n_seg, g.direction) for q in g.data}
 
     return jax.vmap(one)(tr, g.x, g.seg)
 

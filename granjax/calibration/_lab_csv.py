@@ -1,0 +1,314 @@
+"""Lab tests from CSV files with a header line: one test a file, or several with a
+test-id column.
+
+A header names its quantity and, where it states one, its unit: ``Axial strain (%)``,
+``q [kPa]``, ``p' (MPa)``. Each granjax quantity is looked for under its own name and the
+names lab files give it (:data:`HEADER_NAMES`, compared without case, spaces,
+underscores, hyphens and dots); ``columns`` maps any other header. Units come from
+``units``, else from the header, else the defaults (strains as fractions, stresses in
+kPa). Files of total stresses are read with their pore or back pressure
+(:func:`effective_stresses`). How each column was read is kept in
+:attr:`~granjax.calibration._labtest.LabTest.reading` (``granjax inspect`` prints it).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ._kinds import KINDS
+from ._labtest import E_RANGE, NEEDED, STRAINS, LabTest, check_e_range, check_test, fail, log_strain, seat, unit_of
+
+#: The names lab files give each quantity granjax reads (effective stresses primed or
+#: called so; an unprimed sigma is a total stress).
+HEADER_NAMES = {
+    "eps1": ("eps1", "ε1", "epsilon1", "eps_a", "εa", "axial strain", "vertical strain", "axial strain eps1"),
+    "epsv": ("epsv", "εv", "eps_vol", "epsilonv", "volumetric strain", "volume strain", "vol strain"),
+    "eps3": ("eps3", "ε3", "epsilon3", "radial strain", "lateral strain"),
+    "q": ("q", "q'", "deviator stress", "deviatoric stress", "deviator", "deviator stress q"),
+    "p": ("p", "p'", "mean effective stress", "effective mean stress", "mean effective stress p'"),
+    "sig1": ("sig1", "sigma1'", "σ1'", "σ'1", "sigma'1", "s1'", "effective axial stress", "axial effective stress",
+             "effective vertical stress", "vertical effective stress"),
+    "sig3": ("sig3", "sigma3'", "σ3'", "σ'3", "sigma'3", "s3'", "effective radial stress", "radial effective stress",
+             "effective cell pressure", "effective confining pressure", "effective confining stress"),
+    "e": ("e", "void ratio"),
+    # totals and pressures, read into effective stresses (effective_stresses)
+    "cell": ("cell", "cell pressure", "sigma3", "σ3", "confining pressure", "total cell pressure",
+             "total radial stress", "chamber pressure"),
+    "sig1_total": ("sig1_total", "sigma1", "σ1", "total axial stress", "total vertical stress", "axial stress",
+                   "vertical stress", "σv", "sigma v"),
+    "u": ("u", "pore pressure", "pore water pressure", "pwp"),
+    "du": ("du", "Δu", "delta u", "excess pore pressure", "excess pore water pressure", "excess pwp"),
+    "back": ("back", "back pressure", "backpressure"),
+    "load": ("load", "axial load", "deviator load", "axial force", "deviator force"),
+    "area": ("area", "sample area", "specimen area", "cross section area", "corrected area"),
+}
+#: the dimension of each quantity (its unit must have it)
+DIMENSION = dict({n: "strain" for n in STRAINS}, e=None, load="force", area="area",
+                 **{n: "stress" for n in ("q", "p", "sig1", "sig3", "cell", "sig1_total", "u", "du", "back")})
+#: the unit of each dimension where neither ``units`` nor the header states one
+DEFAULT_UNIT = {"strain": "-", "stress": "kPa", "force": "kN"}
+#: quantities whose sign flips with ``sign = -1`` (a tension-positive file)
+SIGNED = frozenset(STRAINS) | {"q", "p", "sig1", "sig3", "cell", "sig1_total", "load"}
+
+_UNIT_IN_HEADER = re.compile(r"^(.*?)\s*[\(\[]\s*([^\)\]]*?)\s*[\)\]]\s*$")
+
+
+def split_header(header: str) -> tuple[str, str | None]:
+    """``"Axial strain (%)"`` -> ``("Axial strain", "%")``; no unit: ``(header, None)``."""
+    m = _UNIT_IN_HEADER.match(header)
+    return (m.group(1).strip(), m.group(2).strip() or None) if m else (header.strip(), None)
+
+
+def _key(name: str) -> str:
+    return re.sub(r"[\s_\-.]", "", name.lower())
+
+
+_BY_KEY = {_key(alias): name for name, aliases in HEADER_NAMES.items() for alias in aliases}
+
+
+def map_columns(header, columns, where):
+    """``{granjax name: column index}``: the ``columns`` given (a header, with or without
+    its unit), then every other header whose name is one of :data:`HEADER_NAMES`. Two
+    headers for one quantity are refused (choose with ``columns``)."""
+    bare = [split_header(h)[0] for h in header]
+    out = {}
+    for name, col in columns.items():
+        if name not in HEADER_NAMES:
+            fail(where, f"columns.{name}: not a quantity granjax reads (use one of {', '.join(HEADER_NAMES)})")
+        if col in header:
+            out[name] = header.index(col)
+        elif col in bare:
+            out[name] = bare.index(col)
+        else:
+            fail(where, f"missing column {col!r} (for {name!r}); header has {', '.join(header)}")
+    taken = set(out.values())
+    found: dict[str, list[int]] = {}
+    for j, b in enumerate(bare):
+        name = _BY_KEY.get(_key(b))
+        if name is not None and name not in out and j not in taken:
+            found.setdefault(name, []).append(j)
+    for name, js in found.items():
+        if len(js) > 1:
+            fail(where, f"columns {', '.join(repr(header[j]) for j in js)} all read as {name!r}: choose one with "
+                 f"columns.{name} = \"...\" (or --columns {name}=...)")
+        out[name] = js[0]
+    return out
+
+
+def column_units(header, present, units, where):
+    """``{name: {"unit", "from"}}``: the unit of each read column, from ``units``, else the
+    header, else :data:`DEFAULT_UNIT`, checked against the quantity's dimension."""
+    out = {}
+    for name, j in present.items():
+        dim = DIMENSION[name]
+        if dim is None:  # the void ratio
+            continue
+        stated = split_header(header[j])[1]
+        if name in units:
+            unit, origin = units[name], "given"
+        elif stated is not None:
+            unit, origin = stated, "header"
+        elif dim == "area":
+            fail(where, f"column {header[j]!r} (area) states no unit: give it (units.area = \"cm2\", say)")
+        else:
+            unit, origin = DEFAULT_UNIT[dim], "default"
+        got, _ = unit_of(unit, f"{where}: units.{name}" if origin == "given" else f"{where}: column {header[j]!r}")
+        if got != dim:
+            label = f"units.{name} = {unit!r}" if origin == "given" else f"column {header[j]!r}: unit {unit!r}"
+            fail(where, f"{label}: a {got} unit for a {dim} column")
+        out[name] = {"unit": unit, "from": origin}
+    return out
+
+
+def effective_stresses(data, kind, where):
+    """Fill in the effective stresses granjax reads from what a file holds.
+
+    The pore pressure is ``u``, else ``back + du`` (back pressure and excess pore
+    pressure), else ``back``. Effective ``sig3 = cell - u`` and ``sig1 = sig1_total - u``;
+    ``q = load / area``, else ``sig1 - sig3``; ``sig1 = sig3 + q``; ``p = (sig1 + 2 sig3)/3``.
+    Where a file gives a quantity itself, it is kept. Total stresses without a pore or back
+    pressure are refused (except an oedometer's: it drains to the atmosphere).
+
+    A file that holds every quantity its kind needs is read as it is.
+
+    Returns:
+        ``{name: formula}`` of what was computed.
+    """
+    derived = {}
+    if set(NEEDED[kind]) <= set(data):
+        return derived
+    pore = None
+    if "u" in data:
+        pore, pore_text = data["u"], "u"
+    elif "back" in data and "du" in data:
+        pore, pore_text = data["back"] + data["du"], "(back + du)"
+    elif "back" in data:
+        pore, pore_text = data["back"], "back"
+    elif "du" in data and ({"cell", "sig1_total"} & set(data)):
+        fail(where, "an excess pore pressure (du) without the back pressure: the effective stresses need both "
+             "(a 'back' column, or the absolute pore pressure 'u')")
+    totals = [n for n in ("cell", "sig1_total") if n in data and ({"cell": "sig3", "sig1_total": "sig1"}[n] not in data)]
+    if totals and pore is None:
+        if kind == "oedometric":
+            pore, pore_text = np.zeros_like(data[totals[0]]), "0 (an oedometer drains to the atmosphere)"
+        else:
+            fail(where, f"total stresses ({', '.join(totals)}) but no pore pressure: give the pore pressure (u), the "
+                 "back pressure (back, and du for an undrained test), or map the columns as effective stresses "
+                 "(columns.sig3 = ..., columns.sig1 = ...)")
+    for total, eff in (("cell", "sig3"), ("sig1_total", "sig1")):
+        if total in data and eff not in data:
+            data[eff] = data[total] - pore
+            derived[eff] = f"{total} - {pore_text}"
+    if "q" not in data and {"load", "area"} <= set(data):
+        data["q"] = data["load"] / data["area"]
+        derived["q"] = "load / area"
+    if "q" not in data and {"sig1", "sig3"} <= set(data):
+        data["q"] = data["sig1"] - data["sig3"]
+        derived["q"] = "sig1 - sig3"
+    if "sig1" not in data and {"sig3", "q"} <= set(data) and kind != "oedometric":
+        data["sig1"] = data["sig3"] + data["q"]
+        derived["sig1"] = "sig3 + q"
+    if "p" not in data and {"sig1", "sig3"} <= set(data):
+        data["p"] = (data["sig1"] + 2.0 * data["sig3"]) / 3.0
+        derived["p"] = "(sig1 + 2 sig3) / 3"
+    return derived
+
+
+def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logarithmic", test_id=None,
+                   p0=None, e0=None, meta=None, e_range=E_RANGE, only=None) -> list[LabTest]:
+    """Read one or several tests from a CSV file with a header line.
+
+    Args:
+        path: the file (it may start with a UTF-8 byte-order mark, as spreadsheet
+            programs write).
+        kind: ``drained``, ``undrained`` or ``oedometric``.
+        columns: granjax name -> the file's header (with or without its unit), for
+            headers :data:`HEADER_NAMES` does not know.
+        units: granjax name -> unit (``%``, ``-``, ``kPa``, ``MPa``, ``Pa``, ``bar``, ``psi``,
+            ``kN``, ``cm2``, ...), over what the header states.
+        sign: -1 for a tension-positive file.
+        strain: ``"engineering"`` or ``"logarithmic"`` (how the file's strains are meant).
+        test_id: the header of a column holding several tests.
+        p0: the initial mean stress; else ``meta[test]["p0"]``, else the first row's ``p``.
+        e0: the initial void ratio; else ``meta[test]["e0"]``, else the first row's ``e``.
+        meta: ``{test id: {"p0": .., "e0": ..}}``.
+        e_range: the plausible void ratios (default :data:`E_RANGE`); a value outside is
+            an error naming the line.
+        only: the test ids to read, chosen before any row is read and checked (a bad test
+            outside them stops nothing).
+
+    Returns:
+        The tests, each checked (:func:`~granjax.calibration._labtest.check_test`), with
+        how its columns were read in ``reading``.
+    """
+    path = Path(path)
+    where = str(path)
+    if kind not in KINDS:
+        fail(where, f"kind = {kind!r}; use one of {', '.join(KINDS)}")
+    if strain not in ("engineering", "logarithmic"):
+        fail(where, f"strain = {strain!r}; use 'engineering' or 'logarithmic'")
+    if not path.exists():
+        fail(where, "file not found")
+    if float(sign) not in (1.0, -1.0):
+        fail(where, f"sign = {sign!r}; use 1 (compression positive) or -1 (tension positive)")
+    columns = {k: v for k, v in (columns or {}).items() if k != "test_id"}
+    units = {k: str(v) for k, v in (units or {}).items()}
+    e_range = check_e_range(e_range)
+    header, body = _read_rows(path, where)
+    id_col = None
+    if test_id is not None:
+        if test_id not in header:
+            fail(where, f"missing test-id column {test_id!r}; header has {', '.join(header)}")
+        id_col = header.index(test_id)
+    present = map_columns(header, columns, where)
+    if id_col is not None:
+        present = {n: j for n, j in present.items() if j != id_col}
+    for name in units:
+        if name not in present:
+            fail(where, f"units.{name}: no column read as {name!r} (read: {', '.join(present) or 'none'})")
+    unit_table = column_units(header, present, units, where)
+    groups, lines = _group_rows(body, header, present, id_col, path.stem, only, where)
+    reading = {"columns": {n: header[j] for n, j in present.items()}, "units": unit_table,
+               "unread": [h for j, h in enumerate(header) if j not in present.values() and j != id_col]}
+    tests = []
+    for tid, g in groups.items():
+        here = f"{where} ({tid})"
+        data = {}
+        for name, vals in g.items():
+            col = np.asarray(vals, dtype=float)
+            if name in unit_table:
+                col = col * unit_of(unit_table[name]["unit"], here)[1]
+            if name in SIGNED:
+                col = float(sign) * col
+            if name in STRAINS and strain == "engineering":
+                col = log_strain(col)
+            data[name] = col
+        derived = effective_stresses(data, kind, here)
+        for name in NEEDED[kind]:
+            if name not in data:
+                fail(where, f"missing column for {name!r} (a {kind} test needs {', '.join(NEEDED[kind])}); header "
+                     f"has {', '.join(header)}; map it with columns.{name} = \"...\" (or --columns {name}=...)")
+        m = (meta or {}).get(tid, {})
+        p_start = p0 if p0 is not None else m.get("p0")
+        if p_start is None:
+            p_start = data["p"][0] if "p" in data else max(data["sig1"][0], 1.0)
+        e_start = e0 if e0 is not None else m.get("e0", data["e"][0] if "e" in data else None)
+        test = LabTest(id=tid, kind=kind, data=data, p0=float(p_start),
+                       e0=None if e_start is None else float(e_start), source=where, meta=dict(m),
+                       lines=np.asarray(lines[tid]), reading=dict(reading, derived=derived))
+        test = seat(test, here)
+        if test.e0 is None:
+            fail(here, "no initial void ratio: give an 'e' column, meta or e0")
+        check_test(test, here, e_range)
+        tests.append(test)
+    return tests
+
+
+def _read_rows(path, where):
+    """The header (stripped cells) and the non-blank rows ``[(line, cells)]``."""
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                fail(where, "empty file")
+            body = [(k, r) for k, r in enumerate(reader, start=2) if any(c.strip() for c in r)]
+    except UnicodeDecodeError as exc:
+        fail(where, f"not UTF-8 text (byte {exc.start}: {exc.reason}); save the file as UTF-8 CSV")
+    except csv.Error as exc:
+        fail(where, f"not a readable CSV file ({exc})")
+    return header, body
+
+
+def _group_rows(body, header, present, id_col, default_id, only, where):
+    """The rows' numbers per test (``{id: {name: [values]}}``) and their file lines."""
+    groups: dict[str, dict[str, list]] = {}
+    lines: dict[str, list[int]] = {}
+    for k, row in body:
+        if len(row) < len(header):
+            fail(f"{where}:{k}", f"{len(row)} cells, the header has {len(header)}")
+        tid = row[id_col].strip() if id_col is not None else default_id
+        if only is not None and tid not in only:
+            continue
+        g = groups.setdefault(tid, {n: [] for n in present})
+        lines.setdefault(tid, []).append(k)
+        for name, j in present.items():
+            cell = row[j].strip()
+            try:
+                val = float(cell)
+            except ValueError:
+                fail(f"{where}:{k}", f"non-numeric cell {cell!r} in column {header[j]!r}")
+            if math.isnan(val):
+                fail(f"{where}:{k}", f"NaN in column {header[j]!r}")
+            g[name].append(val)
+    if only is not None and set(only) - set(groups):
+        fail(where, f"tests {', '.join(sorted(set(only) - set(groups)))} not found in the file")
+    if not groups:
+        fail(where, "no data rows")
+    return groups, lines

@@ -1,0 +1,175 @@
+"""Lab files as labs write them: each misread-prone form is read right, or refused with a
+message that names the column; none is read wrong silently."""
+
+import numpy as np
+import pytest
+
+import granjax as gj
+from granjax._status import ConfigError
+from granjax.calibration._lab_csv import split_header
+from granjax.calibration._labdata import read_csv_tests
+
+LAW = gj.EvesqueIsotropic()
+PARAMS = dict(LAW.default_params(), M=2.3, E_ref=25_000.0, n=0.8, Gamma=1.97, lam=0.032, k_p=3.3)
+
+
+@pytest.fixture(scope="module")
+def run():
+    """A drained and an undrained test in granjax's convention (log strains, kPa)."""
+    opts = gj.Options(n_save=41)
+    state = gj.initial_state(p=150.0, e=0.75)
+    drained = gj.check(gj.simulate(LAW, PARAMS, gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2")), state, opts))
+    undrained = gj.check(gj.simulate(LAW, PARAMS, gj.program(gj.undrained(1e-3, "eps1 >= 0.05")), state, opts))
+    return drained.columns(), undrained.columns()
+
+
+def _write(path, columns):
+    """A CSV file from ``{header: values}``."""
+    names = list(columns)
+    n = len(next(iter(columns.values())))
+    rows = [",".join(repr(float(columns[h][j])) for h in names) for j in range(n)]
+    path.write_text(",".join(names) + "\n" + "\n".join(rows) + "\n", encoding="utf-8")
+    return path
+
+
+def _same(test, c, names=("eps1", "epsv", "q", "p")):
+    for name in names:
+        np.testing.assert_allclose(test.data[name], c[name], rtol=1e-12, atol=1e-12, err_msg=name)
+
+
+def test_headers_that_state_their_unit_are_read_in_it(tmp_path, run):
+    c, _ = run
+    f = _write(tmp_path / "lab.csv", {"Axial strain (%)": 100 * c["eps1"], "Volumetric strain [%]": 100 * c["epsv"],
+                                     "Deviator stress q (kPa)": c["q"], "p' [MPa]": c["p"] / 1000,
+                                     "Void ratio": c["e"], "Temperature (C)": 20 + 0 * c["e"]})
+    (t,) = read_csv_tests(f, "drained")
+    _same(t, c)
+    assert t.reading["columns"] == {"eps1": "Axial strain (%)", "epsv": "Volumetric strain [%]",
+                                    "q": "Deviator stress q (kPa)", "p": "p' [MPa]", "e": "Void ratio"}
+    assert t.reading["units"]["p"] == {"unit": "MPa", "from": "header"}
+    assert t.reading["unread"] == ["Temperature (C)"]
+    assert split_header("q [kPa]") == ("q", "kPa") and split_header("eps1") == ("eps1", None)
+
+
+def test_strains_in_percent_without_a_unit_are_refused_naming_the_column(tmp_path, run):
+    c, _ = run
+    f = _write(tmp_path / "pct.csv", {"eps1": 100 * c["eps1"], "epsv": 100 * c["epsv"], "q": c["q"], "p": c["p"],
+                                      "e": c["e"]})
+    with pytest.raises(ConfigError, match=r"column 'eps1' reaches a strain of .* %.*is it in %\? \(units.eps1 = \"%\""):
+        read_csv_tests(f, "drained")
+    (t,) = read_csv_tests(f, "drained", units={"eps1": "%", "epsv": "%"})
+    _same(t, c)
+
+
+@pytest.mark.parametrize("factor, unit, likely", [(1e-3, "MPa", "MPa"), (1e3, "Pa", "Pa")])
+def test_stresses_in_mpa_or_pa_without_a_unit_are_refused_naming_the_likely_unit(tmp_path, run, factor, unit,
+                                                                                  likely):
+    c, _ = run
+    f = _write(tmp_path / "s.csv", {"eps1": c["eps1"], "epsv": c["epsv"], "q": factor * c["q"], "p": factor * c["p"],
+                                    "e": c["e"]})
+    with pytest.raises(ConfigError, match=rf"column 'p'.*is it in {likely}\?"):
+        read_csv_tests(f, "drained")
+    (t,) = read_csv_tests(f, "drained", units={"q": unit, "p": unit})
+    _same(t, c)
+
+
+def test_a_tension_positive_file_is_refused_then_read_with_its_sign(tmp_path, run):
+    c, _ = run
+    f = _write(tmp_path / "neg.csv", {k: -c[k] for k in ("eps1", "epsv", "q", "p")} | {"e": c["e"]})
+    with pytest.raises(ConfigError, match=r"column 'p' is negative.*tension-positive.*sign = -1"):
+        read_csv_tests(f, "drained")
+    (t,) = read_csv_tests(f, "drained", sign=-1)
+    _same(t, c)
+
+
+def test_total_stresses_with_pore_pressure_give_the_effective_stresses(tmp_path, run):
+    """Total cell pressure and axial stress with the pore pressure (a drained test at a
+    back pressure of 200 kPa)."""
+    c, _ = run
+    u = 200.0 + 0 * c["q"]
+    f = _write(tmp_path / "tot.csv", {"Axial strain (%)": 100 * c["eps1"], "Volumetric strain (%)": 100 * c["epsv"],
+                                      "Cell pressure (kPa)": c["sig3"] + u, "Axial stress (kPa)": c["sig1"] + u,
+                                      "Pore pressure (kPa)": u, "e": c["e"]})
+    (t,) = read_csv_tests(f, "drained")
+    _same(t, c)
+    assert t.reading["derived"] == {"sig3": "cell - u", "sig1": "sig1_total - u", "q": "sig1 - sig3",
+                                    "p": "(sig1 + 2 sig3) / 3"}
+
+
+def test_an_undrained_file_with_back_pressure_and_excess_pore_pressure(tmp_path, run):
+    """An undrained test at constant total cell pressure: the effective stresses from the
+    back pressure and the excess pore pressure, q from the axial load on the area."""
+    _, c = run
+    back, cell = 300.0, 450.0
+    du = cell - back - c["sig3"]
+    area_cm2 = 19.6
+    f = _write(tmp_path / "und.csv", {"eps1 (%)": 100 * c["eps1"], "Cell pressure [kPa]": cell + 0 * du,
+                                      "Back pressure [kPa]": back + 0 * du, "Excess pore pressure [kPa]": du,
+                                      "Axial load [kN]": c["q"] * area_cm2 * 1e-4, "Area [cm2]": area_cm2 + 0 * du,
+                                      "e": c["e"]})
+    (t,) = read_csv_tests(f, "undrained")
+    _same(t, c, names=("eps1", "q", "p"))
+    assert t.reading["derived"]["sig3"] == "cell - (back + du)" and t.reading["derived"]["q"] == "load / area"
+
+
+def test_total_stresses_without_a_pore_pressure_are_refused(tmp_path, run):
+    c, _ = run
+    f = _write(tmp_path / "t.csv", {"eps1": c["eps1"], "epsv": c["epsv"], "sigma3": c["sig3"] + 100,
+                                    "sigma1": c["sig1"] + 100, "e": c["e"]})
+    with pytest.raises(ConfigError, match=r"total stresses \(cell, sig1_total\) but no pore pressure"):
+        read_csv_tests(f, "drained")
+    (t,) = read_csv_tests(f, "drained", columns={"sig3": "sigma3", "sig1": "sigma1"})  # they were effective after all
+    np.testing.assert_allclose(t.data["p"], c["p"] + 100, rtol=1e-12)
+
+
+def test_headers_granjax_does_not_know_are_refused_then_mapped(tmp_path, run):
+    c, _ = run
+    f = _write(tmp_path / "odd.csv", {"Strain A": c["eps1"], "Vol": c["epsv"], "Dev": c["q"], "Mean": c["p"],
+                                      "e": c["e"]})
+    with pytest.raises(ConfigError, match=r"missing column for 'eps1'.*header has Strain A, Vol, Dev, Mean, e"):
+        read_csv_tests(f, "drained")
+    (t,) = read_csv_tests(f, "drained", columns={"eps1": "Strain A", "epsv": "Vol", "q": "Dev", "p": "Mean"})
+    _same(t, c)
+
+
+def test_two_headers_for_one_quantity_are_refused(tmp_path, run):
+    c, _ = run
+    f = _write(tmp_path / "two.csv", {"eps1": c["eps1"], "epsv": c["epsv"], "q": c["q"], "p": c["p"],
+                                      "p'": c["p"], "e": c["e"]})
+    with pytest.raises(ConfigError, match=r"columns 'p', \"p'\" all read as 'p'"):
+        read_csv_tests(f, "drained")
+
+
+def test_a_file_is_filtered_before_its_tests_are_checked(tmp_path, run):
+    c, _ = run
+    rows = ["test,eps1,epsv,q,p,e"]
+    rows += ["A," + ",".join(repr(float(c[k][j])) for k in ("eps1", "epsv", "q", "p", "e")) for j in range(5)]
+    rows += ["B,0,0,0,100,0.7", "B,0.01,x,10,103,0.7", "B,0.02,0,20,107,0.7"]
+    f = tmp_path / "ab.csv"
+    f.write_text("\n".join(rows) + "\n")
+    with pytest.raises(ConfigError, match=r"ab\.csv:8: non-numeric cell 'x'"):
+        read_csv_tests(f, "drained", test_id="test")
+    (a,) = read_csv_tests(f, "drained", test_id="test", only=["A"])
+    assert a.id == "A"
+    with pytest.raises(ConfigError, match="tests C not found"):
+        read_csv_tests(f, "drained", test_id="test", only=["A", "C"])
+
+
+def test_inspect_prints_how_each_test_was_read_and_draws_the_raw_curves(tmp_path, run, capsys):
+    from granjax._cli import main
+    from _images import assert_is_a_figure
+
+    c, u = run
+    f = _write(tmp_path / "odd.csv", {"Strain A": 100 * c["eps1"], "Volumetric strain (%)": 100 * c["epsv"], "Dev": c["q"],
+                                      "p' (kPa)": c["p"], "Void ratio": c["e"]})
+    png = tmp_path / "raw.png"
+    assert main(["inspect", str(f), "--kind", "drained", "--columns", "eps1=Strain A", "--columns", "q=Dev",
+                 "--units", "eps1=%", "-o", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "odd (" in out and "drained compression, constant cell pressure" in out and "p0 = 150 kPa" in out
+    assert "eps1 <- 'Strain A' [%, given]" in out and "epsv <- 'Volumetric strain (%)' [%, header]" in out
+    assert_is_a_figure(png)
+    assert main(["inspect", str(f), "--kind", "drained", "-o", str(tmp_path / "no.png")]) == 2
+    assert "missing column for 'eps1'" in capsys.readouterr().err and not (tmp_path / "no.png").exists()
+    assert main(["inspect", str(f), "--kind", "drained", "--columns", "eps1"]) == 2
+    assert "expected NAME=VALUE" in capsys.readouterr().err
