@@ -364,7 +364,7 @@ def test_calibrate_files_on_the_command_line(tmp_path):
         assert role == "fitted" and float(q) == pytest.approx(doc["fit"][tid]["q"]["R2"], rel=1e-5)
         assert float(q_compare) == pytest.approx(doc["comparison"]["fit"][tid]["q"]["R2"], rel=1e-5)
     curves = (out / "model_curves.csv").read_text().splitlines()
-    assert curves[0].startswith("law,test,eps1") and {c.split(",")[1] for c in curves[1:]} == {t.id for t in tests}
+    assert curves[0].startswith("law,test,eps1 [-],sig1 [kPa]") and {c.split(",")[1] for c in curves[1:]} == {t.id for t in tests}
     assert {c.split(",")[0] for c in curves[1:]} == {"evesque", "evesque (comparison)"}
     page = (out / "report.html").read_text()
     for name in ("summary.png", "fit.png", "tests_drained.png", "stress_dilatancy.png", "residuals.png"):

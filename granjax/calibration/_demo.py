@@ -91,4 +91,6 @@ def demo_config(folder=None, out=None):
            "compare": {"law": "none"}}
     with warnings.catch_warnings():
         warnings.simplefilter("error", DataWarning)
-        return parse_config(doc, base=folder, source="<embedded demo>")
+        cfg = parse_config(doc, base=folder, source="<embedded demo>")
+    # the parameters that made the data: the report shows them beside the fitted ones
+    return dict(cfg, true=dict(DEMO_TRUE))

@@ -22,16 +22,31 @@ import numpy as np
 from ._kinds import COMPARED, TEST_KINDS
 from .._plot import pyplot
 
-#: The axis label of each compared quantity, and the control each kind is plotted against.
-_Y_LABEL = {"q": "q [kPa]", "p": "p [kPa]", "epsv": "εv [%] (compression +)", "e": "e [-]"}
-#: The panels of each kind: what it is scored on against its control (the kinds' table).
-PANELS = {kind: tuple((q, TEST_KINDS[kind].control, _Y_LABEL[q]) for q in qs) for kind, qs in COMPARED.items()}
-_X_LABEL = {"eps1": "ε1 [%]", "sig1": "σ1 [kPa]"}
+#: The axis label of each quantity drawn.
+_LABEL = {"q": "q [kPa]", "p": "p′ [kPa]", "epsv": "εv [%] (compression +)", "e": "e [-]", "du": "Δu [kPa]",
+          "eps1": "ε1 [%]", "sig1": "σ1′ [kPa]"}
+#: The panels of each kind, ``(y, x)``: what it is scored on against its control (the
+#: kinds' table), then, for undrained tests, the effective stress path and the excess pore
+#: pressure (drawn, not scored).
+PANELS = {kind: tuple((q, TEST_KINDS[kind].control) for q in qs) + ((("q", "p"), ("du", "eps1"))
+                                                                      if kind == "undrained" else ())
+          for kind, qs in COMPARED.items()}
+#: at most this many panels a row
+PANELS_PER_ROW = 4
 _PERCENT = {"eps1", "epsv"}
 
 
 def _scale(name, values):
     return np.asarray(values) * (100.0 if name in _PERCENT else 1.0)
+
+
+def _column(name, cols):
+    """A drawn quantity of a test's data or a model curve: the excess pore pressure of an
+    undrained test at constant total cell pressure is ``du = -(s3' - s3'_0)``."""
+    if name == "du":
+        s3 = np.asarray(cols["p"]) - np.asarray(cols["q"]) / 3.0
+        return -(s3 - s3[0])
+    return np.asarray(cols[name])
 
 
 def comparison_role(k: int) -> str:
@@ -92,54 +107,130 @@ def _fmt(x):
 def plot_tests(doc, tests, roles, curves, out):
     """``tests_<kind>.png`` per kind present; returns the paths written."""
     plt = pyplot()
-    laws = law_labels(doc)
     paths = []
-    for kind, panels in PANELS.items():
+    for kind in PANELS:
         group = [t for t in tests if t.kind == kind]
         if not group:
             continue
-        ncols = 4 if len(panels) == 1 else 2 * min(3, len(group))
-        per_row = ncols // len(panels)
-        nrows = math.ceil(len(group) / per_row)
-        fig, axes = plt.subplots(nrows, ncols, figsize=(3.1 * ncols, 2.6 * nrows), squeeze=False)
-        for ax in axes.flat:
-            ax.set_visible(False)
-        for k, t in enumerate(group):
-            for j, (q, x, ylabel) in enumerate(panels):
-                ax = axes[k // per_row, (k % per_row) * len(panels) + j]
-                ax.set_visible(True)
-                if q in t.data:
-                    step = max(1, len(t.data[x]) // 80)
-                    ax.plot(_scale(x, t.data[x][::step]), _scale(q, t.data[q][::step]), "o", ms=2.2, mfc="none",
-                            color="0.35", label="data")
-                for role in laws:
-                    c = curves.get(role, {}).get(t.id)
-                    if c is not None:
-                        style, color = style_of(doc, role)
-                        ax.plot(_scale(x, c[x]), _scale(q, c[q]), style, lw=1.3, color=color, label=laws[role])
-                text = "\n".join(f"{laws[r]}: R² {_fmt(_r2(doc, r, t.id, q))}" for r in laws
-                                 if r == "main" or t.id in curves.get(r, {}))
-                ax.text(0.97, 0.04 if q != "epsv" else 0.96, text, transform=ax.transAxes, fontsize=6.5,
-                        ha="right", va="bottom" if q != "epsv" else "top",
-                        bbox=dict(boxstyle="round", fc="white", ec="0.8", alpha=0.85))
-                start = f"e0 = {t.e0:.3f}" if kind == "oedometric" else f"p0 = {t.p0:.0f} kPa, e0 = {t.e0:.3f}"
-                ax.set_title(f"{t.id} ({roles.get(t.id, 'fitted')}), {start}", fontsize=7.5)
-                ax.set_xlabel(_X_LABEL[x], fontsize=7)
-                ax.set_ylabel(ylabel, fontsize=7)
-                if x == "sig1":
-                    ax.set_xscale("log")
-                ax.tick_params(labelsize=6.5)
-                ax.grid(alpha=0.3)
-        first = next(ax for ax in axes.flat if ax.get_visible())
-        first.legend(fontsize=6.5, loc="upper left")
-        fig.suptitle(f"{kind} tests: data (markers), " + ", ".join(
-            f"{laws[r]} ({'line' if style_of(doc, r)[0] == '-' else style_of(doc, r)[0]})" for r in laws), fontsize=10)
-        fig.tight_layout()
+        fig = tests_figure(doc, kind, group, roles, curves)
         path = out / f"tests_{kind}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def tests_figure(doc, kind, group, roles, curves):
+    """The figure of one kind's tests: :data:`PANELS` per test, at most
+    :data:`PANELS_PER_ROW` panels a row."""
+    plt = pyplot()
+    laws = law_labels(doc)
+    panels = PANELS[kind]
+    per_row = max(1, PANELS_PER_ROW // len(panels))
+    ncols = len(panels) * min(per_row, len(group)) if len(panels) > 1 else min(PANELS_PER_ROW, len(group))
+    nrows = math.ceil(len(group) / per_row)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.1 * ncols, 2.6 * nrows), squeeze=False)
+    for ax in axes.flat:
+        ax.set_visible(False)
+    for k, t in enumerate(group):
+        for j, (q, x) in enumerate(panels):
+            ax = axes[k // per_row, (k % per_row) * len(panels) + j]
+            ax.set_visible(True)
+            if q in t.data or q == "du":
+                step = max(1, len(t.data[x]) // 80)
+                ax.plot(_scale(x, _column(x, t.data)[::step]), _scale(q, _column(q, t.data)[::step]), "o",
+                        ms=2.2, mfc="none", color="0.35", label="data")
+            for role in laws:
+                c = curves.get(role, {}).get(t.id)
+                if c is not None:
+                    style, color = style_of(doc, role)
+                    ax.plot(_scale(x, _column(x, c)), _scale(q, _column(q, c)), style, lw=1.3, color=color,
+                            label=laws[role])
+            if x == TEST_KINDS[kind].control and q in COMPARED[kind]:  # a scored panel
+                text = "\n".join(f"{laws[r]}: R² {_fmt(_r2(doc, r, t.id, q))}" for r in laws
+                                 if r == "main" or t.id in curves.get(r, {}))
+                ax.text(0.97, 0.04 if q != "epsv" else 0.96, text, transform=ax.transAxes, fontsize=6.5,
+                        ha="right", va="bottom" if q != "epsv" else "top",
+                        bbox=dict(boxstyle="round", fc="white", ec="0.8", alpha=0.85))
+            elif (q, x) == ("q", "p"):
+                _critical_lines(ax, doc)
+            start = f"e0 = {t.e0:.3f}" if kind == "oedometric" else f"p0 = {t.p0:.0f} kPa, e0 = {t.e0:.3f}"
+            ax.set_title(f"{t.id} ({roles.get(t.id, 'fitted')}), {start}", fontsize=7.5)
+            ax.set_xlabel(_LABEL[x], fontsize=7)
+            ax.set_ylabel(_LABEL[q], fontsize=7)
+            if x == "sig1":
+                ax.set_xscale("log")
+            ax.tick_params(labelsize=6.5)
+            ax.grid(alpha=0.3)
+    first = next(ax for ax in axes.flat if ax.get_visible())
+    first.legend(fontsize=6.5, loc="upper left")
+    fig.suptitle(f"{kind} tests: data (markers), " + ", ".join(
+        f"{laws[r]} ({'line' if style_of(doc, r)[0] == '-' else style_of(doc, r)[0]})" for r in laws), fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def _critical_lines(ax, doc):
+    """The main law's critical state lines ``q = M_c p`` (compression) and ``q = -M_e p``
+    (extension) in a q–p′ panel, from ``fit.json``'s ``friction`` (the fit's parameters)."""
+    f = doc.get("friction", {})
+    if not f:
+        return
+    lo, hi = ax.get_xlim()
+    ps = np.array([0.0, hi])
+    ymin, ymax = ax.get_ylim()
+    if ymax > 0 and f.get("M_compression") is not None:
+        ax.plot(ps, f["M_compression"] * ps, ":", color="k", lw=0.8, label="critical state line")
+    if ymin < -0.1 * max(ymax, 1.0) and f.get("M_extension") is not None:  # extension tests drawn
+        ax.plot(ps, -f["M_extension"] * ps, ":", color="k", lw=0.8)
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(ymin, ymax)
+
+
+def plot_critical_state(doc, tests, roles, curves, path):
+    """Every shear test in q–p′ and e–log p′ (data markers, the main law's curves), with the
+    fitted critical state: the lines ``q = M_c p`` and ``q = -M_e p``, and ``e_cs(p)``
+    where the law has one (``fit.json``'s ``friction``)."""
+    shear = [t for t in tests if t.kind != "oedometric"]
+    if not shear:
+        return None
+    plt = pyplot()
+    fig = critical_state_figure(doc, shear, roles, curves)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def critical_state_figure(doc, shear, roles, curves):
+    """The figure of :func:`plot_critical_state`."""
+    from ._labtest import specific_volume
+
+    plt = pyplot()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    style, color = style_of(doc, "main")
+    for k, t in enumerate(shear):
+        col = f"C{k % 10}"
+        step = max(1, t.n // 80)
+        a.plot(t.data["p"][::step], t.data["q"][::step], "o", ms=2, mfc="none", color=col,
+               label=f"{t.id} ({roles.get(t.id, 'fitted')})")
+        b.plot(t.data["p"][::step], specific_volume(t)[::step] - 1.0, "o", ms=2, mfc="none", color=col)
+        c = curves.get("main", {}).get(t.id)
+        if c is not None:
+            a.plot(c["p"], c["q"], style, lw=1, color=col)
+            b.plot(c["p"], c["e"], style, lw=1, color=col)
+    _critical_lines(a, doc)
+    csl = doc.get("friction", {}).get("csl")
+    if csl:
+        b.plot(csl["p"], csl["e"], ":", color="k", lw=1.2, label="critical state line")
+        b.legend(fontsize=7)
+    a.set(xlabel=_LABEL["p"], ylabel=_LABEL["q"], title="effective stress paths and the critical state line")
+    b.set(xlabel=_LABEL["p"], ylabel="void ratio e", xscale="log", title="e – log p′")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+    a.legend(fontsize=6, ncol=2)
+    fig.suptitle(f"{doc['law']}: data (markers), model (lines), critical state (dotted)", fontsize=10)
+    fig.tight_layout()
+    return fig
 
 
 def dilatancy_points(eps1, epsv, q, p0, n=60):
@@ -200,7 +291,7 @@ def summary_rows(doc, tests, roles):
     rows = []
     for t in tests:
         row = {"test": t.id, "kind": t.kind, "role": roles.get(t.id, "fitted")}
-        for q, _, _ in PANELS[t.kind]:
+        for q in COMPARED[t.kind]:
             for role, name in laws:
                 row[f"R2 {q} [{name}]"] = _r2(doc, role, t.id, q)
         rows.append(row)

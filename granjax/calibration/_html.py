@@ -26,17 +26,42 @@ def _table(header, rows, negative_red=()):
     return "\n".join(out)
 
 
-def _parameters(doc):
+def _parameters(doc, main=True):
+    """The parameter table; ``main``: the recipe's law, whose start the settings record
+    (a comparison law starts from its own)."""
     meaning = {r["name"]: r for r in doc.get("parameter_table", [])}
+    start = doc.get("settings", {}).get("start", {}) if main else {}
+    true = doc.get("settings", {}).get("true", {}) if main else {}
     rows = []
     for k, v in doc["parameters"].items():
         t = meaning.get(k, {})
         flag = "on a bound: standard error meaningless" if v.get("on_bound") else ""
-        rows.append([k, v["value"], v["se"], t.get("unit", ""), str(t.get("bounds", "")), flag, t.get("meaning", "")])
+        s = start.get(k, {})
+        rows.append([k, v["value"], v["se"]] + ([true.get(k)] if true else []) + [
+            t.get("unit", ""), s.get("value"), s.get("from", ""), str(t.get("bounds", "")), flag, t.get("meaning", "")])
     for k, v in doc.get("fixed", {}).items():
         t = meaning.get(k, {})
-        rows.append([k, v, None, t.get("unit", ""), "fixed", "", t.get("meaning", "")])
-    return _table(["parameter", "value", "standard error", "unit", "bounds", "note", "meaning"], rows)
+        rows.append([k, v, None] + ([true.get(k)] if true else []) + [
+            t.get("unit", ""), None, "", "fixed", "", t.get("meaning", "")])
+    header = ["parameter", "value", "standard error"] + (["true (made the data)"] if true else []) + [
+        "unit", "start", "start from", "bounds", "note", "meaning"]
+    return _table(header, rows)
+
+
+def _friction(doc):
+    """The critical state in triaxial terms and each shear test's peak friction angle."""
+    f = doc.get("friction", {})
+    if not f:
+        return ""
+    out = []
+    if "phi_cs" in f:
+        out.append(f"<p>critical state: φ′<sub>cs</sub> = {_num(f['phi_cs'], '{:.2f}')}°, q/p′ = "
+                   f"{_num(f['M_compression'], '{:.3f}')} in compression, −{_num(f['M_extension'], '{:.3f}')} in "
+                   "extension</p>")
+    if f.get("peak_phi"):
+        rows = [[tid, d["data"], d["model"]] for tid, d in f["peak_phi"].items()]
+        out.append(_table(["test", "peak φ′ data [°]", "peak φ′ model [°]"], rows))
+    return "\n".join(out)
 
 
 def _convergence(doc):
@@ -88,11 +113,11 @@ def write_html(path, doc, rows, figures=()):
         f"<p>law <b>{html.escape(doc['law'])}</b>, granjax {html.escape(str(doc.get('versions', {}).get('granjax')))}; "
         f"source {html.escape(str(doc.get('settings', {}).get('source', '')))}</p>",
         "<h2>Convergence</h2>", _convergence(doc),
-        "<h2>Parameters</h2>", _parameters(doc),
+        "<h2>Parameters</h2>", _parameters(doc), _friction(doc),
     ]
     for comp in doc.get("comparisons", []):
         if "fit" in comp:
-            parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2>", _convergence(comp), _parameters(comp)]
+            parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2>", _convergence(comp), _parameters(comp, main=False)]
         else:
             parts += [f"<h2>Comparison: {html.escape(comp['law'])}</h2><p>failed: "
                       f"{html.escape(comp.get('error', ''))}</p>"]

@@ -229,9 +229,14 @@ def log_reading(tests, log):
     non-standard drained test's path: what a user checks before trusting a fit."""
     from ._labtest import DRAINED_PATHS, column_lines
 
+    def plain(t):  # every column under its own name, in the default unit, nothing computed
+        r = t.reading
+        return (all(h == n for n, h in r.get("columns", {}).items()) and not r.get("derived")
+                and all(u["from"] == "default" for u in r.get("units", {}).values()))
+
     seen = set()
     for t in tests:
-        if t.source not in seen and column_lines(t):
+        if t.source not in seen and column_lines(t) and not plain(t):
             seen.add(t.source)
             log(f"{t.source}:")
             for line in column_lines(t):
@@ -275,6 +280,8 @@ def _run(cfg, out, log, resume, figure_worker):
         log_reading(list(fitted) + list(cfg["validate"]), log)
         log(f"calibrating {cfg['law'].name} on {len(fitted)} test(s): {', '.join(t.id for t in fitted)}")
         log(f"free: {', '.join(cfg['free'])}; method {cfg['method']}, {cfg['starts']} start(s), seed {cfg['seed']}")
+        for k, where in cfg.get("start", {}).items():
+            log(f"  start {k} = {cfg['params'][k]:.5g}  ({where})")
     # the comparison laws' fits need nothing of the main fit: they run beside it (their
     # programs compile while the main fit's do), their log held until the main fit's ends
     held, failed = [], {}
@@ -299,6 +306,9 @@ def _run(cfg, out, log, resume, figure_worker):
     settings = {k: cfg[k] for k in ("free", "method", "starts", "seed", "n_points", "max_iter",
                                     "test_weights", "quantity_weights", "kind_weights", "source", "title")}
     settings["bounds"] = {k: list(v) for k, v in cfg["bounds"].items()}
+    settings["start"] = {k: {"value": float(cfg["params"][k]), "from": where} for k, where in cfg.get("start", {}).items()}
+    if cfg.get("true"):
+        settings["true"] = dict(cfg["true"])
     doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None, protocol=protocol,
                        figure_worker=figure_worker, failed=failed)
     if log:

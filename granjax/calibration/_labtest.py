@@ -146,6 +146,17 @@ class LabTest:
         return TEST_KINDS[self.kind].control
 
 
+def specific_volume(t: LabTest):
+    """Specific volume ``v = 1 + e`` along a test: measured, else from ``e0`` and ``epsv``
+    (``dv = -v depsv``; an oedometer's ``epsv = eps1``), constant in an undrained test."""
+    if "e" in t.data:
+        return 1.0 + np.asarray(t.data["e"], dtype=float)
+    if t.kind == "undrained":
+        return np.full(t.n, 1.0 + t.e0)
+    strain = t.data["epsv"] if t.kind == "drained" else t.data["eps1"]
+    return (1.0 + t.e0) * np.exp(-np.asarray(strain, dtype=float))
+
+
 def seat(test: LabTest, where: str) -> LabTest:
     """The oedometer rule (the same for fitting, prediction and scores): the modelled and
     scored part of an oedometer record starts where its first loading reaches the seating

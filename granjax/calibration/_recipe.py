@@ -4,7 +4,9 @@ Config schema (TOML; see ``docs/calibration.md``)::
 
     [law]                     # as in programs: name, nu, stiffness; params = start values
     name = "evesque"
-    [fit]                     # free, method ("lm" | "adam"), starts, seed, n_points, max_iter
+    [fit]                     # free, method ("lm" | "adam"), starts, seed, n_points, max_iter,
+                              # start ("data": free parameters not in [law.params] estimated
+                              # from the fitted tests, the default; "defaults": the law's)
     free = ["M", "E_ref", "n", "Gamma", "lam", "k_p"]
     [fit.bounds]              # name = [lo, hi]
     [weights.quantity]        # q, epsv, p, e
@@ -117,16 +119,19 @@ def parse_config(doc, base=Path("."), source="<dict>"):
         law_spec = dict(law_spec)
         earlier = law_spec.pop("params_from", None)
     law, params = parse_law(law_spec)
+    origin = {k: "recipe ([law.params])" for k in law_spec.get("params", {})} if isinstance(law_spec, dict) else {}
     if earlier is not None:
         given = law_spec.get("params", {})
-        params.update({k: v for k, v in read_fit_parameters(_expand(str(earlier), base), "law.params_from").items()
-                       if k in law.parameter_names() and k not in given})
+        taken = {k: v for k, v in read_fit_parameters(_expand(str(earlier), base), "law.params_from").items()
+                 if k in law.parameter_names() and k not in given}
+        params.update(taken)
+        origin.update({k: f"an earlier fit ({earlier})" for k in taken})
         try:
             law.check_param_values(params)
         except ValueError as exc:
             raise ConfigError(f"law.params_from = {earlier!r}: {exc}") from exc
     fit_spec = dict(doc.get("fit", {}))
-    allowed = {"free", "method", "starts", "seed", "n_points", "max_iter", "bounds"}
+    allowed = {"free", "method", "starts", "seed", "n_points", "max_iter", "bounds", "start"}
     bad = set(fit_spec) - allowed
     if bad:
         raise ConfigError(f"fit: unknown key(s) {', '.join(sorted(bad))} (allowed: {', '.join(sorted(allowed))})")
@@ -147,6 +152,10 @@ def parse_config(doc, base=Path("."), source="<dict>"):
         raise ConfigError(f"{source}: no [[data]] to fit")
     data = load_tests(doc["data"], base, "data")
     validate = load_tests(doc.get("validate", []), base, "validate")
+    start_rule = fit_spec.get("start", "data")
+    if start_rule not in ("data", "defaults"):
+        raise ConfigError(f"fit.start = {start_rule!r}: use 'data' (estimates from the fitted tests) or 'defaults'")
+    start = start_values(law, params, free, bounds, data if start_rule == "data" else (), origin)
     compare_spec = doc.get("compare", {})
     bad = set(compare_spec) - {"law", "free"}
     if bad:
@@ -178,13 +187,36 @@ def parse_config(doc, base=Path("."), source="<dict>"):
     cross = doc.get("cross_kind", False)
     if not isinstance(cross, bool):
         raise ConfigError(f"cross_kind = {cross!r}: expected true or false")
-    return dict(law=law, params=params, free=tuple(free), bounds=bounds, method=fit_spec.get("method", "lm"),
+    return dict(law=law, params=start["params"], start=start["from"], free=tuple(free), bounds=bounds, method=fit_spec.get("method", "lm"),
                 starts=int(fit_spec.get("starts", 1)), seed=int(fit_spec.get("seed", 0)),
                 n_points=int(fit_spec.get("n_points", 40)), max_iter=int(fit_spec.get("max_iter", 60)),
                 test_weights=dict(weights.get("test", {})), quantity_weights=dict(weights.get("quantity", {})),
                 kind_weights=dict(weights.get("kind", {})),
                 data=data, validate=validate, compare=compare, compare_free=compare_free, cross_kind=cross, source=source,
                 title=doc.get("title", ""))
+
+
+def start_values(law, params, free, bounds, tests, origin):
+    """The fit's start: ``params`` (defaults, the recipe's, an earlier fit's), and for each
+    free parameter that none of them set, the estimate from the fitted ``tests``
+    (:func:`~granjax.calibration._start.data_start`) where the data give one.
+
+    Returns:
+        ``{"params": the start, "from": {free name: where its start came from}}``.
+    """
+    from ._space import fit_bounds
+    from ._start import data_start
+
+    open_ = [k for k in free if k not in origin]
+    found = data_start(law, tests, open_, fit_bounds(law, bounds)) if tests else {}
+    try:  # the estimates one by one are admissible; together they must satisfy the law's constraints too
+        law.check_param_values(dict(params, **{k: e.value for k, e in found.items()}))
+    except ValueError:
+        found = {}
+    params = dict(params, **{k: e.value for k, e in found.items()})
+    where = {k: origin[k] if k in origin else f"data: {found[k].source}" if k in found else "the law's default"
+             for k in free}
+    return {"params": params, "from": where}
 
 
 def read_fit_parameters(path, field="params_from"):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..driver._names import header
 from ._kinds import COMPARED, OEDOMETER_SEATING_STRESS
 from .._io import write_json
 from ..laws._parameters import describe
@@ -51,6 +52,74 @@ def _evaluation(res):
     return res.evaluation
 
 
+def critical_state(law, params) -> dict:
+    """The law's critical (characteristic) state in triaxial terms, from its parameters by
+    their meaning: ``phi_cs`` (degrees), ``M_compression`` and ``M_extension`` (``|q|/p``
+    there). Rowe's ``M``: ``s1/s3 = 1 + M`` (``s3/s1`` in extension); Cam-clay's ``M``: the
+    critical ``q/p`` itself (the same in extension); hypoplasticity's ``phi_c``
+    (Matsuoka-Nakai: the same angle in compression and extension). Empty for a law with
+    none of them."""
+    from ..laws._hypoplastic import PHI_C
+    from ..laws._parameters import CAMCLAY_M, ROWE_M, same_meaning
+
+    table = law.parameter_table()
+    if same_meaning(table.get("M"), ROWE_M):
+        sin = params["M"] / (params["M"] + 2.0)
+    elif same_meaning(table.get("phi_c"), PHI_C):
+        sin = float(np.sin(np.radians(params["phi_c"])))
+    elif same_meaning(table.get("M"), CAMCLAY_M):
+        M = float(params["M"])
+        return {"phi_cs": float(np.degrees(np.arcsin(3.0 * M / (6.0 + M)))), "M_compression": M, "M_extension": M}
+    else:
+        return {}
+    return {"phi_cs": float(np.degrees(np.arcsin(sin))), "M_compression": 6.0 * sin / (3.0 - sin),
+            "M_extension": 6.0 * sin / (3.0 + sin)}
+
+
+def critical_void_ratio(law, params, p):
+    """The law's critical state line ``e_cs(p)``, by its parameters' meaning: the Evesque
+    laws' and Cam-clay's ``v = Gamma - lam ln(p/p_ref)``, hypoplasticity's
+    ``e_c = e_c0 exp(-(3p/h_s)^n)``; ``None`` for a law with neither."""
+    from ..laws._hypoplastic import EC0, HS, N_B
+    from ..laws._parameters import CAMCLAY_GAMMA, CSL_GAMMA, same_meaning
+
+    table = law.parameter_table()
+    if same_meaning(table.get("Gamma"), CSL_GAMMA) or same_meaning(table.get("Gamma"), CAMCLAY_GAMMA):
+        return params["Gamma"] - 1.0 - params["lam"] * np.log(p / params["p_ref"])
+    if all(same_meaning(table.get(r.name), r) for r in (EC0, HS, N_B)):
+        return params["ec0"] * np.exp(-(3.0 * p / params["hs"]) ** params["n"])
+    return None
+
+
+def _peak_angle(cols):
+    s1 = np.asarray(cols["p"]) + 2.0 * np.asarray(cols["q"]) / 3.0
+    s3 = np.asarray(cols["p"]) - np.asarray(cols["q"]) / 3.0
+    r = float(np.max(np.maximum(s1, s3) / np.maximum(np.minimum(s1, s3), 1e-9)))
+    return float(np.degrees(np.arcsin((r - 1.0) / (r + 1.0))))
+
+
+def friction(res) -> dict:
+    """``fit.json``'s ``friction``: the fitted law's critical state
+    (:func:`critical_state`) and, per shear test, the peak friction angle
+    ``asin((r - 1)/(r + 1))`` at the largest principal stress ratio ``r`` of the data and
+    of the model's curve."""
+    ev = _evaluation(res)
+    out = critical_state(res.law, res.params)
+    shear = [t for t in list(ev.fitted) + list(ev.predicted) if t.kind != "oedometric"]
+    if shear:
+        ps = np.concatenate([np.asarray(t.data["p"], dtype=float) for t in shear])
+        ps = ps[ps > 0]
+        grid = np.geomspace(max(float(ps.min()) / 2, 1.0), float(ps.max()) * 2, 40)
+        e_cs = critical_void_ratio(res.law, res.params, grid)
+        if e_cs is not None:
+            out["csl"] = {"p": grid.tolist(), "e": e_cs.tolist()}
+    peak = {t.id: {"data": _peak_angle(t.data), "model": _peak_angle(ev.curves[t.id])}
+            for t in list(ev.fitted) + list(ev.predicted) if t.kind != "oedometric" and t.id in ev.curves}
+    if peak:
+        out["peak_phi"] = peak
+    return out
+
+
 def fit_summary(res, settings=None):
     """The ``fit.json`` document of a :class:`~granjax.FitResult` (its evaluation's
     scores: ``fit`` for the fitted tests, ``validation`` for the predicted ones)."""
@@ -72,6 +141,7 @@ def fit_summary(res, settings=None):
         "seconds": res.seconds,
         "starts": res.starts,
         "history": res.history,
+        "friction": friction(res),
         "fit": ev.scores_of("fitted"),
         "tests": [{"id": t.id, "kind": t.kind, "p0": t.p0, "e0": t.e0, "source": t.source} for t in ev.fitted],
         "settings": settings or {},
@@ -159,7 +229,7 @@ def write_model_curves(path, doc, curves):
 
     names = law_labels(doc)
     with Path(path).open("w") as fh:
-        fh.write("law,test," + ",".join(CURVE_COLUMNS) + "\n")
+        fh.write("law,test," + ",".join(header(c) for c in CURVE_COLUMNS) + "\n")
         for role, by_test in curves.items():
             for tid, c in by_test.items():
                 for i in range(len(c["eps1"])):
@@ -281,7 +351,8 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     Raises:
         ValueError: a result holds no evaluation, or not of these tests.
     """
-    from ._figures import comparison_role, plot_stress_dilatancy, plot_summary, plot_tests, summary_rows
+    from ._figures import (comparison_role, plot_critical_state, plot_stress_dilatancy, plot_summary, plot_tests,
+                           summary_rows)
     from ._html import write_html
 
     ev = _evaluation(res)
@@ -300,7 +371,8 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
         try:
             other = _evaluation(other_res)
             _same_tests("comparison's", everything, list(other.fitted) + list(other.predicted))
-            comparisons.append(fit_summary(other_res, settings))
+            # (the settings' start values are the recipe's law's; a comparison starts from its own)
+            comparisons.append(fit_summary(other_res, {k: v for k, v in (settings or {}).items() if k != "start"}))
             curves[role] = dict(other.curves)
             drawn.append(other_res)
         except ValueError as exc:  # a comparison must not lose the main report
@@ -325,9 +397,11 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     plot_fit(res, tests, out / "fit.png", curves, compare=drawn[0] if drawn else None)
     M = res.params.get("M") if res.law.name.startswith("evesque") else None
     dilatancy = plot_stress_dilatancy(doc, everything, roles, curves, out / "stress_dilatancy.png", M=M)
+    critical = plot_critical_state(doc, everything, roles, curves, out / "critical_state.png")
     plot_residuals(ev.sampled, out / "residuals.png")
     per_kind = per_kind.result() if per_kind is not None else plot_tests(doc, everything, roles, curves, out)
-    figures = [p.name for p in per_kind] + (["stress_dilatancy.png"] if dilatancy else [])
+    figures = ([p.name for p in per_kind] + (["critical_state.png"] if critical else [])
+               + (["stress_dilatancy.png"] if dilatancy else []))
     files = ["fit.json", "summary.csv", "summary.png", "model_curves.csv", "fit.png", *figures, "residuals.png"]
     write_html(out / "report.html", doc, rows, figures=["summary.png", "fit.png", *figures, "residuals.png"])
     files.append("report.html")

@@ -20,3 +20,18 @@ COLUMNS = (
 
 #: The output columns that hold integers (indices and counts).
 INT_COLUMNS = frozenset({"stage", "zone", "branch", "n_admissible"})
+
+#: The unit of each output column with one (CSV headers write ``name [unit]``): strains
+#: logarithmic and dimensionless, stresses in kPa; the rest are ratios, indices or counts.
+UNITS = dict({c: "-" for c in ("eps1", "eps2", "eps3", "epsv", "epsq")},
+             **{c: "kPa" for c in ("sig1", "sig2", "sig3", "p", "q", "u_excess")})
+
+
+def header(name: str) -> str:
+    """A CSV header cell: the column's name and, where it has one, its unit."""
+    return f"{name} [{UNITS[name]}]" if name in UNITS else name
+
+
+def column_name(cell: str) -> str:
+    """The column's name from a header cell (``"q [kPa]"`` -> ``"q"``)."""
+    return cell.split("[", 1)[0].strip()
