@@ -4,6 +4,7 @@
     granjax calibrate [CONFIG.toml | FILE... --law NAME --validate FILE...] [-o DIR]
     granjax simulate PROGRAM.toml [-o out.csv] [--plot out.png]
     granjax inspect FILE... [--kind K --columns NAME=HEADER --units NAME=UNIT] [-o raw.png]
+    granjax init FILE... [--kind K ...] [-o my_sand.toml]   the recommended recipe for your files
     granjax paper [-o DIR]          the paper's claims (claims.json) and figures
     granjax sweep CONFIG.toml [-o DIR] [--fresh]   a sensitivity study (docs/sweep.md)
 
@@ -18,6 +19,7 @@ import contextlib
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from ._io import check_writable
@@ -169,9 +171,7 @@ def data_spec(f, args, command) -> dict:
     ``--kind``, ``--test-id``, ``--columns``, ``--units``, ``--sign``) or a KFS file or
     folder."""
     if f.endswith(".csv"):
-        if not args.kind:
-            raise ConfigError(f"{command}: {f}: a CSV file needs --kind (drained, undrained, oedometric)")
-        d = {"format": "csv", "path": str(Path(f).resolve()), "kind": args.kind, "test_id": args.test_id,
+        d = {"format": "csv", "path": str(Path(f).resolve()), "kind": args.kind or "auto", "test_id": args.test_id,
              "columns": _pairs(args.columns, "--columns"), "units": _pairs(args.units, "--units"),
              "sign": args.sign}
     else:
@@ -195,6 +195,23 @@ def _cmd_inspect(args) -> int:
     return 0
 
 
+def _cmd_init(args) -> int:
+    from .calibration._init import write_recipe
+    from .calibration._recipe import load_config, load_tests
+
+    specs = [data_spec(f, args, "init") for f in args.files]
+    tests = [load_tests([spec], Path.cwd(), f"init: {f}") for spec, f in zip(specs, args.files)]
+    out = Path(args.output or "recipe.toml")
+    got = write_recipe(out, specs, tests)
+    with warnings.catch_warnings():  # (what reading the files warned of was shown once)
+        warnings.simplefilter("ignore")
+        load_config(out)  # what was written reads back
+    print(f"wrote {out}: {got['law']} fitted on {len(got['fitted'])} test(s) ({', '.join(got['fitted'])}), "
+          f"{len(got['predicted'])} predicted{' (' + ', '.join(got['predicted']) + ')' if got['predicted'] else ''}")
+    print(f"run it: granjax calibrate {out} -o {out.stem}-report")
+    return 0
+
+
 def _add_reading_options(c):
     """The options that say how a CSV file is read (``calibrate``, ``inspect``)."""
     c.add_argument("--columns", action="append", metavar="NAME=HEADER",
@@ -205,7 +222,8 @@ def _add_reading_options(c):
                    "repeat for several")
     c.add_argument("--sign", type=float, default=1.0, choices=[1.0, -1.0],
                    help="-1 for a tension-positive CSV file (default 1: compression positive)")
-    c.add_argument("--kind", choices=["drained", "undrained", "oedometric"], help="kind of the CSV tests")
+    c.add_argument("--kind", choices=["drained", "undrained", "oedometric", "auto"],
+                   help="kind of the CSV tests (default auto: each test's from its columns where they leave no doubt)")
     c.add_argument("--test-id", dest="test_id", help="CSV column holding the test id")
     c.add_argument("--e-range", dest="e_range", nargs=2, type=float, metavar=("LO", "HI"),
                    help="plausible void ratios of the data (default 0.2 2.5; outside is an error)")
@@ -269,6 +287,12 @@ def build_parser():
     i.add_argument("-o", "--output", default=argparse.SUPPRESS,
                    help="PNG of the raw curves (default: inspect.png in the working directory)")
     i.set_defaults(func=_cmd_inspect)
+    n = sub.add_parser("init", help="write the recommended prediction recipe for your own lab files")
+    n.add_argument("files", nargs="+", help="data files (KFS .dat or a KFS folder, CSV with --kind)")
+    _add_reading_options(n)
+    n.add_argument("-o", "--output", default=argparse.SUPPRESS,
+                   help="the recipe to write (default: recipe.toml in the working directory; never overwritten)")
+    n.set_defaults(func=_cmd_init)
     pp = sub.add_parser("paper", help="regenerate the paper's claims table and figures")
     pp.add_argument("-o", "--output", default=argparse.SUPPRESS, help="output folder (default: granjax-paper)")
     pp.set_defaults(func=_cmd_paper)

@@ -135,7 +135,7 @@ def test_config_errors(tmp_path):
         ({**base, "fit": {"tol": 1}}, "unknown key"),
         ({"law": {"name": "evesque"}}, "no \\[\\[data\\]\\]"),
         ({**base, "data": [{"format": "xls", "path": "a"}]}, "format = 'xls'"),
-        ({**base, "data": [{"format": "csv", "path": "a.csv"}]}, "needs kind"),
+        ({**base, "data": [{"format": "csv", "path": "a.csv", "kind": "sheared"}]}, "kind = 'sheared'"),
         ({**base, "extra": 1}, "unknown top-level"),
         ({**base, "weights": {"kind": {"triaxial": 1.0}}}, "weights.kind.triaxial: unknown key"),
         ({**base, "weights": {"kind": {"undrained": -1.0}}}, r"weights.kind.undrained = -1.0: expected a finite number >= 0"),
@@ -372,7 +372,10 @@ def test_calibrate_files_on_the_command_line(tmp_path):
         assert_is_a_figure(out / name)
     assert "stop reason" in page and "Comparison: evesque" in page and all(t.id in page for t in tests)
     assert "Across kinds" in page
-    assert main(["calibrate", str(f), "-o", str(out)]) == 2  # a CSV needs --kind
+    unknown = tmp_path / "which.csv"  # no volumetric strain, no pore pressure: drained or undrained?
+    unknown.write_text("eps1,q,p,e\n0,0,100,0.7\n0.01,30,110,0.7\n0.02,50,117,0.7\n")
+    assert main(["calibrate", str(unknown), "-o", str(tmp_path / "which")]) == 2
+    assert not (tmp_path / "which").exists()
 
 
 def test_two_step_config_params_from_and_predicted_comparison(tmp_path):

@@ -57,3 +57,10 @@ def test_default_job_is_the_demo_calibration(tmp_path):
         assert abs(p["value"] - v) <= 2 * p["se"], (k, p, v)
     assert set(doc["validation"]) == {"U1", "U2"}
     assert all(d["q"]["R2"] > 0.95 for d in doc["validation"].values())
+    # from data-derived starts alone, the true parameters beside the fitted ones in the page
+    assert all(doc["settings"]["start"][k]["from"].startswith("data:") for k in demo.DEMO_TRUE)
+    assert "true (made the data)" in (tmp_path / "report.html").read_text()
+    # the numbers the documents quote (calibration/quoted.json) are today's
+    from test_docs_numbers import QUOTED, agrees
+
+    agrees(QUOTED["demo"], doc)

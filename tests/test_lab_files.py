@@ -173,3 +173,48 @@ def test_inspect_prints_how_each_test_was_read_and_draws_the_raw_curves(tmp_path
     assert "missing column for 'eps1'" in capsys.readouterr().err and not (tmp_path / "no.png").exists()
     assert main(["inspect", str(f), "--kind", "drained", "--columns", "eps1"]) == 2
     assert "expected NAME=VALUE" in capsys.readouterr().err
+
+
+def test_the_kind_is_read_from_the_columns_where_they_leave_no_doubt(tmp_path, run):
+    c, u = run
+    drained = _write(tmp_path / "d.csv", {k: c[k] for k in ("eps1", "epsv", "q", "p", "e")})
+    (t,) = read_csv_tests(drained, "auto")
+    assert t.kind == "drained" and "volumetric strain changes" in t.reading["kind"]
+    und = _write(tmp_path / "u.csv", {"eps1": u["eps1"], "Cell pressure": 300 + u["sig3"][0] + 0 * u["q"],
+                                      "Pore pressure": 300 + u["sig3"][0] - u["sig3"],
+                                      "Axial stress": 300 + u["sig3"][0] - u["sig3"] + u["sig1"], "e": u["e"]})
+    (t,) = read_csv_tests(und, "auto")
+    assert t.kind == "undrained"
+    _same(t, u, names=("eps1", "q", "p"))
+    which = _write(tmp_path / "w.csv", {k: u[k] for k in ("eps1", "q", "p", "e")})
+    with pytest.raises(ConfigError, match="cannot tell the kind of test from its columns"):
+        read_csv_tests(which, "auto")
+
+
+def test_init_writes_the_recommended_recipe_for_the_users_files(tmp_path, run, capsys):
+    """``granjax init``: the user's drained and undrained files, each test's kind read from
+    its columns; the recipe fits the drained tests from the data's own starts, predicts
+    the undrained one, reads back, and is never written over."""
+    import tomllib
+
+    from granjax._cli import main
+    from granjax.calibration._recipe import load_config
+
+    c, u = run
+    (tmp_path / "lab").mkdir()
+    d = _write(tmp_path / "lab" / "drained.csv", {k: c[k] for k in ("eps1", "epsv", "q", "p", "e")})
+    und = _write(tmp_path / "lab" / "undrained.csv", {"eps1 (%)": 100 * u["eps1"], "q (kPa)": u["q"],
+                                                       "p' (kPa)": u["p"], "u (kPa)": 200 + u["p"][0] - u["p"],
+                                                       "Void ratio": u["e"]})
+    recipe = tmp_path / "my_sand.toml"
+    assert main(["init", str(d), str(und), "-o", str(recipe)]) == 0
+    assert "fitted on 1 test(s) (drained), 1 predicted (undrained)" in capsys.readouterr().out
+    doc = tomllib.loads(recipe.read_text())
+    assert doc["law"]["name"] == "evesque_compression" and doc["compare"]["law"] == ["mcc", "hypoplastic"]
+    assert [t["path"] for t in doc["data"]] == ["lab/drained.csv"] and doc["validate"][0]["tests"] == ["undrained"]
+    cfg = load_config(recipe)
+    assert cfg["start"]["M"].startswith("recipe") and "# data: median end stress ratio" in recipe.read_text()
+    assert [t.kind for t in cfg["validate"]] == ["undrained"]
+    assert "No oedometer" in recipe.read_text()
+    assert main(["init", str(d), "-o", str(recipe)]) == 2
+    assert "exists" in capsys.readouterr().err

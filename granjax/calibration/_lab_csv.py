@@ -179,6 +179,22 @@ def effective_stresses(data, kind, where):
     return derived
 
 
+def infer_kind(data, where) -> tuple[str, str]:
+    """A test's kind from its columns, where they leave no doubt: ``drained`` when its
+    volumetric strain changes, ``undrained`` when it has none but a pore pressure,
+    ``oedometric`` when it has an axial stress and no deviator, mean stress or cell
+    pressure. Anything else is refused (give the kind). Returns the kind and why."""
+    shear = {"q", "p", "cell", "sig3", "load"} & set(data)
+    if "epsv" in data and float(np.max(np.abs(data["epsv"]))) > 1e-9:
+        return "drained", "its volumetric strain changes"
+    if "epsv" not in data and ({"u", "du"} & set(data)) and shear:
+        return "undrained", "no volumetric strain, a pore pressure"
+    if not shear and ({"sig1", "sig1_total"} & set(data)):
+        return "oedometric", "an axial stress, no deviator, mean stress or cell pressure"
+    fail(where, f"cannot tell the kind of test from its columns ({', '.join(data)}): give it (kind = \"drained\", "
+         "\"undrained\" or \"oedometric\"; --kind)")
+
+
 def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logarithmic", test_id=None,
                    p0=None, e0=None, meta=None, e_range=E_RANGE, only=None) -> list[LabTest]:
     """Read one or several tests from a CSV file with a header line.
@@ -186,7 +202,8 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     Args:
         path: the file (it may start with a UTF-8 byte-order mark, as spreadsheet
             programs write).
-        kind: ``drained``, ``undrained`` or ``oedometric``.
+        kind: ``drained``, ``undrained`` or ``oedometric``; ``auto``: each test's from its
+            columns where they leave no doubt (:func:`infer_kind`).
         columns: granjax name -> the file's header (with or without its unit), for
             headers :data:`HEADER_NAMES` does not know.
         units: granjax name -> unit (``%``, ``-``, ``kPa``, ``MPa``, ``Pa``, ``bar``, ``psi``,
@@ -208,8 +225,8 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     """
     path = Path(path)
     where = str(path)
-    if kind not in KINDS:
-        fail(where, f"kind = {kind!r}; use one of {', '.join(KINDS)}")
+    if kind not in KINDS + ("auto",):
+        fail(where, f"kind = {kind!r}; use one of {', '.join(KINDS)}, or 'auto' (read from the columns)")
     if strain not in ("engineering", "logarithmic"):
         fail(where, f"strain = {strain!r}; use 'engineering' or 'logarithmic'")
     if not path.exists():
@@ -248,19 +265,21 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             if name in STRAINS and strain == "engineering":
                 col = log_strain(col)
             data[name] = col
-        derived = effective_stresses(data, kind, here)
-        for name in NEEDED[kind]:
+        mine, why = (kind, None) if kind != "auto" else infer_kind(data, here)
+        derived = effective_stresses(data, mine, here)
+        for name in NEEDED[mine]:
             if name not in data:
-                fail(where, f"missing column for {name!r} (a {kind} test needs {', '.join(NEEDED[kind])}); header "
+                fail(where, f"missing column for {name!r} (a {mine} test needs {', '.join(NEEDED[mine])}); header "
                      f"has {', '.join(header)}; map it with columns.{name} = \"...\" (or --columns {name}=...)")
         m = (meta or {}).get(tid, {})
         p_start = p0 if p0 is not None else m.get("p0")
         if p_start is None:
             p_start = data["p"][0] if "p" in data else max(data["sig1"][0], 1.0)
         e_start = e0 if e0 is not None else m.get("e0", data["e"][0] if "e" in data else None)
-        test = LabTest(id=tid, kind=kind, data=data, p0=float(p_start),
+        test = LabTest(id=tid, kind=mine, data=data, p0=float(p_start),
                        e0=None if e_start is None else float(e_start), source=where, meta=dict(m),
-                       lines=np.asarray(lines[tid]), reading=dict(reading, derived=derived))
+                       lines=np.asarray(lines[tid]),
+                       reading=dict(reading, derived=derived, **({"kind": why} if why else {})))
         test = seat(test, here)
         if test.e0 is None:
             fail(here, "no initial void ratio: give an 'e' column, meta or e0")

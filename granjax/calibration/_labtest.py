@@ -345,7 +345,8 @@ def describe(test: LabTest) -> list[str]:
     path = (f"drained {way}, {DRAINED_PATHS[test.path]}" if test.kind == "drained"
             else f"undrained {way}" if test.kind == "undrained" else "oedometric")
     e0 = "unknown" if test.e0 is None else f"{test.e0:.4g}"
-    out = [f"{test.id} ({test.source or 'given'}): {path}; p0 = {test.p0:.4g} kPa, e0 = {e0}, {test.n} rows"]
+    why = f" (the kind read from the columns: {test.reading['kind']})" if test.reading.get("kind") else ""
+    out = [f"{test.id} ({test.source or 'given'}): {path}{why}; p0 = {test.p0:.4g} kPa, e0 = {e0}, {test.n} rows"]
     out += ["  " + line for line in column_lines(test)]
     if test.reading.get("dropped"):
         out.append(f"  dropped: {test.reading['dropped']}")

@@ -81,9 +81,7 @@ def load_tests(specs, base: Path, where="data"):
             unknown = set(spec) - allowed
             if unknown:
                 raise ConfigError(f"{w}: unknown key(s) {', '.join(sorted(unknown))} for format 'csv'")
-            if "kind" not in spec:
-                raise ConfigError(f"{w}: format 'csv' needs kind = one of {', '.join(KINDS)}")
-            got = read_csv_tests(path, spec["kind"], columns=spec.get("columns"), units=spec.get("units"),
+            got = read_csv_tests(path, spec.get("kind", "auto"), columns=spec.get("columns"), units=spec.get("units"),
                                  sign=float(spec.get("sign", 1.0)), strain=spec.get("strain", "logarithmic"),
                                  test_id=spec.get("test_id"), p0=spec.get("p0"), e0=spec.get("e0"), e_range=e_range,
                                  only=only)
