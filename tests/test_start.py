@@ -40,11 +40,13 @@ def test_the_compression_zone_and_bauers_law_are_recovered_from_oedometers():
 
 def test_the_demo_data_give_starts_near_the_parameters_that_made_them():
     """The demo (six drained tests of documented parameters, 1 % noise): each estimate
-    within a few tens of percent of the truth, before any fit."""
+    near the truth before any fit: the critical ratio within 5 %, the peak's density
+    dependence (which compounds the errors of M and of the critical state line) within
+    40 %."""
     tests = read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")
     got = {k: e.value for k, e in data_start(gj.EvesqueIsotropic(), tests, list(DEMO_TRUE)).items()}
     assert set(got) == set(DEMO_TRUE)
-    tolerance = {"M": 0.15, "E_ref": 0.2, "n": 0.1, "Gamma": 0.03, "lam": 0.15, "k_p": 0.15}
+    tolerance = {"M": 0.05, "E_ref": 0.2, "n": 0.1, "Gamma": 0.03, "lam": 0.15, "k_p": 0.4}
     for k, rel in tolerance.items():
         assert got[k] == pytest.approx(DEMO_TRUE[k], rel=rel), (k, got[k])
 
@@ -65,7 +67,7 @@ def test_a_recipe_starts_its_open_free_parameters_from_the_data(tmp_path):
             "compare": {"law": "none"}}
     cfg = parse_config(base, base=tmp_path)
     assert cfg["start"]["M"].startswith("data: median end stress ratio")
-    assert cfg["params"]["M"] == pytest.approx(2.6, abs=0.15)
+    assert cfg["params"]["M"] == pytest.approx(2.3, abs=0.1)
     given = parse_config(dict(base, law={"name": "evesque", "params": {"M": 1.9}}), base=tmp_path)
     assert given["params"]["M"] == 1.9 and given["start"]["M"] == "recipe ([law.params])"
     assert given["start"]["E_ref"].startswith("data:")

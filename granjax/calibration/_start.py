@@ -68,8 +68,15 @@ class Shear:
     r_peak: float
     v_peak: float
     p_peak: float
+    rowe: float | None      # median s1/s3 over 1 - depsv/deps1 in a drained test's plastic flow (Rowe's 1 + M)
     turn: tuple | None      # (r, v, p) where a drained test turns from contraction to dilation
     tangent: float | None   # initial slope of q - eps1 (drained compression)
+    critical: bool          # whether it ends at constant volume (drained) or on its stress path's line (undrained)
+
+
+#: |depsv/deps1| at the end of a drained test below which it has reached its critical
+#: state (constant volume): only such tests' end ratios give the critical stress ratio
+CRITICAL_RATE = 0.05
 
 
 def shear_landmarks(t: LabTest) -> Shear:
@@ -78,7 +85,12 @@ def shear_landmarks(t: LabTest) -> Shear:
     tail = slice(max(0, t.n - max(3, t.n // 20)), t.n)  # the last 5 % of the rows
     k = int(np.argmax(r))
     turn = tangent = None
+    critical, rowe = True, None
     if t.kind == "drained":
+        e1, ev = (np.asarray(t.data[n], dtype=float)[tail] for n in ("eps1", "epsv"))
+        rate = np.polyfit(e1, ev, 1)[0] if np.ptp(e1) > 0 else np.inf
+        critical = abs(rate) < CRITICAL_RATE
+        rowe = _rowe_ratio(t, r, q)
         ev = np.asarray(t.data["epsv"], dtype=float)
         j = int(np.argmax(ev))
         if 0 < j < t.n - 1 and ev[j] - ev[-1] > 0.1 * max(abs(ev[j]), 1e-6):
@@ -87,7 +99,24 @@ def shear_landmarks(t: LabTest) -> Shear:
             tangent = _initial_slope(np.asarray(t.data["eps1"], dtype=float), q)
     return Shear(kind=t.kind, p0=float(t.p0), v0=float(1.0 + t.e0), r_end=float(np.median(r[tail])),
                  p_end=float(np.median(p[tail])), v_end=float(np.median(v[tail])), r_peak=float(r[k]),
-                 v_peak=float(v[k]), p_peak=float(p[k]), turn=turn, tangent=tangent)
+                 v_peak=float(v[k]), p_peak=float(p[k]), rowe=rowe, turn=turn, tangent=tangent, critical=critical)
+
+
+def _rowe_ratio(t: LabTest, r, q):
+    """Rowe's ``1 + M = R / (1 - depsv/deps1)`` (``R = s1/s3``), the median over the part
+    of a drained test past 70 % of its largest ``q`` (plastic flow: elastic strains are
+    small there), by differences over twenty steps of the record."""
+    e1, ev = (np.asarray(t.data[n], dtype=float) for n in ("eps1", "epsv"))
+    flow = np.flatnonzero(np.abs(q - q[0]) >= 0.7 * np.max(np.abs(q - q[0])))
+    if flow.size < 3:
+        return None
+    idx = np.unique(np.linspace(flow[0], t.n - 1, 21).astype(int))
+    de1, dev = np.diff(e1[idx]), np.diff(ev[idx])
+    ok = np.abs(de1) > 0
+    D = 1.0 - dev[ok] / de1[ok]
+    R = 0.5 * (r[idx][1:] + r[idx][:-1])[ok]
+    good = D > 0.05
+    return float(np.median(R[good] / D[good])) if np.any(good) else None
 
 
 def _initial_slope(eps1, q):
@@ -149,23 +178,38 @@ def estimate_parameters(tests, p_ref=100.0) -> dict[str, tuple[str, Estimate]]:
         out[record.meaning] = (record.name, Estimate(float(value), source))
 
     M = None
-    if shear:
+    at_critical = [s for s in shear if s.critical]
+    rowe = [s.rowe for s in shear if s.rowe is not None]
+    r = how = None
+    if at_critical:
+        r = float(np.median([s.r_end for s in at_critical]))
+        how = (f"median end stress ratio s1/s3 = {r:.3g} of {len(at_critical)} shear test(s) at their critical state "
+               "(drained at constant volume, or undrained)")
+    elif rowe:
+        r = float(np.median(rowe))
+        how = (f"Rowe's stress-dilatancy s1/s3 / (1 - depsv/deps1) = {r:.3g}, median over the plastic flow of "
+               f"{len(rowe)} drained test(s) (none ends at constant volume)")
+    elif shear:
         r = float(np.median([s.r_end for s in shear]))
+        how = f"median end stress ratio s1/s3 = {r:.3g} of {len(shear)} shear test(s)"
+    if r is not None:
         M = r - 1.0
-        put(ROWE_M, M, f"median end stress ratio s1/s3 = {r:.3g} of {len(shear)} shear test(s), minus 1")
-        put(PHI_C, np.degrees(np.arcsin((r - 1.0) / (r + 1.0))),
-            f"sin phi = (r - 1)/(r + 1) at the median end stress ratio {r:.3g} of {len(shear)} shear test(s)")
-    lp = np.log(np.array([s.p_end for s in shear]) / p_ref) if shear else np.zeros(0)
-    v_end = np.array([s.v_end for s in shear])
+        put(ROWE_M, M, how + ", minus 1")
+        put(PHI_C, np.degrees(np.arcsin((r - 1.0) / (r + 1.0))), f"sin phi = (r - 1)/(r + 1), r the {how}")
+    # the critical state line through every shear test's end state: the few at constant
+    # volume alone place it worse (two to four points; measured on the demo and KFS)
+    line = shear
+    lp = np.log(np.array([s.p_end for s in line]) / p_ref) if line else np.zeros(0)
+    v_end = np.array([s.v_end for s in line])
     lam = Gamma = None
     if _spread(lp, np.log(1.5)):
         b = _lstsq([lp], v_end)
         lam = float(np.clip(-b[1], 0.005, 0.2))
-        put(CSL_LAM, lam, f"slope of the {len(shear)} shear tests' end states in v - ln p")
-    if shear:
+        put(CSL_LAM, lam, f"slope of the {len(line)} shear tests' end states in v - ln p")
+    if line:
         lam_used = lam if lam is not None else CSL_LAM.default
         Gamma = float(np.mean(v_end + lam_used * lp))
-        put(CSL_GAMMA, Gamma, f"the {len(shear)} shear tests' end states, v + lam ln(p/p_ref) averaged")
+        put(CSL_GAMMA, Gamma, f"the {len(line)} shear tests' end states, v + lam ln(p/p_ref) averaged")
     if M is not None and Gamma is not None:
         lam_used = lam if lam is not None else CSL_LAM.default
 
