@@ -46,6 +46,12 @@ RUNS = {
 }
 
 
+def _name(label: str) -> str:
+    """A key without spaces: ``"hypoplastic (comparison)"`` -> ``"hypoplastic_comparison"``,
+    ``"drained + oedometric"`` -> ``"drained+oedometric"``."""
+    return label.replace(" + ", "+").replace(" (", "_").replace(")", "").replace(" ", "_")
+
+
 def _law_part(doc) -> dict:
     return {
         "law": doc["law"],
@@ -62,13 +68,14 @@ def extract(doc) -> dict:
     """The quotable numbers of a ``fit.json``: the main law's loss, convergence,
     parameters and scores, each comparison's (under ``compare.<law>``), the cross-kind
     table (``cross_kind.<law>.<role>.<kind>.<quantity>.median|worst``) and the protocol's
-    rows (``protocol.<fitted on>.<law>.<role>.<kind>.<quantity>``, and ``.loss``)."""
+    rows (``protocol.<fitted on>.<law>.<role>.<kind>.<quantity>``, and ``.loss``); labels
+    with spaces are keyed without them (:func:`_name`)."""
     out = _law_part(doc)
     out["compare"] = {c["law"]: _law_part(c) for c in doc.get("comparisons", []) if "fit" in c}
-    out["cross_kind"] = doc.get("cross_kind", {}).get("table", {})
+    out["cross_kind"] = {_name(law): v for law, v in doc.get("cross_kind", {}).get("table", {}).items()}
     protocol = {}
     for r in doc.get("cross_kind", {}).get("protocol", []) or []:
-        row = protocol.setdefault(r["protocol"].replace(" ", ""), {}).setdefault(r["law"], {"loss": r["loss"]})
+        row = protocol.setdefault(_name(r["protocol"]), {}).setdefault(_name(r["law"]), {"loss": r["loss"]})
         row.setdefault(r["role"], {}).setdefault(r["kind"], {})[r["quantity"]] = {"median": r["median"],
                                                                                    "worst": r["worst"]}
     if protocol:
