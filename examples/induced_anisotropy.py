@@ -79,6 +79,7 @@ def main(argv=None):
     ap.add_argument("-o", "--output", default="induced-anisotropy")
     args = ap.parse_args(argv)
     drained, undrained = gj.load_kfs("TMD", "TMU")
+    undrained = [t for t in undrained if t.direction > 0]  # the compression tests (the anisotropy is of compression)
     result, _ = run(drained, undrained, out=args.output)
     print(json.dumps({k: result[k] for k in ("anisotropy", "undrained_loss", "R2", "p_min")}, indent=1))
 

@@ -281,18 +281,16 @@ def build_parser():
     w.add_argument("--chunk", type=int, help="runs per vmapped call (memory is bounded by it)")
     w.add_argument("--no-local", dest="no_local", action="store_true", help="skip the local Jacobians")
     w.set_defaults(func=_cmd_sweep)
-    i = sub.add_parser("inspect", help="how lab files are read (kind, path, units, columns), before any fit")
-    i.add_argument("files", nargs="+", help="data files (KFS .dat or a KFS folder, CSV with --kind)")
-    _add_reading_options(i)
-    i.add_argument("-o", "--output", default=argparse.SUPPRESS,
-                   help="PNG of the raw curves (default: inspect.png in the working directory)")
-    i.set_defaults(func=_cmd_inspect)
-    n = sub.add_parser("init", help="write the recommended prediction recipe for your own lab files")
-    n.add_argument("files", nargs="+", help="data files (KFS .dat or a KFS folder, CSV with --kind)")
-    _add_reading_options(n)
-    n.add_argument("-o", "--output", default=argparse.SUPPRESS,
-                   help="the recipe to write (default: recipe.toml in the working directory; never overwritten)")
-    n.set_defaults(func=_cmd_init)
+    for name, what, output, func in (
+            ("inspect", "how lab files are read (kind, path, units, columns), before any fit",
+             "PNG of the raw curves (default: inspect.png in the working directory)", _cmd_inspect),
+            ("init", "write the recommended prediction recipe for your own lab files",
+             "the recipe to write (default: recipe.toml in the working directory; never overwritten)", _cmd_init)):
+        f = sub.add_parser(name, help=what)
+        f.add_argument("files", nargs="+", help="data files (KFS .dat or a KFS folder, CSV)")
+        _add_reading_options(f)
+        f.add_argument("-o", "--output", default=argparse.SUPPRESS, help=output)
+        f.set_defaults(func=func)
     pp = sub.add_parser("paper", help="regenerate the paper's claims table and figures")
     pp.add_argument("-o", "--output", default=argparse.SUPPRESS, help="output folder (default: granjax-paper)")
     pp.set_defaults(func=_cmd_paper)

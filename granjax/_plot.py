@@ -50,11 +50,16 @@ def plot_trajectories(items, path, title=None, lines=()):
         c.legend(fontsize=8)
     if title:
         fig.suptitle(title)
+    return save_figure(fig, path, dpi=110)
+
+
+def save_figure(fig, path, dpi=110) -> Path:
+    """Lay ``fig`` out, write it to ``path`` (its folder made) and close it."""
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
     return path
 
 

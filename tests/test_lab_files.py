@@ -218,3 +218,19 @@ def test_init_writes_the_recommended_recipe_for_the_users_files(tmp_path, run, c
     assert "No oedometer" in recipe.read_text()
     assert main(["init", str(d), "-o", str(recipe)]) == 2
     assert "exists" in capsys.readouterr().err
+
+
+def test_a_spreadsheet_export_with_semicolons_decimal_commas_and_a_units_row(tmp_path, run):
+    """What a spreadsheet writes in many locales: ';' between cells, ',' as the decimal
+    mark, the units on the line below the names."""
+    c, _ = run
+    lines = ["Axial strain;Volumetric strain;Deviator stress;p';Void ratio", "[%];[%];[kPa];[kPa];[-]"]
+    lines += [";".join(f"{v:.10f}".replace(".", ",") for v in (100 * c["eps1"][j], 100 * c["epsv"][j], c["q"][j],
+                                                               c["p"][j], c["e"][j])) for j in range(len(c["t"]))]
+    f = tmp_path / "export.csv"
+    f.write_text("\n".join(lines) + "\n")
+    (t,) = read_csv_tests(f, "drained")
+    for name in ("eps1", "epsv", "q", "p"):
+        np.testing.assert_allclose(t.data[name], c[name], rtol=1e-8, atol=1e-9, err_msg=name)
+    assert t.reading["file"] == {"delimiter": ";", "decimal": ",", "units_row": True}
+    assert t.reading["units"]["eps1"] == {"unit": "%", "from": "header"}

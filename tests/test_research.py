@@ -358,7 +358,7 @@ def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
     ex = _load(ROOT / "examples" / "induced_anisotropy.py")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", gj.DataWarning)
-        groups = gj.prepare_tests(gj.read_kfs_dir(kfs / "TMU"), 15)
+        groups = gj.prepare_tests(gj.read_kfs_dir(kfs / "TMU", only=["TMU1", "TMU5"]), 15)  # the compression tests
     # the drained fit of calibration/kfs.toml (the example refits it; tests/test_calibration_fits.py covers it)
     drained = dict(M=2.32143, E_ref=21320.4, n=0.852766, p_ref=100.0, Gamma=1.97019, lam=0.0322456, k_p=3.24909,
                    k_u=3.0, nu_u=0.2)

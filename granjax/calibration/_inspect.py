@@ -4,11 +4,9 @@ figure of the raw curves of every test, a kind a row."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from .._plot import pyplot
+from .._plot import pyplot, save_figure
 from ._labtest import LabTest, describe
 
 #: the raw curves drawn for each kind: (x, y, x label, y label, x log)
@@ -51,9 +49,4 @@ def plot_raw(tests: list[LabTest], path):
                 ax.set_xscale("log")
             ax.grid(alpha=0.3)
         axes[row][0].legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)

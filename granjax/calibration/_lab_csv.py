@@ -236,7 +236,7 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     columns = {k: v for k, v in (columns or {}).items() if k != "test_id"}
     units = {k: str(v) for k, v in (units or {}).items()}
     e_range = check_e_range(e_range)
-    header, body = _read_rows(path, where)
+    header, body, how = _read_rows(path, where)
     id_col = None
     if test_id is not None:
         if test_id not in header:
@@ -249,9 +249,10 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         if name not in present:
             fail(where, f"units.{name}: no column read as {name!r} (read: {', '.join(present) or 'none'})")
     unit_table = column_units(header, present, units, where)
-    groups, lines = _group_rows(body, header, present, id_col, path.stem, only, where)
+    groups, lines = _group_rows(body, header, present, id_col, path.stem, only, where, how["decimal"] == ",")
     reading = {"columns": {n: header[j] for n, j in present.items()}, "units": unit_table,
-               "unread": [h for j, h in enumerate(header) if j not in present.values() and j != id_col]}
+               "unread": [h for j, h in enumerate(header) if j not in present.values() and j != id_col],
+               "file": how}
     tests = []
     for tid, g in groups.items():
         here = f"{where} ({tid})"
@@ -288,24 +289,56 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     return tests
 
 
-def _read_rows(path, where):
-    """The header (stripped cells) and the non-blank rows ``[(line, cells)]``."""
+#: the delimiters a lab file may use (spreadsheets in many locales write ';')
+DELIMITERS = (",", ";", "\t")
+_DECIMAL_COMMA = re.compile(r"^[-+]?\d+,\d+(?:[eE][-+]?\d+)?$")
+
+
+def _number(cell: str, decimal_comma: bool) -> float:
+    return float(cell.replace(",", ".") if decimal_comma else cell)
+
+
+def _is_number(cell: str, decimal_comma: bool) -> bool:
     try:
-        with path.open(newline="", encoding="utf-8-sig") as fh:
-            reader = csv.reader(fh)
-            try:
-                header = [h.strip() for h in next(reader)]
-            except StopIteration:
-                fail(where, "empty file")
-            body = [(k, r) for k, r in enumerate(reader, start=2) if any(c.strip() for c in r)]
+        _number(cell, decimal_comma)
+        return True
+    except ValueError:
+        return False
+
+
+def _read_rows(path, where):
+    """The header (stripped cells), the non-blank rows ``[(line, cells)]`` and how the file
+    is written: its delimiter (``,``, ``;`` or a tab, the most frequent in the header
+    line), a decimal comma (numbers like ``0,25`` in a file not delimited by commas) and a
+    units row (a second line with no number, e.g. ``[%], [kPa]``), whose units join the
+    header's names (``eps1 [%]``)."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
         fail(where, f"not UTF-8 text (byte {exc.start}: {exc.reason}); save the file as UTF-8 CSV")
+    first = text.split("\n", 1)[0]
+    delimiter = max(DELIMITERS, key=lambda d: (first.count(d), d == ","))
+    try:
+        rows = list(csv.reader(text.splitlines(), delimiter=delimiter))
     except csv.Error as exc:
         fail(where, f"not a readable CSV file ({exc})")
-    return header, body
+    if not rows:
+        fail(where, "empty file")
+    header = [h.strip() for h in rows[0]]
+    body = [(k, r) for k, r in enumerate(rows[1:], start=2) if any(c.strip() for c in r)]
+    cells = [c.strip() for _, r in body[:50] for c in r if c.strip()]
+    decimal_comma = delimiter != "," and any(_DECIMAL_COMMA.match(c) for c in cells)
+    how = {"delimiter": {"\t": "tab"}.get(delimiter, delimiter), "decimal": "," if decimal_comma else "."}
+    if body and not any(_is_number(c.strip(), decimal_comma) for c in body[0][1] if c.strip()):
+        units = [c.strip().strip("[]()").strip() for c in body[0][1]]
+        header = [h if split_header(h)[1] or j >= len(units) or not units[j] else f"{h} [{units[j]}]"
+                  for j, h in enumerate(header)]
+        body = body[1:]
+        how["units_row"] = True
+    return header, body, how
 
 
-def _group_rows(body, header, present, id_col, default_id, only, where):
+def _group_rows(body, header, present, id_col, default_id, only, where, decimal_comma=False):
     """The rows' numbers per test (``{id: {name: [values]}}``) and their file lines."""
     groups: dict[str, dict[str, list]] = {}
     lines: dict[str, list[int]] = {}
@@ -320,7 +353,7 @@ def _group_rows(body, header, present, id_col, default_id, only, where):
         for name, j in present.items():
             cell = row[j].strip()
             try:
-                val = float(cell)
+                val = _number(cell, decimal_comma)
             except ValueError:
                 fail(f"{where}:{k}", f"non-numeric cell {cell!r} in column {header[j]!r}")
             if math.isnan(val):

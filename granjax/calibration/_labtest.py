@@ -325,6 +325,10 @@ def column_lines(test: LabTest) -> list[str]:
     quantity's header and unit (and where the unit came from), what was computed, what
     was not read."""
     out = []
+    how = test.reading.get("file", {})
+    if how and (how.get("delimiter") != "," or how.get("decimal") != "." or how.get("units_row")):
+        out.append(f"file: delimiter {how['delimiter']!r}, decimal {how['decimal']!r}"
+                   + (", units on the second line" if how.get("units_row") else ""))
     cols, units = test.reading.get("columns", {}), test.reading.get("units", {})
     if cols:
         out.append("read: " + "; ".join(
