@@ -179,9 +179,11 @@ def _critical_lines(ax, doc):
     lo, hi = ax.get_xlim()
     ps = np.array([0.0, hi])
     ymin, ymax = ax.get_ylim()
-    if ymax > 0 and f.get("M_compression") is not None:
+    ys = np.concatenate([np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines()] or [np.zeros(1)])
+    top, bottom = max(float(np.max(ys)), 0.0), min(float(np.min(ys)), 0.0)
+    if top > 0.1 * -bottom and f.get("M_compression") is not None:  # compression drawn
         ax.plot(ps, f["M_compression"] * ps, ":", color="k", lw=0.8, label="critical state line")
-    if ymin < -0.1 * max(ymax, 1.0) and f.get("M_extension") is not None:  # extension tests drawn
+    if -bottom > 0.1 * top and f.get("M_extension") is not None:  # extension drawn
         ax.plot(ps, -f["M_extension"] * ps, ":", color="k", lw=0.8)
     ax.set_xlim(lo, hi)
     ax.set_ylim(ymin, ymax)
