@@ -90,7 +90,7 @@ def shear_landmarks(t: LabTest) -> Shear:
         e1, ev = (np.asarray(t.data[n], dtype=float)[tail] for n in ("eps1", "epsv"))
         rate = np.polyfit(e1, ev, 1)[0] if np.ptp(e1) > 0 else np.inf
         critical = abs(rate) < CRITICAL_RATE
-        rowe = _rowe_ratio(t, r, q)
+        rowe = _rowe_ratio(t, r, q) if t.direction > 0 else None  # (its form is compression's)
         ev = np.asarray(t.data["epsv"], dtype=float)
         j = int(np.argmax(ev))
         if 0 < j < t.n - 1 and ev[j] - ev[-1] > 0.1 * max(abs(ev[j]), 1e-6):
