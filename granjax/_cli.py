@@ -321,6 +321,12 @@ def compiled_for_one_run(environ=None):
         jax.config.update("jax_disable_most_optimizations", before)
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    """A warning as the command line prints it: one line, no source (a lab file's logger
+    noise, a unit assumed)."""
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     func = getattr(args, "func", _cmd_default)
@@ -336,7 +342,8 @@ def main(argv=None) -> int:
     configure_runtime()
     one_run = compiled_for_one_run() if func in (_cmd_simulate, _cmd_paper) else contextlib.nullcontext()
     try:
-        with one_run:
+        with one_run, warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
             return func(args)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -175,3 +175,17 @@ def test_the_calibration_exit_code_says_when_the_fit_did_not_converge_or_a_compa
     assert calibration_exit_code(failed, "out") == 3
     assert "comparison fit with mcc failed" in capsys.readouterr().err
     assert 3 in EXIT_CODES and 2 in EXIT_CODES
+
+
+def test_warnings_print_as_one_line_and_the_hook_is_restored(tmp_path, capsys):
+    import warnings
+
+    rows = "".join(f"{a}\t{0.1 * a}\t{-0.45 * a}\t{0.6 * a}\t{0.8 - 0.001 * a}\t{20 * a}\t{100 + 20 * a / 3}\t0.1\n"
+                   for a in np.linspace(0, 10, 10))
+    f = tmp_path / "TMD98.dat"
+    f.write_text("eps1\tepsv\teps3\tepsq\tVoid ratio\tq\tp\teta = q/p\n" + rows)  # no units line
+    before = warnings.showwarning
+    assert main(["inspect", str(f), "-o", str(tmp_path / "raw.png")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"warning: {f}: no units line; assuming the KFS units ['%', '%', '%', '%', '-', 'kPa', 'kPa', '-']"]
+    assert warnings.showwarning is before
