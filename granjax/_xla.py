@@ -13,8 +13,8 @@ choices for such kernels that cost more than they give here:
   entries) to a YNNPACK kernel of its own, which under ``vmap`` costs about 20 ns per
   output value, against a few for the same sum fused into XLA's own loop. With
   ``--xla_cpu_experimental_ynn_fusion_type=-reduce`` a batched drained path runs about a
-  quarter faster and compiles in the same time (benchmarks/RESULTS.md, issue 29's fourth
-  part).
+  quarter faster and compiles in the same time (measured with ``python -m
+  benchmarks.kernels``).
 
 ``import granjax`` leaves ``XLA_FLAGS`` alone (it would change how XLA compiles a host
 program's own computations); the command line and the test suite apply the flags, and a

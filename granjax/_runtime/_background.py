@@ -14,14 +14,14 @@ import threading
 
 
 class Background:
-    """``fn(*args)`` started now in a daemon thread; :meth:`result` joins it."""
+    """``fn(*args, **kwargs)`` started now in a daemon thread; :meth:`result` joins it."""
 
-    def __init__(self, fn, *args):
+    def __init__(self, fn, *args, **kwargs):
         self._value = self._error = None
 
         def run():
             try:
-                self._value = fn(*args)
+                self._value = fn(*args, **kwargs)
             except BaseException as exc:  # noqa: BLE001 - re-raised by result()
                 self._error = exc
 

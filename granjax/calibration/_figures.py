@@ -44,7 +44,9 @@ def _column(name, cols):
     """A drawn quantity of a test's data or a model curve: the excess pore pressure of an
     undrained test at constant total cell pressure is ``du = -(s3' - s3'_0)``."""
     if name == "du":
-        s3 = np.asarray(cols["p"]) - np.asarray(cols["q"]) / 3.0
+        from ._labtest import principal_stresses
+
+        s3 = principal_stresses(cols)[1]
         return -(s3 - s3[0])
     return np.asarray(cols[name])
 

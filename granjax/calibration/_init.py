@@ -16,7 +16,8 @@ from pathlib import Path
 from .._status import ConfigError
 from ._recipe import start_values
 
-#: the law of the recommended recipe (the prediction issue's result on KFS, docs/physics.md)
+#: the law of the recommended recipe: the one that predicts across kinds on KFS
+#: (calibration/README.md; the law in docs/physics.md)
 LAW = {"name": "evesque_compression", "nu": "state_rowe", "stiffness": "hyperbolic"}
 #: the kinds fitted, in order of preference; the rest are predicted
 FITTED_KINDS = ("drained", "oedometric")

@@ -285,7 +285,7 @@ def _run(cfg, out, log, resume, figure_worker):
     # the comparison laws' fits need nothing of the main fit: they run beside it (their
     # programs compile while the main fit's do), their log held until the main fit's ends
     held, failed = [], {}
-    comparisons = (Background(compare_fits, fitted, cfg, held.append if log else None, None, None, failed)
+    comparisons = (Background(compare_fits, fitted, cfg, held.append if log else None, failed=failed)
                    if cfg["compare"] else None)
     res = fit(cfg["law"], fitted, free=cfg["free"], start=start, bounds=cfg["bounds"],
               n_points=cfg["n_points"], method=cfg["method"], starts=1 if earlier else cfg["starts"],

@@ -70,9 +70,16 @@ DRAINED_PATHS = {
 HELD_TOLERANCE = 0.1
 
 
+def principal_stresses(columns):
+    """``(sigma1, sigma3)`` of an axisymmetric test from its ``p`` and ``q`` columns
+    (``sigma1 = p + 2q/3``, ``sigma3 = p - q/3``): a lab test's data or a model's curve."""
+    p, q = (np.asarray(columns[k], dtype=float) for k in ("p", "q"))
+    return p + 2.0 * q / 3.0, p - q / 3.0
+
+
 def held_stress(data, where="drained test") -> str:
     """Which stress a drained axisymmetric test holds constant, read from its ``q`` and
-    ``p`` (``sigma1 = p + 2q/3``, ``sigma3 = p - q/3``): the one of ``sig3``, ``sig1``
+    ``p`` (:func:`principal_stresses`): the one of ``sig3``, ``sig1``
     and ``p`` that changes least, if it changes by at most :data:`HELD_TOLERANCE` of
     ``q``'s change. A test that holds none of them is refused (its path is not one a
     drained stage of granjax reproduces)."""
@@ -80,7 +87,8 @@ def held_stress(data, where="drained test") -> str:
     dq = float(np.max(np.abs(q - q[0])))
     if not dq > 0:
         return "sig3"
-    stresses = {"sig3": p - q / 3.0, "sig1": p + 2.0 * q / 3.0, "p": p}
+    s1, s3 = principal_stresses(data)
+    stresses = {"sig3": s3, "sig1": s1, "p": p}
     change = {k: float(np.max(np.abs(x - x[0]))) / dq for k, x in stresses.items()}
     best = min(change, key=change.get)
     if change[best] > HELD_TOLERANCE:

@@ -61,13 +61,6 @@ def initial_sigma(test: LabTest):
     return jnp.full((3,), float(test.p0))
 
 
-#: a drained stage's rows by the stress it holds: (S, E), the driving row last (deps1)
-_HELD_ROWS = {
-    "sig1": ([[1.0, 0.0, 0.0], [0.0, 1.0, -1.0], [0.0, 0.0, 0.0]],     # ds1 = 0, ds2 - ds3 = 0
-             [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),     # deps1 = rate
-}
-
-
 def drained_stage(held, rate, until):
     """The drained stage along a test's path: ``deps1 = rate`` (signed) with the cell
     pressure (``"sig3"``), the axial stress (``"sig1"``) or ``p`` (``"p"``) constant."""
@@ -75,7 +68,8 @@ def drained_stage(held, rate, until):
         return st.drained_triaxial(rate, until)
     if held == "p":
         return st.constant_p(rate, until)
-    S, E = _HELD_ROWS[held]
+    S = [[1.0, 0.0, 0.0], [0.0, 1.0, -1.0], [0.0, 0.0, 0.0]]  # ds1 = 0, ds2 - ds3 = 0
+    E = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]   # deps1 = rate
     return st.rows(S, E, [0.0, 0.0, rate], until)
 
 

@@ -59,43 +59,48 @@ def critical_state(law, params) -> dict:
     critical ``q/p`` itself (the same in extension); hypoplasticity's ``phi_c``
     (Matsuoka-Nakai: the same angle in compression and extension). Empty for a law with
     none of them."""
+    from .._conventions import M_triaxial, phi_from_rowe_M, rowe_M_from_phi
     from ..laws._hypoplastic import PHI_C
     from ..laws._parameters import CAMCLAY_M, ROWE_M, same_meaning
 
     table = law.parameter_table()
-    if same_meaning(table.get("M"), ROWE_M):
-        sin = params["M"] / (params["M"] + 2.0)
-    elif same_meaning(table.get("phi_c"), PHI_C):
-        sin = float(np.sin(np.radians(params["phi_c"])))
-    elif same_meaning(table.get("M"), CAMCLAY_M):
+    if same_meaning(table.get("M"), CAMCLAY_M):
         M = float(params["M"])
         return {"phi_cs": float(np.degrees(np.arcsin(3.0 * M / (6.0 + M)))), "M_compression": M, "M_extension": M}
+    if same_meaning(table.get("M"), ROWE_M):
+        rowe = float(params["M"])
+    elif same_meaning(table.get("phi_c"), PHI_C):
+        rowe = float(rowe_M_from_phi(float(params["phi_c"])))
     else:
         return {}
-    return {"phi_cs": float(np.degrees(np.arcsin(sin))), "M_compression": 6.0 * sin / (3.0 - sin),
-            "M_extension": 6.0 * sin / (3.0 + sin)}
+    # extension mirrors compression: s3/s1 = 1 + M, so |q|/p = 3M/(3 + 2M)
+    return {"phi_cs": float(phi_from_rowe_M(rowe)), "M_compression": float(M_triaxial(rowe)),
+            "M_extension": 3.0 * rowe / (3.0 + 2.0 * rowe)}
 
 
 def critical_void_ratio(law, params, p):
     """The law's critical state line ``e_cs(p)``, by its parameters' meaning: the Evesque
     laws' and Cam-clay's ``v = Gamma - lam ln(p/p_ref)``, hypoplasticity's
     ``e_c = e_c0 exp(-(3p/h_s)^n)``; ``None`` for a law with neither."""
-    from ..laws._hypoplastic import EC0, HS, N_B
-    from ..laws._parameters import CAMCLAY_GAMMA, CSL_GAMMA, same_meaning
+    from ..laws._hypoplastic import EC0, HS, N_B, limit_void_ratios
+    from ..laws._parameters import CSL_GAMMA, same_meaning
+    from ..laws._stiffness import critical_specific_volume
 
     table = law.parameter_table()
-    if same_meaning(table.get("Gamma"), CSL_GAMMA) or same_meaning(table.get("Gamma"), CAMCLAY_GAMMA):
-        return params["Gamma"] - 1.0 - params["lam"] * np.log(p / params["p_ref"])
+    if same_meaning(table.get("Gamma"), CSL_GAMMA):  # (Cam-clay's Gamma has the same meaning)
+        return np.asarray(critical_specific_volume(params, p)) - 1.0
     if all(same_meaning(table.get(r.name), r) for r in (EC0, HS, N_B)):
-        return params["ec0"] * np.exp(-(3.0 * p / params["hs"]) ** params["n"])
+        return np.asarray(limit_void_ratios({k: float(v) for k, v in params.items()}, p)[1])
     return None
 
 
 def _peak_angle(cols):
-    s1 = np.asarray(cols["p"]) + 2.0 * np.asarray(cols["q"]) / 3.0
-    s3 = np.asarray(cols["p"]) - np.asarray(cols["q"]) / 3.0
+    from .._conventions import phi_from_rowe_M
+    from ._labtest import principal_stresses
+
+    s1, s3 = principal_stresses(cols)
     r = float(np.max(np.maximum(s1, s3) / np.maximum(np.minimum(s1, s3), 1e-9)))
-    return float(np.degrees(np.arcsin((r - 1.0) / (r + 1.0))))
+    return float(phi_from_rowe_M(r - 1.0))
 
 
 def friction(res) -> dict:

@@ -59,7 +59,7 @@ def group_trajectories(law, params, g: Prepared, options):
     which of its carries are batched, at every level of diffrax's nested loops, and then
     every lane runs until the slowest has finished. For a lab group (2 to 30 tests) the
     loop over tests traces in a third to two thirds of the time, compiles faster and
-    runs faster (benchmarks/RESULTS.md, issue 29's fifth part); a sweep's thousands of
+    runs faster; a sweep's thousands of
     paths are where ``vmap`` pays (:mod:`granjax.sweep`)."""
 
     return _tests_loop(law, params, g.program, g.state0.sigma, g.state0.v, g.stops, options)

@@ -30,10 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._conventions import phi_from_rowe_M
 from ..laws._parameters import CSL_GAMMA, CSL_LAM, E_REF, K_C, K_E, K_P, LAM_C, M_D, N_C, N_EXP, ROWE_M, same_meaning
 from ..laws._hypoplastic import HS, N_B, PHI_C
 from ._kinds import OEDOMETER_SEATING_STRESS
-from ._labtest import LabTest, specific_volume
+from ._labtest import LabTest, principal_stresses, specific_volume
 
 
 @dataclass(frozen=True)
@@ -45,11 +46,6 @@ class Estimate:
 
 
 # --- what the tests show ----------------------------------------------------------------
-def _stresses(t: LabTest):
-    q, p = np.asarray(t.data["q"], dtype=float), np.asarray(t.data["p"], dtype=float)
-    return p + 2.0 * q / 3.0, p - q / 3.0, p, q
-
-
 def _ratio(s1, s3):
     """The principal stress ratio major over minor (compression and extension alike)."""
     return np.maximum(s1, s3) / np.maximum(np.minimum(s1, s3), 1e-9)
@@ -80,7 +76,8 @@ CRITICAL_RATE = 0.05
 
 
 def shear_landmarks(t: LabTest) -> Shear:
-    s1, s3, p, q = _stresses(t)
+    s1, s3 = principal_stresses(t.data)
+    p, q = (np.asarray(t.data[k], dtype=float) for k in ("p", "q"))
     v, r = specific_volume(t), _ratio(s1, s3)
     tail = slice(max(0, t.n - max(3, t.n // 20)), t.n)  # the last 5 % of the rows
     k = int(np.argmax(r))
@@ -195,7 +192,7 @@ def estimate_parameters(tests, p_ref=100.0) -> dict[str, tuple[str, Estimate]]:
     if r is not None:
         M = r - 1.0
         put(ROWE_M, M, how + ", minus 1")
-        put(PHI_C, np.degrees(np.arcsin((r - 1.0) / (r + 1.0))), f"sin phi = (r - 1)/(r + 1), r the {how}")
+        put(PHI_C, float(phi_from_rowe_M(M)), f"sin phi = (r - 1)/(r + 1), r the {how}")
     # the critical state line through every shear test's end state: the few at constant
     # volume alone place it worse (two to four points; measured on the demo and KFS)
     line = shear

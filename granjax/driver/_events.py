@@ -9,7 +9,7 @@ and the event time is its root in ``[t_prev, t_next]``, where it changes sign.
 
 Newton's method (``optx.Newton``) linearises the whole tuple at every iterate, the
 bifurcation's zone solve included, and JAX traced that derivative into every program
-(benchmarks/RESULTS.md, issue 29's first part). A bracketing method needs only values.
+(``python -m benchmarks.programs`` counts the operations). A bracketing method needs only values.
 Bisection took about 35 halvings from one step to ``event_tol``, each one evaluation of
 the dense output and of the event functions: most of a short path's run (a drained path
 to ``eps1 = 1e-7`` ran 2526 XLA kernels, 1042 with this finder). Regula falsi with

@@ -48,7 +48,7 @@ def _mv(A, x):
     kernel of its own, and under ``vmap`` as one tiny matrix product per lane (with a
     ``jnp.sum``, a YNNPACK reduction kernel where that is on). Written out, they are
     multiplies and adds that XLA fuses with their neighbours: a batched zone solve takes
-    about 330 ns per lane instead of 840 (benchmarks/RESULTS.md, issue 29's fourth part).
+    less than half the time per lane (``python -m benchmarks.kernels`` shows the kernels).
     """
     terms = [A[..., :, k] * x[..., None, k] for k in range(A.shape[-1])]
     return functools.reduce(operator.add, terms)
