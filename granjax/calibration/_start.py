@@ -33,6 +33,7 @@ import numpy as np
 from .._conventions import phi_from_rowe_M
 from ..laws._parameters import CSL_GAMMA, CSL_LAM, E_REF, K_C, K_E, K_P, LAM_C, M_D, N_C, N_EXP, ROWE_M, same_meaning
 from ..laws._hypoplastic import HS, N_B, PHI_C
+from ..laws._stiffness import critical_specific_volume
 from ._kinds import OEDOMETER_SEATING_STRESS
 from ._labtest import LabTest, principal_stresses, specific_volume
 
@@ -135,8 +136,7 @@ def compression_slopes(t: LabTest, n_grid=8):
     """``(sig1, e, -d ln e / d ln sig1)`` between log-spaced points of an oedometer's first
     loading above the seating stress."""
     s = np.asarray(t.data["sig1"], dtype=float)
-    e = np.asarray(t.data["e"], dtype=float) if "e" in t.data else (1.0 + t.e0) * np.exp(
-        -np.asarray(t.data["eps1"], dtype=float)) - 1.0
+    e = specific_volume(t) - 1.0
     top = int(np.argmax(s))
     s, e = s[t.first: top + 1], e[t.first: top + 1]
     keep = s >= OEDOMETER_SEATING_STRESS
@@ -195,23 +195,22 @@ def estimate_parameters(tests, p_ref=100.0) -> dict[str, tuple[str, Estimate]]:
         put(PHI_C, float(phi_from_rowe_M(M)), f"sin phi = (r - 1)/(r + 1), r the {how}")
     # the critical state line through every shear test's end state: the few at constant
     # volume alone place it worse (two to four points; measured on the demo and KFS)
-    line = shear
-    lp = np.log(np.array([s.p_end for s in line]) / p_ref) if line else np.zeros(0)
-    v_end = np.array([s.v_end for s in line])
+    lp = np.log(np.array([s.p_end for s in shear]) / p_ref) if shear else np.zeros(0)
+    v_end = np.array([s.v_end for s in shear])
     lam = Gamma = None
     if _spread(lp, np.log(1.5)):
         b = _lstsq([lp], v_end)
         lam = float(np.clip(-b[1], 0.005, 0.2))
-        put(CSL_LAM, lam, f"slope of the {len(line)} shear tests' end states in v - ln p")
-    if line:
+        put(CSL_LAM, lam, f"slope of the {len(shear)} shear tests' end states in v - ln p")
+    if shear:
         lam_used = lam if lam is not None else CSL_LAM.default
         Gamma = float(np.mean(v_end + lam_used * lp))
-        put(CSL_GAMMA, Gamma, f"the {len(line)} shear tests' end states, v + lam ln(p/p_ref) averaged")
+        put(CSL_GAMMA, Gamma, f"the {len(shear)} shear tests' end states, v + lam ln(p/p_ref) averaged")
     if M is not None and Gamma is not None:
-        lam_used = lam if lam is not None else CSL_LAM.default
+        line = {"Gamma": Gamma, "lam": lam if lam is not None else CSL_LAM.default, "p_ref": p_ref}
 
-        def psi(v, p):
-            return v - Gamma + lam_used * np.log(p / p_ref)
+        def psi(v, p):  # Been & Jefferies' state parameter on the estimated line
+            return v - float(critical_specific_volume(line, p))
 
         k_p = [-np.log((s.r_peak - 1.0) / M) / psi(s.v_peak, s.p_peak) for s in shear
                if psi(s.v_peak, s.p_peak) < -0.01 and s.r_peak - 1.0 > 1.02 * M]
