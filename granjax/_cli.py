@@ -305,7 +305,7 @@ def compiled_for_one_run(environ=None):
     For the commands that run each program once, for milliseconds (``simulate``: one
     path; ``paper``: each claim's paths), compilation is the whole cost, and a program
     without those passes compiles faster and runs a little slower, with the same results
-    to round-off (benchmarks/RESULTS.md). Fits and sweeps run their programs many times
+    to round-off. Fits and sweeps run their programs many times
     and keep XLA's passes."""
     environ = os.environ if environ is None else environ
     if "JAX_DISABLE_MOST_OPTIMIZATIONS" in environ:

@@ -15,7 +15,7 @@ the dense output and of the event functions: most of a short path's run (a drain
 to ``eps1 = 1e-7`` ran 2526 XLA kernels, 1042 with this finder). Regula falsi with
 Anderson and Björck's scaling (:class:`EventRegulaFalsi`) keeps the bracket and converges
 superlinearly: it finds a boolean event's root (the distance to the step's end, a line)
-and the time limit's in one secant step. On the benchmark's paths (benchmarks/RESULTS.md)
+and the time limit's in one secant step. On the benchmark's paths (``python -m benchmarks``)
 a stop condition takes 3 steps instead of 37-40 (the first evaluates the bracket's two
 ends), and the undrained path's two events (the bifurcation, then the stop) 9 instead of
 78. Where the secant point falls outside the bracket (ends of one sign), it bisects. Its

@@ -108,7 +108,7 @@ def _physical_norm(error):
 #: starts at the constant 0): a constant beyond any stage's time limit. The phase's own
 #: limit ``t1`` is an event. diffrax computes its step-clipping threshold (its ``t1``
 #: less 100 ULPs: a hundred ``prevbefore`` in a row, about 1500 XLA instructions in every
-#: program, 15-25 % of a driver program: benchmarks/RESULTS.md) from its ``t0`` and
+#: program, 15-25 % of a driver program: ``python -m benchmarks.programs``) from its ``t0`` and
 #: ``t1``; from constants, XLA folds it away.
 T_END = 1e30
 
