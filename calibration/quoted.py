@@ -34,6 +34,7 @@ QUOTED = HERE / "quoted.json"
 #: order (kfs_induced reads kfs's report from ../kfs-report/fit.json)
 RUNS = {
     "demo": (None, [], "demo"),
+    "demo_laplace": (None, ["--uncertainty", "laplace"], "demo-laplace"),
     "kfs_cross_kind": ("kfs_cross_kind.toml", ["--cross-kind"], "kfs-cross"),
     "kfs": ("kfs.toml", [], "kfs-report"),
     "kfs_induced": ("kfs_induced.toml", [], "kfs-induced"),
@@ -43,6 +44,8 @@ RUNS = {
     "kfs_joint": ("kfs_joint.toml", [], "kfs-joint"),
     "kfs_hypoplastic": ("kfs_hypoplastic.toml", [], "kfs-hypo"),
     "kfs_hypoplastic_joint": ("kfs_hypoplastic_joint.toml", [], "kfs-hypo-joint"),
+    "kfs_cross_kind_laplace": ("kfs_cross_kind.toml", ["--uncertainty", "laplace", "--compare", "none"],
+                               "kfs-cross-laplace"),
 }
 
 
@@ -80,6 +83,11 @@ def extract(doc) -> dict:
                                                                                    "worst": r["worst"]}
     if protocol:
         out["protocol"] = protocol
+    if "uncertainty" in doc:
+        u = doc["uncertainty"]
+        out["uncertainty"] = {"parameters": u["parameters"], "coverage": u["coverage"],
+                              "coverage_predicted": u["coverage_predicted"],
+                              "noise": {kind: {q: d["sigma"] for q, d in qs.items()} for kind, qs in u["noise"].items()}}
     return out
 
 
@@ -89,7 +97,7 @@ def run(name, work: Path) -> dict:
     (work / "calibration").mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, "-m", "granjax._cli"]
     if recipe is None:
-        cmd += ["-o", str(work / folder)]
+        cmd += ["-o", str(work / folder), *extra]
     else:
         shutil.copy(HERE / recipe, work / "calibration" / recipe)
         cmd += ["calibrate", str(work / "calibration" / recipe), "-o", str(work / folder), *extra]

@@ -171,10 +171,10 @@ def test_write_report_runs_no_model(tmp_path, monkeypatch):
     fail, it still writes the whole folder, and the scores it writes are the fit's."""
     from granjax.calibration import _demo, _fit, _report, _residuals
 
-    cfg = _demo.demo_config(out=tmp_path / "demo")
-    law = cfg["law"]
-    drained, undrained = cfg["data"][:2], cfg["validate"][:1]
-    res = gj.prediction(law, cfg["params"], drained, n_points=10, predict=undrained)
+    cfg = _demo.demo_recipe(out=tmp_path / "demo")
+    law = cfg.law
+    drained, undrained = cfg.data[:2], cfg.validate[:1]
+    res = gj.prediction(law, cfg.params, drained, n_points=10, predict=undrained)
 
     def no_model(*args, **kwargs):
         raise AssertionError("the report ran a model")

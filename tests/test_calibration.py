@@ -1,7 +1,9 @@
 """Calibration: readers (every error path), parameter recovery, the KFS run, the CLI."""
 
+import dataclasses
 import json
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -143,7 +145,7 @@ def test_config_errors(tmp_path):
         ({**base, "weights": {"stage": {}}}, "weights.stage: unknown table"),
     ]:
         with pytest.raises(gj.ConfigError, match=msg):
-            recipe.parse_config(doc, base=tmp_path)
+            recipe.parse_recipe(doc, base=tmp_path)
 
 
 # --- fitting -------------------------------------------------------------------------------
@@ -225,6 +227,69 @@ def test_fit_argument_errors():
         cal.fit(gj.EvesqueIsotropic(), tests, method="bfgs", max_iter=1, log=None)
 
 
+def test_fit_settings_are_one_checked_object():
+    """The fit's settings are one frozen object: a bad field raises an error naming it, a
+    change is a new, checked object, and keyword fields beside it are the same object."""
+    s = gj.FitSettings(free=["M"], bounds={"M": [1.0, 3]}, quantity_weights={"epsv": 1})
+    assert s.free == ("M",) and s.bounds == {"M": (1.0, 3.0)} and s.quantity_weights == {"epsv": 1.0}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.n_points = 10
+    for bad, msg in (({"method": "bfgs"}, "method = 'bfgs'"), ({"starts": 0}, "starts = 0"),
+                     ({"n_points": 2.5}, "n_points = 2.5"), ({"max_iter": True}, "max_iter = True"),
+                     ({"bounds": {"M": [3, 1]}}, r"bounds.M = \[3, 1\]"),
+                     ({"kind_weights": {"triaxial": 1}}, "kind_weights.triaxial: unknown key"),
+                     ({"test_weights": {"T1": -1}}, "test_weights.T1 = -1")):
+        with pytest.raises(ValueError, match=msg):
+            gj.FitSettings(**bad)
+        with pytest.raises(ValueError, match=msg):
+            s.replace(**bad)
+    with pytest.raises(TypeError, match="no field.*n_point"):
+        s.replace(n_point=10)
+    assert s.replace(n_points=12) == gj.FitSettings(free=("M",), bounds={"M": (1, 3)}, n_points=12,
+                                                    quantity_weights={"epsv": 1.0})
+    tests = _synthetic(TRUE, CASES[:1])
+    law = gj.EvesqueIsotropic()
+    a = cal.fit(law, tests, gj.FitSettings(free=("M",), n_points=10, max_iter=3), log=None, evaluate_tests=False)
+    b = cal.fit(law, tests, free=("M",), n_points=10, max_iter=3, log=None, evaluate_tests=False)
+    assert a.params == b.params and a.loss == b.loss and a.n_residuals == b.n_residuals == 10 * 2  # q and epsv
+
+
+def test_a_recipe_is_read_once_into_frozen_objects(tmp_path):
+    """A recipe is a frozen Recipe with its FitSettings; the recipe's own field names are
+    in its errors; the command line's changes make a new one."""
+    drained = {"format": "csv", "path": str(recipe.CALIBRATION_DIR / "demo" / "demo_drained.csv"), "kind": "drained",
+               "test_id": "test_id", "tests": ["D1"]}
+    doc = {"law": {"name": "evesque"}, "fit": {"free": ["M"], "n_points": 12, "start": "defaults"},
+           "weights": {"quantity": {"epsv": 0.5}}, "data": [drained], "compare": {"law": "none"}}
+    r = recipe.parse_recipe(doc, base=tmp_path)
+    assert isinstance(r, gj.Recipe) and r.fit == gj.FitSettings(free=("M",), n_points=12,
+                                                                 quantity_weights={"epsv": 0.5})
+    assert r.free == ("M",) and [t.id for t in r.data] == ["D1"] and r.compare.laws == ()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        r.cross_kind = True
+    js = r.settings_json()
+    assert js["n_points"] == 12 and js["quantity_weights"] == {"epsv": 0.5} and js["start"]["M"]["from"] == \
+        "the law's default"
+    for bad, msg in (({"fit": {"max_iter": 0}}, "fit.max_iter = 0"), ({"fit": {"free": "M"}}, "fit.free = 'M'"),
+                     ({"weights": {"kind": {"undrained": "x"}}}, "weights.kind.undrained = 'x'"),
+                     ({"fit": {"bounds": {"M": [2]}}}, r"fit.bounds.M = \[2\]")):
+        with pytest.raises(gj.ConfigError, match=msg):
+            recipe.parse_recipe(dict(doc, **bad), base=tmp_path)
+    assert r.data_blocks == (recipe.DataBlock(path=Path(drained["path"]), format="csv", tests=("D1",),
+                                              reading={"kind": "drained", "test_id": "test_id"}, where="data[0]"),)
+    # every table is checked before any file is read: a bad [[validate]] stops a recipe whose
+    # [[data]] file does not exist with the table's own error
+    for bad, msg in (({"format": "xls"}, r"validate\[0\].format = 'xls'"),
+                     ({"format": "csv", "tests": "U1"}, r"validate\[0\].tests = 'U1'"),
+                     ({"kinds": ["triaxial"]}, r"validate\[0\].kinds = \['triaxial'\]"),
+                     ({"kind": "drained"}, r"validate\[0\]: unknown key\(s\) kind for format 'kfs'")):
+        with pytest.raises(gj.ConfigError, match=msg):
+            recipe.parse_recipe(dict(doc, data=[dict(drained, path="missing.csv")],
+                                     validate=[dict(path="lab.csv", **bad)]), base=tmp_path)
+    with pytest.raises(gj.ConfigError, match="--compare.law: law.name = 'nope'"):
+        recipe.parse_comparison({"law": ["mcc", "nope"]}, "--compare")
+
+
 def test_a_fit_runs_first_with_a_small_step_budget_and_falls_back_where_a_run_needs_more(monkeypatch):
     """Each evaluation of a fit runs first with FIRST_PASS_STEPS steps per phase; once a
     run ran out of them, the fit evaluates with the options' own max_steps (that
@@ -285,18 +350,18 @@ def test_residuals_and_jacobian_match_finite_differences():
 def test_kfs_drained_calibration(kfs, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DataWarning)
-        cfg = recipe.load_config(recipe.CALIBRATION_DIR / "kfs.toml")
-    assert len(cfg["data"]) == 16 and all(t.kind == "drained" for t in cfg["data"])
-    cfg["validate"] = [t for t in cfg["validate"] if t.kind == "undrained"][:1]
-    cfg["compare"] = "none"
+        cfg = recipe.load_recipe(recipe.CALIBRATION_DIR / "kfs.toml")
+    assert len(cfg.data) == 16 and all(t.kind == "drained" for t in cfg.data)
+    cfg = dataclasses.replace(cfg, validate=tuple(t for t in cfg.validate if t.kind == "undrained")[:1],
+                              compare=recipe.Comparison(laws=()))
     res, doc = job.run(cfg, tmp_path, log=None)
     assert res.starts[0]["history"][-1] < res.starts[0]["history"][0]  # converged from the default start
     M = res.params["M"]
-    loose = [t for t in cfg["data"] if t.id in ("TMD1", "TMD2", "TMD3", "TMD5")]
+    loose = [t for t in cfg.data if t.id in ("TMD1", "TMD2", "TMD3", "TMD5")]
     eta_end = np.mean([t.data["q"][-1] / t.data["p"][-1] for t in loose])
     assert abs(3 * M / (3 + M) / eta_end - 1) < 0.05
     fitdoc = json.loads((tmp_path / "fit.json").read_text())
-    assert set(fitdoc["fit"]) == {t.id for t in cfg["data"]} and "validation" in fitdoc
+    assert set(fitdoc["fit"]) == {t.id for t in cfg.data} and "validation" in fitdoc
     assert all(v["q"]["R2"] > 0.3 for v in fitdoc["fit"].values())
     for name in ("fit.png", "stress_dilatancy.png", "residuals.png", "tests_drained.png", "tests_undrained.png",
                  "summary.png"):
@@ -313,12 +378,12 @@ def test_kfs_hyperbolic_stiffness_fits_the_drained_tests(kfs):
     a median R^2(q) the density law does not reach (0.86 with kfs.toml: README there)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DataWarning)
-        cfg = recipe.load_config(recipe.CALIBRATION_DIR / "kfs_hyperbolic.toml")
-    res = cal.fit(cfg["law"], cfg["data"], free=cfg["free"], start=cfg["params"], n_points=cfg["n_points"],
-                  quantity_weights=cfg["quantity_weights"], log=None, evaluate_tests=False)
+        cfg = recipe.load_recipe(recipe.CALIBRATION_DIR / "kfs_hyperbolic.toml")
+    res = cal.fit(cfg.law, cfg.data, cfg.fit, start=cfg.params, log=None,
+                  evaluate_tests=False)
     assert res.stop_reason in ("ftol", "xtol", "gtol") and not res.diagnostics["on_bound"]
     assert res.params["a_E"] > 1.1 and res.params["k_E"] > 1.0  # a curved approach, denser is stiffer
-    sc = cal.scores(cfg["law"], res.params, cfg["data"], cfg["n_points"])
+    sc = cal.scores(cfg.law, res.params, cfg.data, cfg.fit.n_points)
     assert np.median([d["q"]["R2"] for d in sc.values()]) > 0.93
     assert np.median([d["epsv"]["R2"] for d in sc.values()]) > 0.8
     assert min(d["q"]["R2"] for d in sc.values()) > 0.85
@@ -381,7 +446,7 @@ def test_calibrate_files_on_the_command_line(tmp_path):
 def test_two_step_config_params_from_and_predicted_comparison(tmp_path):
     """``[law] params_from`` takes the start values of an earlier report (explicit
     ``[law.params]`` win); ``[compare] free = []`` predicts with them instead of refitting."""
-    from granjax.calibration._recipe import CALIBRATION_DIR, parse_config
+    from granjax.calibration._recipe import CALIBRATION_DIR, parse_recipe as parse_config
     from granjax.calibration._job import _compare_fit
     from granjax._status import ConfigError
 
@@ -394,9 +459,9 @@ def test_two_step_config_params_from_and_predicted_comparison(tmp_path):
     doc = {"law": {"name": "evesque_induced", "params_from": "step1/fit.json", "params": {"delta_inf": 0.6}},
            "fit": {"free": ["delta_inf", "xi0"]}, "data": [undrained], "compare": {"law": "evesque", "free": []}}
     cfg = parse_config(doc, base=tmp_path)
-    assert cfg["params"]["M"] == 2.3 and cfg["params"]["E_ref"] == 25000.0 and cfg["params"]["n"] == 0.8
-    assert cfg["params"]["delta_inf"] == 0.6  # explicit beats the earlier report
-    res = _compare_fit("evesque", cfg["data"], cfg, log=None)
+    assert cfg.params["M"] == 2.3 and cfg.params["E_ref"] == 25000.0 and cfg.params["n"] == 0.8
+    assert cfg.params["delta_inf"] == 0.6  # explicit beats the earlier report
+    res = _compare_fit("evesque", cfg.data, cfg, log=None)
     assert res.free == () and res.params["M"] == 2.3 and "delta_inf" not in res.params
     # the prediction's loss is its residuals' sum of squares, rebuilt here from the model
     # values it stored (a second, jitted run) and the residual's definition: (model - data)

@@ -277,7 +277,7 @@ def test_eager_residuals_at_new_parameter_values_trace_nothing_again():
     tests by one compiled loop whose inputs are the parameters: new values, as Python
     numbers or arrays, trace nothing again (a loop over the tests that closed over the
     parameters traced, lowered and compiled once per value)."""
-    from granjax.calibration._demo import demo_config
+    from granjax.calibration._demo import demo_recipe
 
     traces = []
 
@@ -286,7 +286,7 @@ def test_eager_residuals_at_new_parameter_values_trace_nothing_again():
         return sigma[0] / (2.0 * (1.0 + params["M"]) * sigma[2])
 
     law = gj.EvesqueIsotropic(nu_law=gj.CallableNu(fn=nu_fn))
-    groups = gj.prepare_tests(demo_config()["validate"], 10)
+    groups = gj.prepare_tests(demo_recipe().validate, 10)
     r0 = gj.residuals(law, P, groups)
     n = len(traces)
     assert n > 0

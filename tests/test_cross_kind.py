@@ -13,7 +13,7 @@ from granjax.calibration._fit import prediction
 from granjax.calibration._kinds import OEDOMETER_SEATING_STRESS
 from granjax.calibration._labdata import read_csv_tests
 from granjax.calibration._programs import initial_sigma, prepare_tests
-from granjax.calibration._recipe import CALIBRATION_DIR, parse_config
+from granjax.calibration._recipe import CALIBRATION_DIR, parse_recipe as parse_config
 from granjax.calibration._report import cross_kind_rows, kind_table, write_report
 from granjax.laws._registry import make_law
 from _images import assert_is_a_figure
@@ -140,9 +140,9 @@ def test_recipe_compare_lists_and_cross_kind_key(tmp_path):
     base = {"law": {"name": "evesque"}, "data": [{"format": "csv", "path": str(DEMO / "demo_drained.csv"),
                                                   "kind": "drained", "test_id": "test_id"}]}
     cfg = parse_config(dict(base, compare={"law": ["mcc", "hypoplastic"]}), base=tmp_path)
-    assert cfg["compare"] == ["mcc", "hypoplastic"] and cfg["cross_kind"] is False
-    assert parse_config(dict(base, compare={"law": "none"}), base=tmp_path)["compare"] == []
-    assert parse_config(dict(base, compare={"law": "mcc"}, cross_kind=True), base=tmp_path)["cross_kind"] is True
+    assert cfg.compare.laws == ("mcc", "hypoplastic") and cfg.cross_kind is False
+    assert parse_config(dict(base, compare={"law": "none"}), base=tmp_path).compare.laws == ()
+    assert parse_config(dict(base, compare={"law": "mcc"}, cross_kind=True), base=tmp_path).cross_kind is True
     for doc, msg in ((dict(base, compare={"law": ["mcc", "hypoplastic"], "free": ["M"]}), "applies to one"),
                      (dict(base, compare={"law": ["mcc", "nope"]}), "compare.law: law.name = 'nope'"),
                      (dict(base, compare={"law": 3}), "compare.law = 3"),
@@ -207,7 +207,7 @@ def test_every_shipped_recipe_reads(kfs, tmp_path, monkeypatch):
     start from kfs.toml's report, ../kfs-report/fit.json: given here as a minimal one)."""
     import shutil
 
-    from granjax.calibration._recipe import load_config
+    from granjax.calibration._recipe import load_recipe as load_config
 
     monkeypatch.setenv("GRANJAX_KFS_DIR", str(kfs))
     for recipe in sorted(CALIBRATION_DIR.glob("*.toml")):
@@ -219,8 +219,8 @@ def test_every_shipped_recipe_reads(kfs, tmp_path, monkeypatch):
                 json.dumps({"parameters": {"M": {"value": 2.3, "se": 0.01}}, "fixed": {}}))
             recipe = tmp_path / "calibration" / recipe.name
         cfg = load_config(recipe)
-        assert cfg["data"], recipe.name
+        assert cfg.data, recipe.name
     cfg = load_config(CALIBRATION_DIR / "kfs_cross_kind.toml")
-    assert cfg["law"].name == "evesque_compression" and cfg["compare"] == ["mcc", "hypoplastic"]
-    assert {t.kind for t in cfg["data"]} == {"drained", "oedometric"} and {t.kind for t in cfg["validate"]} == {
+    assert cfg.law.name == "evesque_compression" and cfg.compare.laws == ("mcc", "hypoplastic")
+    assert {t.kind for t in cfg.data} == {"drained", "oedometric"} and {t.kind for t in cfg.validate} == {
         "undrained"}

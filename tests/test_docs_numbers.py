@@ -4,6 +4,7 @@ own (calibration/quoted.json, written by ``python calibration/quoted.py``) at th
 precision printed, and quoted.json is what the code gives now for the cross-kind recipe
 (its fit runs here; the demo's: tests/test_calibration_fits.py)."""
 
+import dataclasses
 import json
 import re
 import warnings
@@ -67,12 +68,38 @@ def agrees(entry, doc, fitted_keys=("fit", "validation")):
 def test_the_cross_kind_recipes_numbers_are_todays(kfs, tmp_path, monkeypatch):
     """The recipe's own fit (its comparisons and protocol come from the same run of
     calibration/quoted.py and are not repeated here)."""
-    from granjax.calibration._recipe import CALIBRATION_DIR, load_config
+    from granjax.calibration._recipe import CALIBRATION_DIR, Comparison, load_recipe
 
     monkeypatch.setenv("GRANJAX_KFS_DIR", str(kfs))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DataWarning)
-        cfg = load_config(CALIBRATION_DIR / "kfs_cross_kind.toml")
-    cfg["compare"] = []
+        cfg = load_recipe(CALIBRATION_DIR / "kfs_cross_kind.toml")
+    cfg = dataclasses.replace(cfg, compare=Comparison(laws=()), fit=cfg.fit.replace(uncertainty="laplace"))
     _, doc = job.run(cfg, tmp_path, log=None)
     agrees(QUOTED["kfs_cross_kind"], doc)
+    agrees(QUOTED["kfs_cross_kind_laplace"], doc)  # the uncertainty changes no fit
+    uncertainty_agrees(QUOTED["kfs_cross_kind_laplace"]["uncertainty"], doc["uncertainty"])
+
+
+def uncertainty_agrees(entry, u):
+    """An uncertainty's coverage, noise levels and intervals agree with a quoted.json entry
+    (its samples are drawn from the fit's seed: the same numbers to round-off, which may
+    move a point across a band's edge)."""
+    assert u["coverage"] == pytest.approx(entry["coverage"], abs=0.02)
+    assert u["coverage_predicted"] == pytest.approx(entry["coverage_predicted"], abs=0.02)
+    for kind, qs in entry["noise"].items():
+        for q, sigma in qs.items():
+            assert u["noise"][kind][q]["sigma"] == pytest.approx(sigma, rel=1e-4), (kind, q)
+    for k, v in entry["parameters"].items():
+        for stat in ("mean", "q05", "q95"):
+            assert u["parameters"][k][stat] == pytest.approx(v[stat], rel=1e-4, abs=1e-12), (k, stat)
+
+
+@pytest.mark.slow
+def test_the_demo_uncertainty_numbers_are_todays(tmp_path):
+    from granjax.calibration._demo import demo_recipe
+
+    cfg = demo_recipe(out=tmp_path)
+    _, doc = job.run(dataclasses.replace(cfg, fit=cfg.fit.replace(uncertainty="laplace")), tmp_path, log=None)
+    agrees(QUOTED["demo_laplace"], doc)
+    uncertainty_agrees(QUOTED["demo_laplace"]["uncertainty"], doc["uncertainty"])

@@ -198,7 +198,7 @@ def test_init_writes_the_recommended_recipe_for_the_users_files(tmp_path, run, c
     import tomllib
 
     from granjax._cli import main
-    from granjax.calibration._recipe import load_config
+    from granjax.calibration._recipe import load_recipe as load_config
 
     c, u = run
     (tmp_path / "lab").mkdir()
@@ -213,8 +213,8 @@ def test_init_writes_the_recommended_recipe_for_the_users_files(tmp_path, run, c
     assert doc["law"]["name"] == "evesque_compression" and doc["compare"]["law"] == ["mcc", "hypoplastic"]
     assert [t["path"] for t in doc["data"]] == ["lab/drained.csv"] and doc["validate"][0]["tests"] == ["undrained"]
     cfg = load_config(recipe)
-    assert cfg["start"]["M"].startswith("recipe") and "M = " in recipe.read_text() and "# data: " in recipe.read_text()
-    assert [t.kind for t in cfg["validate"]] == ["undrained"]
+    assert cfg.start_from["M"].startswith("recipe") and "M = " in recipe.read_text() and "# data: " in recipe.read_text()
+    assert [t.kind for t in cfg.validate] == ["undrained"]
     assert "No oedometer" in recipe.read_text()
     assert main(["init", str(d), "-o", str(recipe)]) == 2
     assert "exists" in capsys.readouterr().err

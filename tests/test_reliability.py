@@ -1,6 +1,7 @@
 """Reliability and packaging (issue 16): inputs users meet, the installed package, status
 codes, interrupted calibrations."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -13,6 +14,7 @@ from granjax.calibration import _job as job
 from granjax.calibration import _demo as demo
 from granjax.calibration import _recipe as recipe
 from granjax._status import ConfigError
+from granjax.calibration._recipe import Comparison
 
 HEADER = "eps1,epsv,q,p,e"
 
@@ -89,9 +91,9 @@ def test_demo_data_come_from_the_package_or_are_generated_into_the_output(tmp_pa
     assert demo.demo_dir() is None
     calls = []
     monkeypatch.setattr(demo, "generate_demo", lambda folder, seed=0: calls.append(folder) or _fake_demo(folder))
-    cfg = demo.demo_config(out=tmp_path / "report")
+    cfg = demo.demo_recipe(out=tmp_path / "report")
     assert calls == [tmp_path / "report" / "demo-data"]
-    assert {t.id for t in cfg["data"]} == {"D1"}
+    assert {t.id for t in cfg.data} == {"D1"}
 
 
 def _fake_demo(folder):
@@ -214,18 +216,18 @@ def test_calibration_checkpoints_and_resumes(tmp_path):
         c = gj.check(gj.simulate(law, true, prog, gj.initial_state(p=p0, e=e0))).columns()
         tests.append(gj.LabTest(id=f"T{int(p0)}", kind="drained", p0=p0, e0=e0,
                                 data={k: np.asarray(c[k]) for k in ("eps1", "epsv", "q", "p")}))
-    cfg = dict(law=law, params=dict(law.default_params()), free=("M",), bounds={}, method="lm", starts=1, seed=0,
-               n_points=20, max_iter=2, test_weights={}, quantity_weights={}, kind_weights={}, data=tests, validate=[],
-               compare="none", compare_free=None, source="<test>", title="")
+    settings = gj.FitSettings(free=("M",), n_points=20, max_iter=2)
+    cfg = gj.Recipe(law=law, params=dict(law.default_params()), start_from={}, fit=settings, data=tuple(tests),
+                    compare=Comparison(laws=()), source="<test>")
     res1, _ = job.run(cfg, tmp_path, log=None)
     prog1 = json.loads((tmp_path / "progress.json").read_text())
     assert prog1["params"]["M"] == pytest.approx(res1.params["M"]) and len(prog1["history"]) == 3
-    res2, doc = job.run(dict(cfg, max_iter=30), tmp_path, log=None, resume=True)
+    res2, doc = job.run(dataclasses.replace(cfg, fit=settings.replace(max_iter=30)), tmp_path, log=None, resume=True)
     assert res2.history[:3] == pytest.approx(prog1["history"])  # continued, not restarted
     assert res2.params["M"] == pytest.approx(2.2, rel=1e-5)
     assert doc["convergence"]["converged"] and doc["convergence"]["stop_reason"] != "max_iter"
     with pytest.raises(ConfigError, match="belongs to another calibration"):
-        job.run(dict(cfg, free=("M", "E_ref")), tmp_path, log=None, resume=True)
+        job.run(dataclasses.replace(cfg, fit=settings.replace(free=("M", "E_ref"))), tmp_path, log=None, resume=True)
 
 
 def test_standard_errors_hold_a_parameter_on_its_bound():

@@ -8,7 +8,7 @@ import pytest
 import granjax as gj
 from granjax.calibration._demo import DEMO_TRUE, demo_dir
 from granjax.calibration._labdata import LabTest, read_csv_tests
-from granjax.calibration._recipe import parse_config
+from granjax.calibration._recipe import parse_recipe as parse_config
 from granjax.calibration._start import data_start, estimate_parameters
 
 
@@ -66,13 +66,13 @@ def test_a_recipe_starts_its_open_free_parameters_from_the_data(tmp_path):
     base = {"law": {"name": "evesque"}, "fit": {"free": ["M", "E_ref", "n"]}, "data": [drained],
             "compare": {"law": "none"}}
     cfg = parse_config(base, base=tmp_path)
-    assert cfg["start"]["M"].startswith("data: median end stress ratio")
-    assert cfg["params"]["M"] == pytest.approx(2.3, abs=0.1)
+    assert cfg.start_from["M"].startswith("data: median end stress ratio")
+    assert cfg.params["M"] == pytest.approx(2.3, abs=0.1)
     given = parse_config(dict(base, law={"name": "evesque", "params": {"M": 1.9}}), base=tmp_path)
-    assert given["params"]["M"] == 1.9 and given["start"]["M"] == "recipe ([law.params])"
-    assert given["start"]["E_ref"].startswith("data:")
+    assert given.params["M"] == 1.9 and given.start_from["M"] == "recipe ([law.params])"
+    assert given.start_from["E_ref"].startswith("data:")
     plain = parse_config(dict(base, fit={"free": ["M"], "start": "defaults"}), base=tmp_path)
-    assert plain["params"]["M"] == gj.EvesqueIsotropic().default_params()["M"]
-    assert plain["start"] == {"M": "the law's default"}
+    assert plain.params["M"] == gj.EvesqueIsotropic().default_params()["M"]
+    assert plain.start_from == {"M": "the law's default"}
     with pytest.raises(gj.ConfigError, match="fit.start = 'guess'"):
         parse_config(dict(base, fit={"start": "guess"}), base=tmp_path)

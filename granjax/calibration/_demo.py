@@ -4,13 +4,14 @@ predicted as a new user's first calibration (``calibration/demo/README.md``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ._labdata import DataWarning
-from ._recipe import CALIBRATION_DIR, parse_config
+from ._recipe import CALIBRATION_DIR, Recipe, parse_recipe
 
 #: Where a wheel carries the demo data (``calibration/demo`` at build time, see pyproject.toml).
 SHIPPED_DEMO = Path(__file__).resolve().parents[1] / "_demo"
@@ -70,7 +71,7 @@ def demo_dir():
     return None
 
 
-def demo_config(folder=None, out=None):
+def demo_recipe(folder=None, out=None) -> Recipe:
     """The embedded default: fit the demo's drained tests, predict its undrained ones.
 
     ``folder``: the demo data (default :func:`demo_dir`). Where there is none, the data
@@ -91,6 +92,6 @@ def demo_config(folder=None, out=None):
            "compare": {"law": "none"}}
     with warnings.catch_warnings():
         warnings.simplefilter("error", DataWarning)
-        cfg = parse_config(doc, base=folder, source="<embedded demo>")
+        recipe = parse_recipe(doc, base=folder, source="<embedded demo>")
     # the parameters that made the data: the report shows them beside the fitted ones
-    return dict(cfg, true=dict(DEMO_TRUE))
+    return dataclasses.replace(recipe, true=dict(DEMO_TRUE))

@@ -142,6 +142,14 @@ def tests_figure(doc, kind, group, roles, curves):
                 step = max(1, len(t.data[x]) // 80)
                 ax.plot(_scale(x, _column(x, t.data)[::step]), _scale(q, _column(q, t.data)[::step]), "o",
                         ms=2.2, mfc="none", color="0.35", label="data")
+            band = curves.get("band", {}).get(t.id, {}).get(q)
+            if band is not None and x == TEST_KINDS[kind].control:
+                bx = _scale(x, np.asarray(curves["band"][t.id]["x"]))
+                color = style_of(doc, "main")[1]
+                ax.fill_between(bx, *(_scale(q, np.asarray(v)) for v in band["predictive"]), color=color,
+                                alpha=0.12, lw=0, label="90 % band, model + noise")
+                ax.fill_between(bx, *(_scale(q, np.asarray(v)) for v in band["model"]), color=color, alpha=0.3,
+                                lw=0, label="90 % band, model")
             for role in laws:
                 c = curves.get(role, {}).get(t.id)
                 if c is not None:
@@ -292,12 +300,15 @@ def summary_rows(doc, tests, roles):
     quantity and each law (``None`` where a law was not scored)."""
     names = law_labels(doc)
     laws = [(role, names[role]) for role in scored_roles(doc)]
+    coverage = doc.get("uncertainty", {}).get("coverage")
     rows = []
     for t in tests:
         row = {"test": t.id, "kind": t.kind, "role": roles.get(t.id, "fitted")}
         for q in COMPARED[t.kind]:
             for role, name in laws:
                 row[f"R2 {q} [{name}]"] = _r2(doc, role, t.id, q)
+        if coverage is not None:
+            row["coverage 90 %"] = coverage.get(t.id)
         rows.append(row)
     return rows
 

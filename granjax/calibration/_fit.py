@@ -26,6 +26,8 @@ from ..driver._options import FIRST_PASS_STEPS, with_max_steps
 from ..driver._simulate import simulate
 from ._labdata import LabTest
 from ._optimise import adam, levenberg_marquardt
+from ._settings import FitSettings, settings_from
+from ._uncertainty import laplace
 from ._programs import FIT_OPTIONS, initial_sigma, prepare_tests, program_for
 from ._residuals import (
     _loss_and_grad,
@@ -98,6 +100,9 @@ class FitResult:
     diagnostics: dict = dataclasses.field(default_factory=dict)
     #: the scores, curves and sampled model values a report shows (:func:`evaluate`)
     evaluation: Evaluation | None = None
+    #: the uncertainty at the level the settings asked for (``FitSettings.uncertainty``;
+    #: :func:`granjax.calibration._uncertainty.laplace`), None without one
+    uncertainty: dict | None = None
 
 
 #: A parameter closer to a bound than this (relative to the bound interval) is "on" it.
@@ -152,10 +157,24 @@ def standard_errors(J, ssr, held):
     return se, corr
 
 
-def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm", starts=1, seed=0,
-        max_iter=60, weights=None, quantity_weights=None, options=None, log=print, on_iter=None, kind_weights=None,
-        predict=(), evaluate_tests=True):
-    """Fit ``free`` parameters of ``law`` to ``tests``; returns a :class:`FitResult`.
+def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=(), options=None, log=print,
+        on_iter=None, evaluate_tests=True, **changes) -> FitResult:
+    """Fit the free parameters of ``law`` to ``tests``; returns a :class:`FitResult`.
+
+    Args:
+        law: the law.
+        tests: the :class:`LabTest` s fitted.
+        settings: how the fit searches and weighs (:class:`FitSettings`: free set,
+            bounds, method, starts, seed, points per test, step limit, weights);
+            default: its defaults.
+        start: start values (the law's defaults for the rest).
+        predict: tests predicted with the fitted parameters and scored, never fitted.
+        options: the driver's options (default: :data:`FIT_OPTIONS`).
+        log: where progress goes (``None``: nowhere).
+        on_iter: a checkpoint hook (below).
+        evaluate_tests: compute the report's evaluation at the optimum (below).
+        **changes: fields of :class:`FitSettings` over ``settings``
+            (``fit(law, tests, free=("M",), n_points=30)``).
 
     ``on_iter(start, params, loss, history)`` is called after every accepted step with the
     physical parameters reached (a checkpoint: ``granjax calibrate`` writes it to
@@ -167,21 +186,24 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     that (a fit whose parameters alone are wanted: a loop of fits, say).
     """
     t0 = time.perf_counter()
+    settings = settings_from(settings, changes)
+    method, starts, max_iter = settings.method, settings.starts, settings.max_iter
     base = dict(law.default_params())
     base.update(start or {})
-    free = tuple(free or law.default_free() or base)
+    free = tuple(settings.free or law.default_free() or base)
     unknown = [k for k in free if k not in base]
     if unknown:
         raise ValueError(f"fit: free parameter(s) {unknown} not parameters of law {law.name!r} "
                          f"({', '.join(law.parameter_names())})")
-    space = Space(free, fit_bounds(law, bounds))
+    space = Space(free, fit_bounds(law, settings.bounds))
     for k in free:
         b = space.bounds[k]
         if b is not None and not (b[0] < float(base[k]) < b[1]):
             raise ValueError(f"fit: start {k} = {base[k]} outside its bounds {b}")
     law.check_param_values(base)
     options = options or FIT_OPTIONS
-    groups = prepare_tests(tests, n_points, weights, quantity_weights, kind_weights=kind_weights)
+    groups = prepare_tests(tests, settings.n_points, settings.test_weights, settings.quantity_weights,
+                           kind_weights=settings.kind_weights)
     key_groups = jit_key(groups)
     base_leaves = as_leaves({k: jnp.asarray(v, dtype=float) for k, v in base.items()})
     options = as_leaves(options)
@@ -220,10 +242,8 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     prefetch = Background(groups_trajectories_jit, law, base,
                           _not_fitted(prepare_tests(list(tests) + list(predict), SCORE_POINTS), groups),
                           options) if evaluate_tests else None
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(settings.seed)
     results = []
-    if method not in ("lm", "adam"):
-        raise ValueError(f"fit: method = {method!r}; use 'lm' or 'adam'")
     for s in range(starts):
         th = theta0 if s == 0 else theta0 + jnp.asarray(rng.normal(0.0, 0.5, theta0.shape))
         if log:
@@ -261,25 +281,35 @@ def fit(law, tests, free=None, start=None, bounds=None, n_points=40, method="lm"
     se, corr = standard_errors(J, ssr, [name in diagnostics["on_bound"] for name in free])
     if prefetch is not None:
         prefetch.wait()  # before the evaluation, which then compiles nothing
+    evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs) if evaluate_tests else None
+    uncertainty = None
+    if settings.uncertainty == "laplace" and evaluate_tests:
+        if log:
+            log(f"uncertainty: the Laplace level, {settings.samples} samples over "
+                f"{len(tests) + len(predict)} test(s)")
+        uncertainty = laplace(law, params, space, best["theta"], r_opt, J_theta, groups, tests, predict, options,
+                              samples=settings.samples, seed=settings.seed)
     return FitResult(law=law, params=params, free=free, theta=best["theta"], loss=ssr,
                      se={name: float(se[i]) for i, name in enumerate(free)}, correlation=corr,
                      starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],
                      history=best["history"], groups=groups, seconds=time.perf_counter() - t0,
                      n_residuals=m, method=method, stop_reason=best["stop_reason"], diagnostics=diagnostics,
-                     evaluation=evaluate(law, params, tests, predict, groups, options, fitted_runs)
-                     if evaluate_tests else None)
+                     evaluation=evaluation, uncertainty=uncertainty)
 
 
 # --- scores and predictions -----------------------------------------------------------------
-def prediction(law, params, tests, n_points=40, weights=None, quantity_weights=None, options=None, kind_weights=None,
-               predict=()):
+def prediction(law, params, tests, settings: FitSettings | None = None, *, predict=(), options=None,
+               **changes) -> FitResult:
     """``law`` with ``params`` on ``tests``, nothing fitted, as a :class:`FitResult` with no
-    free parameter (its loss on the same residuals as :func:`fit`): the comparison of a
-    report when a law is predicted, not refitted."""
+    free parameter (its loss on the same residuals as :func:`fit`, sampled and weighed
+    by ``settings`` and ``changes`` as there): the comparison of a report when a law is
+    predicted, not refitted."""
     t0 = time.perf_counter()
+    settings = settings_from(settings, changes)
     params = {k: float(v) for k, v in dict(law.default_params(), **params).items() if k in law.parameter_names()}
     law.check_param_values(params)
-    groups = prepare_tests(tests, n_points, weights, quantity_weights, kind_weights=kind_weights)
+    groups = prepare_tests(tests, settings.n_points, settings.test_weights, settings.quantity_weights,
+                           kind_weights=settings.kind_weights)
     r = residuals(law, params, groups, options or FIT_OPTIONS)
     return FitResult(law=law, params=params, free=(), theta=jnp.zeros(0), loss=float(r @ r), se={},
                      correlation=np.zeros((0, 0)), starts=[], history=[], groups=groups,

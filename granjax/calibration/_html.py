@@ -64,6 +64,29 @@ def _friction(doc):
     return "\n".join(out)
 
 
+def _uncertainty(doc):
+    """The uncertainty's parameter intervals, noise levels and coverage (where one was asked)."""
+    u = doc.get("uncertainty")
+    if not u:
+        return []
+    out = [f"<h2>Uncertainty ({html.escape(u['method'])})</h2>"
+           f"<p>{u['samples']} samples of the Gaussian at the optimum in the fit's coordinates, mapped back "
+           f"through the bounds ({u['failed_samples']} inadmissible or failed, left out); intervals and bands "
+           f"{html.escape(u['band'])}. Bands in the per-kind figures and in <a href='bands.csv'>bands.csv</a>.</p>"]
+    rows = [[k, doc["parameters"].get(k, {}).get("value"), v["mean"], v["sd"], v["q05"], v["q95"]]
+            for k, v in u["parameters"].items()]
+    out.append(_table(["parameter", "fitted", "mean", "sd", "5 %", "95 %"], rows))
+    rows = [[kind, q, 100 * d["sigma"], d["from"]] for kind, qs in u["noise"].items() for q, d in qs.items()]
+    out.append("<p>noise levels (percent of each test's scale of the quantity), estimated with the parameters; "
+               "a kind never fitted borrows one:</p>")
+    out.append(_table(["kind", "quantity", "noise [%]", "from"], rows))
+    if u.get("coverage_predicted"):
+        out.append("<p>coverage of the predicted tests (median fraction of measured points inside the 90 % "
+                   "band of model + noise; 0.9 where the model and its noise are right): " + ", ".join(
+                       f"{html.escape(k)} {_num(v, '{:.2f}')}" for k, v in u["coverage_predicted"].items()) + "</p>")
+    return out
+
+
 def _convergence(doc):
     c = doc.get("convergence", {})
     items = [("law", doc["law"]), ("loss", _num(doc.get("loss"), "{:.6e}")), ("stop reason", c.get("stop_reason")),
@@ -114,6 +137,7 @@ def write_html(path, doc, rows, figures=()):
         f"source {html.escape(str(doc.get('settings', {}).get('source', '')))}</p>",
         "<h2>Convergence</h2>", _convergence(doc),
         "<h2>Parameters</h2>", _parameters(doc), _friction(doc),
+        *_uncertainty(doc),
     ]
     for comp in doc.get("comparisons", []):
         if "fit" in comp:

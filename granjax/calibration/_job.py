@@ -14,30 +14,28 @@ from ..laws._parameters import same_meaning
 from ._fit import fit, prediction
 
 
-def _compare_fit(name, tests, cfg, log, predict=None, start=None):
+def _compare_fit(name, tests, recipe, log, predict=None, start=None):
     """The comparison law ``name`` on ``tests``: refit (from its own start, or only
     ``compare.free``) or predicted, with the main fit's data, weights and settings;
     ``predict``: the tests it predicts (default: the recipe's ``[[validate]]``);
     ``start``: parameters to start a refit from (the protocol's previous row)."""
-    predict = cfg["validate"] if predict is None else predict
+    predict = recipe.validate if predict is None else predict
     from ..laws._camclay import CamClay
     from ..laws._registry import make_law
 
     law = make_law(name)
-    if cfg.get("compare_free") is not None:
+    settings = recipe.fit.replace(free=None, bounds={}, method="lm", starts=1, uncertainty="none")
+    if recipe.compare.free is not None:
         # only compare.free refitted (none: a prediction)
-        start = comparison_start(cfg["law"], cfg["params"], law)
-        if not cfg["compare_free"]:
+        start = comparison_start(recipe.law, recipe.params, law)
+        if not recipe.compare.free:
             if log:
                 log(f"side-by-side prediction with {name} (nothing refitted)")
-            return prediction(law, start, tests, cfg["n_points"], cfg["test_weights"], cfg["quantity_weights"],
-                              kind_weights=cfg["kind_weights"], predict=predict)
+            return prediction(law, start, tests, settings, predict=predict)
         if log:
-            log(f"side-by-side fit with {name} ({', '.join(cfg['compare_free'])} free):")
-        return fit(law, tests, free=tuple(cfg["compare_free"]), start=start, n_points=cfg["n_points"], method="lm",
-                   max_iter=min(cfg["max_iter"], 20), weights=cfg["test_weights"],
-                   quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"], log=log,
-                   predict=predict)
+            log(f"side-by-side fit with {name} ({', '.join(recipe.compare.free)} free):")
+        return fit(law, tests, settings.replace(free=recipe.compare.free, max_iter=min(settings.max_iter, 20)),
+                   start=start, log=log, predict=predict)
     if start is not None:
         start = dict(law.default_params(), **{k: v for k, v in start.items() if k in law.parameter_names()})
     else:
@@ -46,20 +44,19 @@ def _compare_fit(name, tests, cfg, log, predict=None, start=None):
             start = camclay_start(tests, start)
     if log:
         log(f"side-by-side fit with {name} (its own start, run to convergence):")
-    return fit(law, tests, start=start, n_points=cfg["n_points"], method="lm", max_iter=max(cfg["max_iter"], 60),
-               weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"],
-               log=log, predict=predict)
+    return fit(law, tests, settings.replace(max_iter=max(settings.max_iter, 60)), start=start, log=log,
+               predict=predict)
 
 
-def compare_fits(tests, cfg, log, predict=None, starts=None, failed=None):
+def compare_fits(tests, recipe, log, predict=None, starts=None, failed=None):
     """Every comparison law of the recipe on ``tests`` (:func:`_compare_fit`); a failed one
     is logged, recorded in ``failed`` (``{name: message}``) and left out, so that it does
     not lose the main fit. ``starts``: ``{name: parameters}`` to start refits from.
     Returns ``[(name, result)]``."""
     out = []
-    for name in cfg["compare"]:
+    for name in recipe.compare.laws:
         try:
-            out.append((name, _compare_fit(name, tests, cfg, log, predict, start=(starts or {}).get(name))))
+            out.append((name, _compare_fit(name, tests, recipe, log, predict, start=(starts or {}).get(name))))
         except Exception as exc:  # noqa: BLE001 - a comparison must not lose the main fit
             if log:
                 log(f"  comparison fit with {name} failed: {exc}")
@@ -93,7 +90,7 @@ def protocol_rows(label, results, tests, fitted_ids):
     return rows
 
 
-def cross_kind_protocol(cfg, log, done=None):
+def cross_kind_protocol(recipe, log, done=None):
     """Run the cross-kind protocol on every test of the recipe (``[[data]]`` and
     ``[[validate]]``): for each row of :data:`PROTOCOL` with tests to fit, the recipe's law
     and every comparison law fitted on those kinds, the rest predicted. Each row's fits
@@ -102,7 +99,7 @@ def cross_kind_protocol(cfg, log, done=None):
     undrained tests can sit where their paths fail).
 
     Args:
-        cfg: the parsed recipe.
+        recipe: the :class:`~granjax.calibration._recipe.Recipe`.
         log: where progress goes.
         done: ``(fitted ids, predicted ids, [(name, result)])`` of fits already made (the
             recipe's own), reused where a row fits and predicts the same tests.
@@ -110,7 +107,7 @@ def cross_kind_protocol(cfg, log, done=None):
     Returns:
         The protocol's rows (:func:`protocol_rows`), for ``fit.json``'s ``cross_kind.protocol``.
     """
-    everything = list(cfg["data"]) + list(cfg["validate"])
+    everything = list(recipe.data) + list(recipe.validate)
     rows, seen, previous = [], set(), None
     for label, kinds in PROTOCOL:
         fitted = [t for t in everything if t.kind in kinds]
@@ -125,14 +122,12 @@ def cross_kind_protocol(cfg, log, done=None):
         else:
             if log:
                 log(f"\ncross-kind protocol: fitted on {label} ({len(fitted)} tests), {len(predicted)} predicted")
-            start = dict(cfg["params"], **(previous[0][1].params if previous else {}))
-            main = fit(cfg["law"], fitted, free=cfg["free"], start=start, bounds=cfg["bounds"],
-                       n_points=cfg["n_points"], method=cfg["method"], starts=cfg["starts"], seed=cfg["seed"],
-                       max_iter=cfg["max_iter"], weights=cfg["test_weights"], quantity_weights=cfg["quantity_weights"],
-                       kind_weights=cfg["kind_weights"], log=log, predict=predicted)
-            results = [(cfg["law"].name, main)]
+            start = dict(recipe.params, **(previous[0][1].params if previous else {}))
+            main = fit(recipe.law, fitted, recipe.fit.replace(uncertainty="none"), start=start, log=log,
+                       predict=predicted)
+            results = [(recipe.law.name, main)]
             starts = {name: r.params for name, r in previous[1:]} if previous else None
-            results += compare_fits(fitted, cfg, log, predict=predicted, starts=starts)
+            results += compare_fits(fitted, recipe, log, predict=predicted, starts=starts)
         previous = results
         rows += protocol_rows(label, [r for _, r in results], everything, ids)
     return rows
@@ -185,15 +180,29 @@ def log_cross_kind(ck, log):
                 f" ({r['n']} tests)")
 
 
+def log_uncertainty(u, log):
+    """Print the uncertainty's intervals, noise levels and coverage."""
+    log(f"uncertainty ({u['method']}, {u['samples']} samples, {u['failed_samples']} left out, "
+        f"{u['seconds']:.1f} s): 5-95 % intervals")
+    for k, v in u["parameters"].items():
+        log(f"  {k:<10} {v['q05']:.5g} .. {v['q95']:.5g}  (mean {v['mean']:.5g}, sd {v['sd']:.2g})")
+    log("  noise: " + "; ".join(f"{kind} {q} {100 * d['sigma']:.2g} %" + ("" if d["from"].startswith("fitted") else
+                                                                          f" ({d['from']})")
+                                for kind, qs in u["noise"].items() for q, d in qs.items()))
+    if u["coverage_predicted"]:
+        log("  coverage of the predicted tests' 90 % bands (median): " + ", ".join(
+            f"{k} {v:.2f}" for k, v in u["coverage_predicted"].items()))
+
+
 PROGRESS = "progress.json"
 
 
-def _progress_key(cfg, fitted):
+def _progress_key(recipe, fitted):
     """What a checkpoint must match to be resumed: the law, the free set, the fitted tests."""
-    return {"law": cfg["law"].name, "free": list(cfg["free"]), "tests": [t.id for t in fitted]}
+    return {"law": recipe.law.name, "free": list(recipe.free), "tests": [t.id for t in fitted]}
 
 
-def read_progress(out, cfg, fitted):
+def read_progress(out, recipe, fitted):
     """The checkpoint of an interrupted calibration in ``out`` (``--resume``), checked
     against the config; None if there is none."""
     import json
@@ -206,14 +215,14 @@ def read_progress(out, cfg, fitted):
         key, params, history = doc["key"], dict(doc["params"]), list(doc["history"])
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"--resume: {path} is not a granjax checkpoint ({exc})") from exc
-    want = _progress_key(cfg, fitted)
+    want = _progress_key(recipe, fitted)
     if key != want:
         diff = ", ".join(f"{k}: {key.get(k)!r} there, {v!r} here" for k, v in want.items() if key.get(k) != v)
         raise ConfigError(f"--resume: {path} belongs to another calibration ({diff}); use another -o or drop --resume")
     return {"params": params, "history": history, "loss": float(doc["loss"]), "finished": bool(doc.get("finished"))}
 
 
-def run(cfg, out, log=print, resume=False):
+def run(recipe, out, log=print, resume=False):
     """Fit, compare, write the report to ``out``. Every accepted step of the main fit is
     checkpointed to ``out/progress.json`` (best parameters, loss history); a run that
     is interrupted (Ctrl-C, a kill) keeps it, and ``resume=True`` starts from it."""
@@ -221,7 +230,7 @@ def run(cfg, out, log=print, resume=False):
 
     # the report's second figure process, started first: its imports run beside the fit
     with FigureWorker() as figures:
-        return _run(cfg, out, log, resume, figures)
+        return _run(recipe, out, log, resume, figures)
 
 
 def log_reading(tests, log):
@@ -247,25 +256,25 @@ def log_reading(tests, log):
         log("paths other than compression at constant cell pressure: " + ", ".join(odd))
 
 
-def _run(cfg, out, log, resume, figure_worker):
+def _run(recipe, out, log, resume, figure_worker):
     from .._io import write_json
     from ._report import write_report
 
-    fitted = [t for t in cfg["data"]]
+    fitted = list(recipe.data)
     out = Path(out)
-    start, earlier = dict(cfg["params"]), []
+    start, earlier = dict(recipe.params), []
     if resume:
-        got = read_progress(out, cfg, fitted)
+        got = read_progress(out, recipe, fitted)
         if got is None:
             if log:
                 log(f"--resume: no {PROGRESS} in {out}/; starting afresh")
         else:
-            start.update({k: v for k, v in got["params"].items() if k in cfg["law"].parameter_names()})
+            start.update({k: v for k, v in got["params"].items() if k in recipe.law.parameter_names()})
             earlier = got["history"]
             if log:
                 log(f"--resume: continuing from {out / PROGRESS} (loss {got['loss']:.6e} after "
                     f"{max(len(earlier) - 1, 0)} step(s))")
-    key = _progress_key(cfg, fitted)
+    key = _progress_key(recipe, fitted)
 
     best = [np.inf]
 
@@ -277,21 +286,19 @@ def _run(cfg, out, log, resume, figure_worker):
                         "finished": finished}, out / PROGRESS)
 
     if log:
-        log_reading(list(fitted) + list(cfg["validate"]), log)
-        log(f"calibrating {cfg['law'].name} on {len(fitted)} test(s): {', '.join(t.id for t in fitted)}")
-        log(f"free: {', '.join(cfg['free'])}; method {cfg['method']}, {cfg['starts']} start(s), seed {cfg['seed']}")
-        for k, where in cfg.get("start", {}).items():
-            log(f"  start {k} = {cfg['params'][k]:.5g}  ({where})")
+        s = recipe.fit
+        log_reading(list(fitted) + list(recipe.validate), log)
+        log(f"calibrating {recipe.law.name} on {len(fitted)} test(s): {', '.join(t.id for t in fitted)}")
+        log(f"free: {', '.join(recipe.free)}; method {s.method}, {s.starts} start(s), seed {s.seed}")
+        for k, where in recipe.start_from.items():
+            log(f"  start {k} = {recipe.params[k]:.5g}  ({where})")
     # the comparison laws' fits need nothing of the main fit: they run beside it (their
     # programs compile while the main fit's do), their log held until the main fit's ends
     held, failed = [], {}
-    comparisons = (Background(compare_fits, fitted, cfg, held.append if log else None, failed=failed)
-                   if cfg["compare"] else None)
-    res = fit(cfg["law"], fitted, free=cfg["free"], start=start, bounds=cfg["bounds"],
-              n_points=cfg["n_points"], method=cfg["method"], starts=1 if earlier else cfg["starts"],
-              seed=cfg["seed"], max_iter=cfg["max_iter"], weights=cfg["test_weights"],
-              quantity_weights=cfg["quantity_weights"], kind_weights=cfg["kind_weights"], log=log, on_iter=checkpoint,
-              predict=cfg["validate"])
+    comparisons = (Background(compare_fits, fitted, recipe, held.append if log else None, failed=failed)
+                   if recipe.compare.laws else None)
+    res = fit(recipe.law, fitted, recipe.fit.replace(starts=1) if earlier else recipe.fit, start=start, log=log,
+              on_iter=checkpoint, predict=recipe.validate)
     if earlier:
         res.history = earlier + res.history[1:]
     checkpoint(0, {k: float(v) for k, v in res.params.items()}, res.loss, res.history[len(earlier):], finished=True)
@@ -300,16 +307,10 @@ def _run(cfg, out, log, resume, figure_worker):
         log(line)
     compare = [r for _, r in compared]
     protocol = None
-    if cfg.get("cross_kind"):
-        protocol = cross_kind_protocol(cfg, log, done=([t.id for t in fitted], [t.id for t in cfg["validate"]],
-                                                       [(cfg["law"].name, res)] + compared))
-    settings = {k: cfg[k] for k in ("free", "method", "starts", "seed", "n_points", "max_iter",
-                                    "test_weights", "quantity_weights", "kind_weights", "source", "title")}
-    settings["bounds"] = {k: list(v) for k, v in cfg["bounds"].items()}
-    settings["start"] = {k: {"value": float(cfg["params"][k]), "from": where} for k, where in cfg.get("start", {}).items()}
-    if cfg.get("true"):
-        settings["true"] = dict(cfg["true"])
-    doc = write_report(out, res, fitted, cfg["validate"], settings, compare=compare, log=None, protocol=protocol,
+    if recipe.cross_kind:
+        protocol = cross_kind_protocol(recipe, log, done=([t.id for t in fitted], [t.id for t in recipe.validate],
+                                                          [(recipe.law.name, res)] + compared))
+    doc = write_report(out, res, fitted, recipe.validate, recipe.settings_json(), compare=compare, log=None, protocol=protocol,
                        figure_worker=figure_worker, failed=failed)
     if log:
         w = max(len(k) for k in res.free)
@@ -327,6 +328,8 @@ def _run(cfg, out, log, resume, figure_worker):
                                                         for q, v in d.items() if q != "status"))
         for other in compare:
             log(f"  {other.law.name}: loss {other.loss:.4e} (vs {res.loss:.4e}), stopped: {other.stop_reason}")
+        if "uncertainty" in doc:
+            log_uncertainty(doc["uncertainty"], log)
         log_cross_kind(doc["cross_kind"], log)
         log(f"report -> {out}/report.html (and fit.json, summary.csv, summary.png, the figures)")
     return res, doc

@@ -107,6 +107,18 @@ def _pick(test: LabTest, n_points):
     return np.clip(np.searchsorted(d * ctrl, d * targets), 0, len(ctrl) - 1)
 
 
+def residual_scale(quantity, values):
+    """Each test's scale of ``quantity`` in a group's residuals, from its sampled measured
+    ``values`` (tests x points): a stress's largest magnitude in the test, a strain's (or
+    void ratio's) largest range over the group's tests; 1 where that is 0."""
+    values = np.asarray(values)
+    if quantity in STRESS_LIKE:
+        scale = np.max(np.abs(values), axis=1)
+    else:
+        scale = np.full(values.shape[0], np.max(np.ptp(values, axis=1)))
+    return np.where(scale > 0, scale, 1.0)
+
+
 def prepare_tests(tests, n_points=40, weights=None, quantity_weights=None, law=None, params=None, kind_weights=None):
     """Group tests (kind, segment count) and sample ``n_points`` per test. A residual's
     weight is ``weights[test id] * quantity_weights[quantity] * kind_weights[kind]``
@@ -147,12 +159,7 @@ def prepare_tests(tests, n_points=40, weights=None, quantity_weights=None, law=N
             vs.append(1.0 + t.e0)
         w = {}
         for q in qtys:
-            arr = np.asarray(data[q])
-            if q in STRESS_LIKE:
-                scale = np.max(np.abs(arr), axis=1)
-            else:
-                scale = np.full(len(items), np.max(np.ptp(arr, axis=1)))
-            scale = np.where(scale > 0, scale, 1.0)
+            scale = residual_scale(q, np.asarray(data[q]))
             w[q] = jnp.asarray(
                 np.array([weights.get(t.id, 1.0) for t, _ in items]) * quantity_weights.get(q, 1.0)
                 * kind_weights.get(kind, 1.0)

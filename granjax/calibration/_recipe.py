@@ -1,4 +1,9 @@
-"""Calibration recipes (``granjax calibrate CONFIG.toml``): the TOML schema, read and checked.
+"""Calibration recipes (``granjax calibrate RECIPE.toml``): the TOML schema, read and checked
+once into frozen objects: a :class:`Recipe` holding the law and its start values, the
+fit's :class:`~granjax.calibration._settings.FitSettings` (``[fit]`` and ``[weights]``),
+the :class:`DataBlock` s of ``[[data]]`` and ``[[validate]]`` with the tests read from
+them, and the :class:`Comparison` (``[compare]``). A change (the command line's
+``--compare``, ``--cross-kind``) is a new object, never an edit.
 
 Config schema (TOML; see ``docs/calibration.md``)::
 
@@ -19,6 +24,9 @@ Config schema (TOML; see ``docs/calibration.md``)::
                               # or a list: ["mcc", "hypoplastic"], each fitted from its own start
     free = []                 # optional, one law: refit only these (none: predict with [law.params])
     cross_kind = false        # top level: run the cross-kind protocol (granjax calibrate --cross-kind)
+    [uncertainty]
+    method = "laplace"        # "none" (the default) or "laplace": bands on every test, their coverage
+    samples = 200             # (granjax calibrate --uncertainty laplace)
 
 ``[law] params_from = "report/fit.json"`` takes start values from an earlier fit's report
 (explicit ``[law.params]`` win): a two-step calibration, e.g. ``calibration/kfs_induced.toml``.
@@ -31,10 +39,12 @@ from __future__ import annotations
 
 import os
 import re
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .._status import ConfigError
-from ._kinds import COMPARED_QUANTITIES, KINDS
+from ._kinds import KINDS
+from ._settings import FitSettings
 from ._labdata import E_RANGE, KFS_DEFAULT, check_e_range, read_csv_tests, read_kfs, read_kfs_dir, read_meta
 
 #: The source checkout's calibration recipes (absent in a wheel install: only ever read).
@@ -54,60 +64,216 @@ def _expand(path: str, base: Path) -> Path:
     return base / p
 
 
-def load_tests(specs, base: Path, where="data"):
-    """Read the ``[[data]]`` / ``[[validate]]`` tables into LabTests."""
-    tests = []
-    for i, spec in enumerate(specs):
-        w = f"{where}[{i}]"
-        if not isinstance(spec, dict) or "path" not in spec:
-            raise ConfigError(f"{w}: expected a table with 'path'")
-        fmt = spec.get("format", "kfs")
-        path = _expand(str(spec["path"]), base)
-        only = spec.get("tests")
-        kinds = spec.get("kinds", list(KINDS))
-        e_range = check_e_range(spec.get("e_range", E_RANGE), f"{w}.e_range")
-        if fmt == "kfs":
-            unknown = set(spec) - {"format", "path", "tests", "kinds", "e_range"}
-            if unknown:
-                raise ConfigError(f"{w}: unknown key(s) {', '.join(sorted(unknown))} for format 'kfs'")
+#: The keys of a ``[[data]]`` / ``[[validate]]`` table, per format (the CSV reader's
+#: options, :func:`~granjax.read_csv_tests`, beside the common ones).
+BLOCK_KEYS = {"kfs": ("format", "path", "tests", "kinds", "e_range"),
+              "csv": ("format", "path", "tests", "kind", "columns", "units", "sign", "strain", "test_id", "p0", "e0",
+                      "e_range")}
+
+
+@dataclass(frozen=True)
+class DataBlock:
+    """One ``[[data]]`` or ``[[validate]]`` table: where its tests are and how they are
+    read, checked when parsed (:func:`parse_block`); :meth:`read` reads them.
+
+    Attributes:
+        path: the KFS file or folder, or the CSV file (expanded, absolute or relative to
+            the working directory).
+        format: ``"kfs"`` or ``"csv"``.
+        tests: the test ids to read (``None``: all); the others are never read.
+        kinds: a KFS folder's kinds to read.
+        e_range: the plausible void ratios.
+        reading: the CSV reader's options (``kind``, ``columns``, ``units``, ``sign``,
+            ``strain``, ``test_id``, ``p0``, ``e0``; :func:`~granjax.read_csv_tests`).
+        where: the table's place in the recipe (``data[0]``), which errors name.
+    """
+
+    path: Path
+    format: str = "kfs"
+    tests: tuple[str, ...] | None = None
+    kinds: tuple[str, ...] = KINDS
+    e_range: tuple[float, float] = E_RANGE
+    reading: dict = field(default_factory=dict)
+    where: str = "data"
+
+    def read(self) -> list:
+        """The block's :class:`LabTest` s, each read and checked by its reader."""
+        w, path, only = self.where, self.path, self.tests
+        if self.format == "kfs":
             if path.is_dir():
-                got = read_kfs_dir(path, kinds=kinds, e_range=e_range, only=only)
+                got = read_kfs_dir(path, kinds=self.kinds, e_range=self.e_range, only=only)
             else:
                 meta_path = path.parent.parent / "tests_meta.csv"
-                got = [read_kfs(path, meta=read_meta(meta_path) if meta_path.exists() else None, e_range=e_range)]
-        elif fmt == "csv":
-            allowed = {"format", "path", "tests", "kind", "columns", "units", "sign", "strain", "test_id", "p0", "e0",
-                       "e_range"}
-            unknown = set(spec) - allowed
-            if unknown:
-                raise ConfigError(f"{w}: unknown key(s) {', '.join(sorted(unknown))} for format 'csv'")
-            got = read_csv_tests(path, spec.get("kind", "auto"), columns=spec.get("columns"), units=spec.get("units"),
-                                 sign=float(spec.get("sign", 1.0)), strain=spec.get("strain", "logarithmic"),
-                                 test_id=spec.get("test_id"), p0=spec.get("p0"), e0=spec.get("e0"), e_range=e_range,
-                                 only=only)
+                got = [read_kfs(path, meta=read_meta(meta_path) if meta_path.exists() else None, e_range=self.e_range)]
         else:
-            raise ConfigError(f"{w}.format = {fmt!r}: use 'kfs' or 'csv'")
+            r = self.reading
+            got = read_csv_tests(path, r.get("kind", "auto"), columns=r.get("columns"), units=r.get("units"),
+                                 sign=float(r.get("sign", 1.0)), strain=r.get("strain", "logarithmic"),
+                                 test_id=r.get("test_id"), p0=r.get("p0"), e0=r.get("e0"), e_range=self.e_range,
+                                 only=only)
         if only is not None:  # (the readers read only these; a single KFS file is checked here)
             missing = set(only) - {t.id for t in got}
             if missing:
                 raise ConfigError(f"{w}.tests: {', '.join(sorted(missing))} not found in {path}")
             got = [t for t in got if t.id in only]
-        tests += got
-    return tests
+        return got
 
 
-def load_config(path):
-    """Read a calibration config (TOML)."""
+def parse_block(spec, base: Path, where="data[0]") -> DataBlock:
+    """A ``[[data]]`` / ``[[validate]]`` table as a :class:`DataBlock` (paths relative to
+    ``base``); an error names the table and the key."""
+    if not isinstance(spec, dict) or "path" not in spec:
+        raise ConfigError(f"{where}: expected a table with 'path'")
+    fmt = spec.get("format", "kfs")
+    if fmt not in BLOCK_KEYS:
+        raise ConfigError(f"{where}.format = {fmt!r}: use {' or '.join(repr(f) for f in BLOCK_KEYS)}")
+    unknown = set(spec) - set(BLOCK_KEYS[fmt])
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} for format {fmt!r}")
+    only = spec.get("tests")
+    if only is not None and (not isinstance(only, list) or not all(isinstance(t, str) for t in only)):
+        raise ConfigError(f"{where}.tests = {only!r}: expected a list of test ids")
+    kinds = spec.get("kinds", list(KINDS))
+    if not isinstance(kinds, list) or not all(k in KINDS for k in kinds):
+        raise ConfigError(f"{where}.kinds = {kinds!r}: expected a list of {', '.join(KINDS)}")
+    reading = {k: v for k, v in spec.items() if k not in ("format", "path", "tests", "kinds", "e_range")}
+    return DataBlock(path=_expand(str(spec["path"]), base), format=fmt,
+                     tests=None if only is None else tuple(only), kinds=tuple(kinds),
+                     e_range=check_e_range(spec.get("e_range", E_RANGE), f"{where}.e_range"), reading=reading,
+                     where=where)
+
+
+def parse_blocks(specs, base: Path, where="data") -> tuple:
+    """The ``[[data]]`` / ``[[validate]]`` tables as :class:`DataBlock` s."""
+    if not isinstance(specs, list):
+        raise ConfigError(f"{where}: expected [[{where}]] tables, got {specs!r}")
+    return tuple(parse_block(spec, base, f"{where}[{i}]") for i, spec in enumerate(specs))
+
+
+def load_tests(specs, base: Path, where="data"):
+    """Read the ``[[data]]`` / ``[[validate]]`` tables into LabTests."""
+    return [t for block in parse_blocks(specs, base, where) for t in block.read()]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The recipe's ``[compare]``: laws fitted (or predicted) beside the main one.
+
+    Attributes:
+        laws: the comparison laws' names (none: no comparison).
+        free: with one law, refit only these (``()``: predict it with the main law's
+            shared parameters); ``None``: each law fitted from its own start.
+    """
+
+    laws: tuple[str, ...] = ("mcc",)
+    free: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A calibration recipe, read and checked once (:func:`load_recipe`,
+    :func:`parse_recipe`); a change is a new one (``dataclasses.replace``).
+
+    Attributes:
+        law: the law fitted.
+        params: its start values (defaults, ``[law.params]``, an earlier fit's,
+            estimates from the data).
+        start_from: ``{free name: where its start value came from}``.
+        fit: how the fit searches and weighs (:class:`FitSettings`).
+        data: the fitted tests (``[[data]]``).
+        validate: the tests predicted and scored, never fitted (``[[validate]]``).
+        compare: the comparison laws (:class:`Comparison`).
+        cross_kind: run the cross-kind protocol.
+        source: where the recipe came from (a path, ``"<command line>"``).
+        title: its title.
+        true: the parameters that made synthetic data (the demo's), shown beside the fit.
+        data_blocks: the ``[[data]]`` tables the fitted tests were read from
+            (:class:`DataBlock`).
+        validate_blocks: the ``[[validate]]`` tables likewise.
+    """
+
+    law: object
+    params: dict
+    start_from: dict
+    fit: FitSettings
+    data: tuple
+    validate: tuple = ()
+    compare: Comparison = Comparison()
+    cross_kind: bool = False
+    source: str = "<dict>"
+    title: str = ""
+    true: dict | None = None
+    data_blocks: tuple = ()
+    validate_blocks: tuple = ()
+
+    def settings_json(self) -> dict:
+        """What ``fit.json`` stores under ``settings``: the fit's settings, the source,
+        the title, each free parameter's start and its origin, the true values if any."""
+        doc = dict(self.fit.as_json(), free=list(self.free), source=self.source, title=self.title)
+        doc["start"] = {k: {"value": float(self.params[k]), "from": where} for k, where in self.start_from.items()}
+        if self.true:
+            doc["true"] = dict(self.true)
+        return doc
+
+    @property
+    def free(self) -> tuple:
+        """The free parameters (the fit's, or the law's default set)."""
+        return self.fit.free if self.fit.free is not None else tuple(self.law.default_free())
+
+
+def load_recipe(path) -> Recipe:
+    """Read a calibration recipe (TOML)."""
     from ..driver._program_toml import read_toml
 
     path = Path(path)
-    return parse_config(read_toml(path, "calibration config"), base=path.parent, source=str(path))
+    return parse_recipe(read_toml(path, "calibration config"), base=path.parent, source=str(path))
 
 
-def parse_config(doc, base=Path("."), source="<dict>"):
+def _fit_settings(fit_spec, weights, law, uncertainty=None) -> FitSettings:
+    """``[fit]``, ``[weights]`` and ``[uncertainty]`` as :class:`FitSettings`; an error names
+    the recipe's field."""
+    allowed = {"free", "method", "starts", "seed", "n_points", "max_iter", "bounds", "start"}
+    bad = set(fit_spec) - allowed
+    if bad:
+        raise ConfigError(f"fit: unknown key(s) {', '.join(sorted(bad))} (allowed: {', '.join(sorted(allowed))})")
+    free = fit_spec.get("free", list(law.default_free()))
+    if not isinstance(free, (list, tuple)) or not all(isinstance(k, str) for k in free):
+        raise ConfigError(f"fit.free = {free!r}: expected a list of parameter names")
+    for k in free:
+        if k not in law.parameter_names():
+            raise ConfigError(f"fit.free: {k!r} is not a parameter of law {law.name!r} ({', '.join(law.parameter_names())})")
+    if not isinstance(weights, dict):
+        raise ConfigError(f"weights: expected a table, got {weights!r}")
+    for table in weights:
+        if table not in WEIGHT_TABLES:
+            raise ConfigError(f"weights.{table}: unknown table (allowed: {', '.join(WEIGHT_TABLES)})")
+    fields = {k: v for k, v in fit_spec.items() if k != "start"}
+    fields.update({f"{table}_weights": entries for table, entries in weights.items()})
+    uncertainty = {} if uncertainty is None else uncertainty
+    if not isinstance(uncertainty, dict) or set(uncertainty) - {"method", "samples"}:
+        raise ConfigError(f"uncertainty = {uncertainty!r}: expected a table with method (and samples)")
+    fields.update({k: v for k, v in (("uncertainty", uncertainty.get("method")),
+                                     ("samples", uncertainty.get("samples"))) if v is not None})
+    try:
+        return FitSettings(**dict(fields, free=tuple(free)))
+    except ValueError as exc:  # the settings' field names are the recipe's, under their tables
+        msg = str(exc)
+        table = next((t for t in WEIGHT_TABLES if msg.startswith(f"{t}_weights")), None)
+        if table:
+            where = f"weights.{table}{msg[len(table) + len('_weights'):]}"
+        elif msg.startswith(("uncertainty", "samples")):
+            where = "uncertainty." + ("method" + msg[len("uncertainty"):] if msg.startswith("unc") else msg)
+        else:
+            where = f"fit.{msg}"
+        raise ConfigError(where) from exc
+
+
+def parse_recipe(doc, base=Path("."), source="<dict>") -> Recipe:
+    """A recipe from its TOML document ``doc`` (paths relative to ``base``)."""
     from ..driver._program_toml import parse_law
 
-    unknown = set(doc) - {"title", "law", "fit", "weights", "data", "validate", "compare", "output", "cross_kind"}
+    unknown = set(doc) - {"title", "law", "fit", "weights", "data", "validate", "compare", "output", "cross_kind",
+                          "uncertainty"}
     if unknown:
         raise ConfigError(f"{source}: unknown top-level key(s) {', '.join(sorted(unknown))}")
     if "law" not in doc:
@@ -128,70 +294,61 @@ def parse_config(doc, base=Path("."), source="<dict>"):
             law.check_param_values(params)
         except ValueError as exc:
             raise ConfigError(f"law.params_from = {earlier!r}: {exc}") from exc
-    fit_spec = dict(doc.get("fit", {}))
-    allowed = {"free", "method", "starts", "seed", "n_points", "max_iter", "bounds", "start"}
-    bad = set(fit_spec) - allowed
-    if bad:
-        raise ConfigError(f"fit: unknown key(s) {', '.join(sorted(bad))} (allowed: {', '.join(sorted(allowed))})")
-    free = fit_spec.get("free", list(law.default_free()))
-    for k in free:
-        if k not in law.parameter_names():
-            raise ConfigError(f"fit.free: {k!r} is not a parameter of law {law.name!r} ({', '.join(law.parameter_names())})")
-    bounds = {}
-    for k, b in fit_spec.get("bounds", {}).items():
-        if not (isinstance(b, list) and len(b) == 2 and b[0] < b[1]):
-            raise ConfigError(f"fit.bounds.{k} = {b!r}: expected [lo, hi] with lo < hi")
-        bounds[k] = (float(b[0]), float(b[1]))
-    if fit_spec.get("method", "lm") not in ("lm", "adam"):
-        raise ConfigError(f"fit.method = {fit_spec['method']!r}: use 'lm' or 'adam'")
-    weights = doc.get("weights", {})
-    _check_weights(weights)
+    fit_spec = doc.get("fit", {})
+    if not isinstance(fit_spec, dict):
+        raise ConfigError(f"fit: expected a table, got {fit_spec!r}")
+    settings = _fit_settings(fit_spec, doc.get("weights", {}), law, doc.get("uncertainty"))
     if "data" not in doc or not doc["data"]:
         raise ConfigError(f"{source}: no [[data]] to fit")
-    data = load_tests(doc["data"], base, "data")
-    validate = load_tests(doc.get("validate", []), base, "validate")
+    blocks = {role: parse_blocks(doc.get(role, []), base, role) for role in ("data", "validate")}
+    data, validate = ([t for b in blocks[role] for t in b.read()] for role in ("data", "validate"))
     start_rule = fit_spec.get("start", "data")
     if start_rule not in ("data", "defaults"):
         raise ConfigError(f"fit.start = {start_rule!r}: use 'data' (estimates from the fitted tests) or 'defaults'")
-    start = start_values(law, params, free, bounds, data if start_rule == "data" else (), origin)
-    compare_spec = doc.get("compare", {})
+    start = start_values(law, params, settings.free, settings.bounds, data if start_rule == "data" else (), origin)
+    cross = doc.get("cross_kind", False)
+    if not isinstance(cross, bool):
+        raise ConfigError(f"cross_kind = {cross!r}: expected true or false")
+    return Recipe(law=law, params=start["params"], start_from=start["from"], fit=settings, data=tuple(data),
+                  validate=tuple(validate), compare=parse_comparison(doc.get("compare", {})), cross_kind=cross,
+                  source=source, title=doc.get("title", ""), data_blocks=blocks["data"],
+                  validate_blocks=blocks["validate"])
+
+
+def parse_comparison(compare_spec, where="compare") -> Comparison:
+    """``[compare]`` as a :class:`Comparison`, each law's name and free set checked
+    (``where``: the field an error names)."""
+    from ..laws._registry import make_law
+
+    if not isinstance(compare_spec, dict):
+        raise ConfigError(f"{where}: expected a table, got {compare_spec!r}")
     bad = set(compare_spec) - {"law", "free"}
     if bad:
-        raise ConfigError(f"compare: unknown key(s) {', '.join(sorted(bad))} (allowed: free, law)")
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(bad))} (allowed: free, law)")
     compare = compare_spec.get("law", "mcc")
     if isinstance(compare, str):
         compare = [] if compare == "none" else [compare]
     if not isinstance(compare, list) or not all(isinstance(c, str) and c != "none" for c in compare):
-        raise ConfigError(f"compare.law = {compare_spec.get('law')!r}: expected a law's name, a list of names, "
+        raise ConfigError(f"{where}.law = {compare_spec.get('law')!r}: expected a law's name, a list of names, "
                           "or 'none'")
-    from ..laws._registry import make_law
-
     for name in compare:
         try:
             make_law(name)
         except ConfigError as exc:
-            raise ConfigError(f"compare.law: {exc}") from exc
+            raise ConfigError(f"{where}.law: {exc}") from exc
     compare_free = compare_spec.get("free")
     if compare_free is not None:
         if not isinstance(compare_free, list) or not all(isinstance(k, str) for k in compare_free):
-            raise ConfigError(f"compare.free = {compare_free!r}: expected a list of parameter names")
+            raise ConfigError(f"{where}.free = {compare_free!r}: expected a list of parameter names")
         if len(compare) != 1:
-            raise ConfigError(f"compare.free: given for {len(compare)} comparison laws ({', '.join(compare) or 'none'});"
+            raise ConfigError(f"{where}.free: given for {len(compare)} comparison laws ({', '.join(compare) or 'none'});"
                               " it applies to one (each law of a list is fitted from its own start)")
         names = make_law(compare[0]).parameter_names()
         unknown = [k for k in compare_free if k not in names]
         if unknown:
-            raise ConfigError(f"compare.free: {unknown} not parameters of law {compare[0]!r} ({', '.join(names)})")
-    cross = doc.get("cross_kind", False)
-    if not isinstance(cross, bool):
-        raise ConfigError(f"cross_kind = {cross!r}: expected true or false")
-    return dict(law=law, params=start["params"], start=start["from"], free=tuple(free), bounds=bounds, method=fit_spec.get("method", "lm"),
-                starts=int(fit_spec.get("starts", 1)), seed=int(fit_spec.get("seed", 0)),
-                n_points=int(fit_spec.get("n_points", 40)), max_iter=int(fit_spec.get("max_iter", 60)),
-                test_weights=dict(weights.get("test", {})), quantity_weights=dict(weights.get("quantity", {})),
-                kind_weights=dict(weights.get("kind", {})),
-                data=data, validate=validate, compare=compare, compare_free=compare_free, cross_kind=cross, source=source,
-                title=doc.get("title", ""))
+            raise ConfigError(f"{where}.free: {unknown} not parameters of law {compare[0]!r} ({', '.join(names)})")
+        compare_free = tuple(compare_free)
+    return Comparison(laws=tuple(compare), free=compare_free)
 
 
 def start_values(law, params, free, bounds, tests, origin):
@@ -233,21 +390,5 @@ def read_fit_parameters(path, field="params_from"):
     return out
 
 
-WEIGHT_TABLES = {"test": None, "quantity": COMPARED_QUANTITIES, "kind": KINDS}
-
-
-def _check_weights(weights):
-    """``[weights.test|quantity|kind]``: tables of non-negative numbers with known keys."""
-    if not isinstance(weights, dict):
-        raise ConfigError(f"weights: expected a table, got {weights!r}")
-    for table, entries in weights.items():
-        if table not in WEIGHT_TABLES:
-            raise ConfigError(f"weights.{table}: unknown table (allowed: {', '.join(WEIGHT_TABLES)})")
-        if not isinstance(entries, dict):
-            raise ConfigError(f"weights.{table}: expected a table of weights, got {entries!r}")
-        allowed = WEIGHT_TABLES[table]
-        for k, w in entries.items():
-            if allowed is not None and k not in allowed:
-                raise ConfigError(f"weights.{table}.{k}: unknown key (allowed: {', '.join(allowed)})")
-            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (w >= 0) or w == float("inf"):
-                raise ConfigError(f"weights.{table}.{k} = {w!r}: expected a finite number >= 0")
+#: The recipe's ``[weights]`` tables (each a :class:`FitSettings` field ``<table>_weights``).
+WEIGHT_TABLES = ("test", "quantity", "kind")

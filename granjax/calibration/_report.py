@@ -154,7 +154,40 @@ def fit_summary(res, settings=None):
     }
     if ev.predicted:
         doc["validation"] = ev.scores_of("predicted")
+    if res.uncertainty is not None:
+        doc["uncertainty"] = uncertainty_summary(res.uncertainty, {t.id: t.kind for t in ev.predicted})
     return doc
+
+
+def uncertainty_summary(u, predicted):
+    """``fit.json``'s ``uncertainty``: what the uncertainty computed, less its bands (in
+    ``bands.csv``) and covariance; ``predicted``: ``{test id: kind}`` of the predicted
+    tests, whose coverage is summarised per kind (median)."""
+    by_kind = {}
+    for tid, kind in predicted.items():
+        if tid in u["coverage"]:
+            by_kind.setdefault(kind, []).append(u["coverage"][tid])
+    return {"method": u["method"], "samples": u["samples"], "failed_samples": u["failed_samples"],
+            "seconds": u["seconds"], "band": "5-95 %",
+            "parameters": {k: dict(v, rhat=None, ess=None) for k, v in u["parameters"].items()},
+            "noise": u["noise"], "coverage": u["coverage"],
+            "coverage_predicted": {k: float(np.median(v)) for k, v in by_kind.items()},
+            "divergences": None}
+
+
+def write_bands(path, bands):
+    """``bands.csv``: per test, quantity and scoring point, the measured value and the 5-95 %
+    bands of the model and of the model plus noise."""
+    with Path(path).open("w") as fh:
+        fh.write("test,quantity,control,measured,model_q05,model_q95,predictive_q05,predictive_q95\n")
+        for tid, b in bands.items():
+            for q, d in b.items():
+                if q in ("x", "data"):
+                    continue
+                (m_lo, m_hi), (p_lo, p_hi) = d["model"], d["predictive"]
+                for i, x in enumerate(b["x"]):
+                    fh.write(f"{tid},{q},{x!r},{b['data'][q][i]!r},{m_lo[i]!r},{m_hi[i]!r},{p_lo[i]!r},{p_hi[i]!r}\n")
+    return path
 
 
 def plot_fit(res, tests, path, curves, title=None, compare=None):
@@ -369,6 +402,8 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     roles = dict({t.id: "fitted" for t in ev.fitted}, **{t.id: "predicted" for t in ev.predicted})
     doc = fit_summary(res, settings)
     curves = {"main": dict(ev.curves)}
+    if res.uncertainty is not None:  # drawn under the main law's curves
+        curves["band"] = res.uncertainty["bands"]
     drawn = []
     comparisons = []
     for k, other_res in enumerate(_as_list(compare)):
@@ -391,7 +426,9 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     if protocol is not None:
         doc["cross_kind"]["protocol"] = protocol
     write_json(doc, out / "fit.json")
-    write_model_curves(out / "model_curves.csv", doc, curves)
+    write_model_curves(out / "model_curves.csv", doc, {k: v for k, v in curves.items() if k != "band"})
+    if res.uncertainty is not None:
+        write_bands(out / "bands.csv", res.uncertainty["bands"])
     rows = summary_rows(doc, everything, roles)
     write_rows_csv(out / "summary.csv", rows + cross_kind_rows(doc["cross_kind"]["table"]))
     names = [doc["law"]] + [c["law"] for c in comparisons if "fit" in c]
@@ -407,7 +444,8 @@ def write_report(out, res, tests=None, validate=None, settings=None, compare=Non
     per_kind = per_kind.result() if per_kind is not None else plot_tests(doc, everything, roles, curves, out)
     figures = ([p.name for p in per_kind] + (["critical_state.png"] if critical else [])
                + (["stress_dilatancy.png"] if dilatancy else []))
-    files = ["fit.json", "summary.csv", "summary.png", "model_curves.csv", "fit.png", *figures, "residuals.png"]
+    files = ["fit.json", "summary.csv", "summary.png", "model_curves.csv", *(["bands.csv"] if res.uncertainty else []),
+             "fit.png", *figures, "residuals.png"]
     write_html(out / "report.html", doc, rows, figures=["summary.png", "fit.png", *figures, "residuals.png"])
     files.append("report.html")
     if log:

@@ -1,0 +1,177 @@
+"""The uncertainty of a fit at the Laplace level: the Gaussian against the closed form of a
+linear model, the prior's curvature against finite differences, the noise level of
+synthetic data with a known noise recovered, and the bands of a perfectly specified case
+covering about 90 % of held-out measured points."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import granjax as gj
+from granjax.calibration import _fit as cal
+from granjax.calibration import _uncertainty as unc
+from granjax.calibration._labtest import LabTest
+from granjax.calibration._space import Space
+
+
+def test_the_gaussian_of_a_linear_model_is_its_closed_form_posterior():
+    """For residuals linear in theta, with Gaussian noise of known levels per block and a
+    Gaussian prior of precision ``c``, the posterior is Gaussian with precision
+    ``J^T diag(f^2 / sigma^2) J + diag(c)``: the function's covariance is its inverse, and
+    samples drawn with its root have that covariance."""
+    rng = np.random.default_rng(0)
+    J = rng.standard_normal((120, 3)) @ np.diag([1.0, 10.0, 0.1])
+    factor = rng.uniform(0.5, 2.0, 120)
+    factor[:5] = np.nan  # points a weight of 0 leaves out
+    sigma = np.where(np.arange(120) < 60, 0.02, 0.05)
+    c = np.array([0.0, 0.3, 1.0])
+    cov, root = unc.gaussian(J, factor, sigma, c)
+    ok = np.isfinite(factor)
+    precision = (J[ok] * (factor[ok] / sigma[ok])[:, None]).T @ (J[ok] * (factor[ok] / sigma[ok])[:, None]) + np.diag(c)
+    assert np.allclose(cov, np.linalg.inv(precision), rtol=1e-10, atol=0)
+    assert np.allclose(root @ root.T, cov, rtol=1e-10, atol=0)
+    z = rng.standard_normal((200_000, 3)) @ root.T
+    assert np.allclose(np.cov(z.T), cov, rtol=0.02, atol=0.02 * np.sqrt(np.outer(np.diag(cov), np.diag(cov))))
+    assert np.allclose(z.mean(axis=0), 0.0, atol=4 * np.sqrt(np.diag(cov) / z.shape[0]))
+
+
+def test_the_prior_curvature_is_the_second_derivative_of_the_bounds_log_density():
+    """Uniform on the bounds in the physical parameter: in theta the density is the map's
+    derivative, ``log p = log s + log(1 - s) + const``; log-uniform (``exp``) is flat."""
+    space = Space(("M", "E_ref"), {"M": (1.0, 3.0), "E_ref": None})
+    h = 1e-3
+    for t in (-3.0, -0.5, 0.0, 1.2, 4.0):
+        def logp(x):
+            s = 1.0 / (1.0 + np.exp(-x))
+            return np.log(s) + np.log1p(-s)
+
+        fd = -(logp(t + h) - 2 * logp(t) + logp(t - h)) / h ** 2
+        got = unc.prior_curvature(space, np.array([t, t]))
+        assert got[0] == pytest.approx(fd, rel=1e-4) and got[1] == 0.0
+
+
+def test_noise_for_a_kind_never_fitted_is_borrowed_and_named():
+    noise = {("drained", "q"): 0.02, ("drained", "epsv"): 0.04, ("oedometric", "e"): 0.01}
+    assert unc.noise_for(noise, "drained", "q") == (0.02, "fitted drained q")
+    s, where = unc.noise_for(noise, "undrained", "q")
+    assert s == 0.02 and where == "not fitted: the largest fitted level (drained q)"
+    s, where = unc.noise_for(noise, "undrained", "p")  # a stress: from the stresses, not epsv's larger level
+    assert s == 0.02 and where == "not fitted: the largest fitted level of its family (drained q)"
+    s, where = unc.noise_for({("oedometric", "e"): 0.01}, "undrained", "p")
+    assert s == 0.01 and where == "not fitted: the largest fitted level of any quantity (oedometric e)"
+
+
+TRUE = dict(gj.EvesqueIsotropic().default_params(), M=2.3, E_ref=25_000.0, n=0.8, Gamma=1.97, lam=0.032, k_p=3.3)
+NOISE = 0.02
+
+
+def _tests(cases, seed, prefix):
+    """Drained tests at ``cases`` with relative noise NOISE of the residuals' scales."""
+    law = gj.EvesqueIsotropic()
+    rng = np.random.default_rng(seed)
+    runs = []
+    for p0, e0 in cases:
+        prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))
+        runs.append(gj.check(gj.simulate(law, TRUE, prog, gj.initial_state(p=p0, e=e0), cal.FIT_OPTIONS)).columns())
+    ev_range = max(np.ptp(c["epsv"]) for c in runs)
+    out = []
+    for i, ((p0, e0), c) in enumerate(zip(cases, runs)):
+        data = {"eps1": c["eps1"], "p": c["p"], "e": c["e"],
+                "q": c["q"] + NOISE * np.max(c["q"]) * rng.standard_normal(len(c["q"])),
+                "epsv": c["epsv"] + NOISE * ev_range * rng.standard_normal(len(c["q"]))}
+        out.append(LabTest(id=f"{prefix}{i}", kind="drained", data=data, p0=p0, e0=e0))
+    return out
+
+
+@pytest.fixture(scope="module")
+def laplace_fit():
+    fitted = _tests([(50.0, 0.95), (200.0, 0.93), (100.0, 0.76), (200.0, 0.74), (400.0, 0.8)], 1, "F")
+    held_out = _tests([(80.0, 0.9), (300.0, 0.78), (150.0, 0.85)], 2, "H")
+    settings = gj.FitSettings(free=("M", "E_ref", "k_p"), n_points=40, uncertainty="laplace", samples=300)
+    start = dict(TRUE, M=2.0, E_ref=20_000.0, k_p=3.0)
+    return gj.fit(gj.EvesqueIsotropic(), fitted, settings, start=start, predict=held_out, log=None), held_out
+
+
+def test_the_noise_of_synthetic_data_is_recovered(laplace_fit):
+    res, _ = laplace_fit
+    noise = res.uncertainty["noise"]["drained"]
+    for q in ("q", "epsv"):
+        assert noise[q]["sigma"] == pytest.approx(NOISE, rel=0.15), q
+        assert noise[q]["from"] == f"fitted drained {q}"
+
+
+def test_the_intervals_agree_with_the_linear_errors_and_hold_the_truth(laplace_fit):
+    """The samples' sd is the standard error of the linearised fit (the same Jacobian,
+    noise per quantity instead of one s^2, and a prior), and the truth lies well inside."""
+    res, _ = laplace_fit
+    for k, v in res.uncertainty["parameters"].items():
+        assert v["sd"] == pytest.approx(res.se[k], rel=0.3), k
+        assert abs(v["mean"] - TRUE[k]) < 4 * v["sd"], k
+        assert v["q05"] < res.params[k] < v["q95"], k
+
+
+def test_the_bands_of_a_perfectly_specified_case_cover_about_90_percent(laplace_fit):
+    res, held_out = laplace_fit
+    cov = res.uncertainty["coverage"]
+    assert set(cov) == {t.id for t in res.evaluation.fitted} | {t.id for t in held_out}
+    held = [cov[t.id] for t in held_out]
+    assert 0.8 <= np.mean(held) <= 0.97, cov
+    assert 0.8 <= np.mean([cov[t.id] for t in res.evaluation.fitted]) <= 0.97, cov
+    b = res.uncertainty["bands"]["H0"]
+    for q in ("q", "epsv"):
+        (m_lo, m_hi), (p_lo, p_hi) = (np.asarray(x) for x in b[q]["model"]), (np.asarray(x) for x in
+                                                                                b[q]["predictive"])
+        assert np.all(p_lo <= m_lo + 1e-12) and np.all(m_hi <= p_hi + 1e-12) and np.all(m_lo <= m_hi)
+        assert len(b["x"]) == len(m_lo) == cal.SCORE_POINTS
+
+
+def test_the_report_carries_the_uncertainty(laplace_fit, tmp_path):
+    """fit.json's ``uncertainty`` (method, parameters with mean/sd/q05/q95, coverage,
+    noise), summary.csv's coverage column, bands.csv, and the bands drawn in the figure."""
+    res, held_out = laplace_fit
+    doc = gj.write_report(tmp_path, res, log=None)
+    u = json.loads((tmp_path / "fit.json").read_text())["uncertainty"]
+    assert u["method"] == "laplace" and set(u["parameters"]) == {"M", "E_ref", "k_p"}
+    assert set(u["parameters"]["M"]) >= {"mean", "sd", "q05", "q95", "rhat", "ess"}
+    assert u["coverage"] == pytest.approx(res.uncertainty["coverage"]) and "bands" not in u
+    assert u["coverage_predicted"]["drained"] == pytest.approx(np.median([u["coverage"][t.id] for t in held_out]))
+    assert doc["uncertainty"] == u
+    header = (tmp_path / "summary.csv").read_text().splitlines()[0]
+    assert "coverage 90 %" in header
+    rows = (tmp_path / "bands.csv").read_text().splitlines()
+    assert rows[0].startswith("test,quantity,control,measured,model_q05")
+    assert len(rows) == 1 + 8 * 2 * cal.SCORE_POINTS
+    html = (tmp_path / "report.html").read_text()
+    assert "Uncertainty (laplace)" in html and "coverage of the predicted tests" in html
+
+    from granjax.calibration._figures import tests_figure
+
+    curves = {"main": res.evaluation.curves, "band": res.uncertainty["bands"]}
+    roles = {t.id: "predicted" for t in held_out}
+    fig = tests_figure(doc, "drained", list(held_out), roles, curves)
+    ax = fig.axes[0]
+    assert len(ax.collections) >= 2  # the two bands (fill_between), under the curves
+    label = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "90 % band, model + noise" in label and "90 % band, model" in label
+
+
+def test_uncertainty_settings_are_checked_and_name_their_field(tmp_path):
+    with pytest.raises(ValueError, match="uncertainty = 'nuts'"):
+        gj.FitSettings(uncertainty="nuts")
+    with pytest.raises(ValueError, match="samples = 5"):
+        gj.FitSettings(samples=5)
+    from granjax.calibration._demo import demo_dir
+    from granjax.calibration._recipe import parse_recipe
+
+    drained = {"format": "csv", "path": str(demo_dir() / "demo_drained.csv"), "kind": "drained", "test_id": "test_id",
+               "tests": ["D1"]}
+    doc = {"law": {"name": "evesque"}, "fit": {"free": ["M"]}, "data": [drained], "compare": {"law": "none"}}
+    r = parse_recipe(dict(doc, uncertainty={"method": "laplace", "samples": 50}), base=tmp_path)
+    assert r.fit.uncertainty == "laplace" and r.fit.samples == 50
+    for bad, msg in (({"method": "mcmc"}, "uncertainty.method = 'mcmc'"), ({"samples": 1}, "uncertainty.samples = 1"),
+                     ({"level": 1}, "uncertainty = ")):
+        with pytest.raises(gj.ConfigError, match=msg):
+            parse_recipe(dict(doc, uncertainty=bad), base=tmp_path)
