@@ -248,7 +248,7 @@ def laws_benchmark(n_batch=1000):
     import jax.numpy as jnp
 
     import granjax as gj
-    from granjax.driver._mixed import newton, reduce_rows, zone_scale
+    from granjax.laws._response import newton, reduce_rows, zone_scale
 
     out = {}
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))

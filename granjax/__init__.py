@@ -38,6 +38,7 @@ from ._plot import plot_trajectory as plot_trajectory  # noqa: E402
 from ._runtime import configure_runtime as configure_runtime  # noqa: E402
 from ._xla import compiler_options as compiler_options  # noqa: E402
 from ._status import ConfigError as ConfigError, SimulationError as SimulationError, Status as Status  # noqa: E402
+from ._status import StopReason as StopReason  # noqa: E402
 from .calibration import (  # noqa: E402
     DataWarning as DataWarning,
     Evaluation as Evaluation,

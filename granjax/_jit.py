@@ -31,10 +31,7 @@ import numpy as np
 
 from ._xla import compiler_options
 
-try:  # whether a trace is active: private in jax 0.10, and checked once per call
-    from jax._src.core import trace_state_clean as _trace_state_clean
-except ImportError:  # pragma: no cover - a JAX that moved it: never the options
-    _trace_state_clean = None
+from ._private import trace_state_clean
 
 #: how many compiled structures one :func:`leaf_jit` keeps (each holds jax's own cache)
 MAX_STRUCTURES = 256
@@ -175,7 +172,7 @@ def _top_level() -> bool:
     """No trace is active: an eager call from the caller's own code, the one place where
     ``jax.jit`` takes compiler options (a jit traced inside another one, or inside
     ``jax.grad``'s linearisation, raises on them). A JAX without the check: never."""
-    return _trace_state_clean is not None and _trace_state_clean()
+    return trace_state_clean()
 
 
 class _Jit:

@@ -62,6 +62,31 @@ class Status(enum.IntEnum):
         return f"{s.name}: {s.message}"
 
 
+class StopReason(enum.StrEnum):
+    """Why a fit's optimiser stopped (``FitResult.stop_reason``; ``fit.json``'s
+    ``convergence.stop_reason``, by value). Each member is its name and its message, as
+    :class:`Status`'s are; :attr:`converged` says whether it is a convergence."""
+
+    FTOL = "ftol", "the relative loss change fell below ftol"
+    XTOL = "xtol", "the step fell below xtol (relative to |theta|)"
+    GTOL = "gtol", "the gradient norm |J^T r| fell below gtol |r|^2"
+    NO_IMPROVEMENT = "no_improvement", (
+        "no damped step lowered the loss, down to steps below xtol (a local minimum to round-off)")
+    MAX_ITER = "max_iter", "the iteration cap was reached before convergence (the fit is not converged)"
+    NON_FINITE = "non_finite", "the loss or its gradient became non-finite"
+    PREDICTION = "prediction", "nothing fitted (a prediction with given parameters)"
+
+    def __new__(cls, value: str, message: str):
+        member = str.__new__(cls, value)
+        member._value_ = value
+        member.message = message
+        return member
+
+    @property
+    def converged(self) -> bool:
+        return self in (StopReason.FTOL, StopReason.XTOL, StopReason.GTOL, StopReason.NO_IMPROVEMENT)
+
+
 class SimulationError(RuntimeError):
     """A run failed; ``.trajectory`` holds what was computed up to the failure."""
 

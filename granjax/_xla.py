@@ -43,6 +43,7 @@ from __future__ import annotations
 import os
 
 from ._env import switched_off
+from ._private import backend_started as _backend_started
 
 #: the settings, each as ``(name, value in XLA_FLAGS, value as a per-program compile
 #: option)``. XLA:CPU's default YNNPACK fusions are dots and reductions: the flag's
@@ -65,14 +66,6 @@ def _version(text: str) -> tuple[int, ...]:
             break
         out.append(int(digits))
     return tuple(out)
-
-
-def _backend_started() -> bool:
-    try:
-        from jax._src import xla_bridge
-    except ImportError:  # pragma: no cover - a JAX without this module: assume started
-        return True
-    return bool(getattr(xla_bridge, "_backends", {"?": None}))
 
 
 def _missing(environ, jaxlib_version):

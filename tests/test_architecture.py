@@ -89,7 +89,81 @@ def _imports(path: Path):
             out.add(mod)
             if not node.module:
                 out.update(f"{mod}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "granjax":
+            out.add(node.module)
+            out.update(f"{node.module}.{a.name}" for a in node.names if node.module == "granjax")
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name.split(".")[0] == "granjax")
     return out
+
+
+def _module_graph():
+    """``{module: the granjax modules it imports}`` over the package's files (a package by
+    its ``__init__``), lazy imports included."""
+    files = {".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__"): p
+             for p in PKG.rglob("*.py")}
+    return {mod: {m for m in _imports(path) if m in files and m != mod} for mod, path in files.items()}
+
+
+def test_no_two_modules_import_each_other_even_lazily():
+    """The import graph has no circle (a lazy import inside a function counts: a circle is
+    two modules that need each other, wherever the import is written). A package's
+    ``__init__`` re-exporting its submodules is not an edge back."""
+    graph = _module_graph()
+    for mod in graph:  # an __init__'s own submodules, and the root's re-exports, are its surface
+        if (PKG / Path(*mod.split(".")[1:]) / "__init__.py").exists():
+            graph[mod] = {m for m in graph[mod] if not m.startswith(mod + ".")}
+    graph["granjax"] = set()
+    state, cycles = {}, []
+
+    def visit(m, stack):
+        state[m] = 1
+        for n in sorted(graph[m]):
+            if state.get(n) == 1:
+                cycles.append(stack[stack.index(n):] + [n])
+            elif n not in state:
+                visit(n, stack + [n])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [m])
+    assert not cycles, cycles
+
+
+def test_the_import_reader_sees_absolute_imports_too(tmp_path):
+    """An ``import granjax`` or ``from granjax.x import y`` inside the package is an import
+    like a relative one: the layer test must see it."""
+    path = ROOT / "granjax" / "calibration" / "_probe_for_the_test.py"
+    try:
+        path.write_text("import granjax\nfrom granjax.driver import _simulate\ndef f():\n    import granjax.sweep\n")
+        assert _imports(path) >= {"granjax", "granjax.driver", "granjax.sweep"}
+    finally:
+        path.unlink()
+
+
+def test_the_driver_never_asks_a_law_what_it_is():
+    """Outside ``granjax/laws`` no module checks a law's class (``isinstance`` on a class
+    of the laws package, or a helper like the former ``_is_rate_law``): the driver, the
+    calibration and the sweeps ask every law the same questions (``row_reduction``,
+    ``row_response``, ``no_response``, ``start_for``)."""
+    law_classes = set()
+    for path in (PKG / "laws").rglob("*.py"):
+        law_classes |= {n.name for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.ClassDef)}
+    bad = []
+    for path in PKG.rglob("*.py"):
+        if (PKG / "laws") in path.parents:
+            continue
+        text = path.read_text()
+        if "_is_rate_law" in text:
+            bad.append(f"{path.relative_to(ROOT)}: _is_rate_law")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "isinstance" and len(node.args) == 2:
+                names = {n.id if isinstance(n, ast.Name) else n.attr for n in ast.walk(node.args[1])
+                         if isinstance(n, (ast.Name, ast.Attribute))}
+                if names & law_classes:
+                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: isinstance(..., {sorted(names & law_classes)})")
+    assert not bad, bad
 
 
 #: Each room and the rooms it may import (below it). The command line sits on top.
@@ -101,7 +175,7 @@ LAYERS = {
     "granjax.calibration": {"granjax.driver", "granjax.laws", "granjax._runtime"},
     "granjax.paper": {"granjax.driver", "granjax.laws", "granjax._runtime"},
 }
-GROUND = {"granjax._env", "granjax._xla", "granjax._conventions", "granjax._status", "granjax._state", "granjax._jit", "granjax._io", "granjax._plot",
+GROUND = {"granjax._env", "granjax._private", "granjax._xla", "granjax._conventions", "granjax._status", "granjax._state", "granjax._jit", "granjax._io", "granjax._plot",
           "granjax._version"}
 
 
@@ -239,3 +313,18 @@ def test_the_docs_site_builds_strict_and_lists_every_public_name(tmp_path):
     public = {n for n in dir(gj) if not n.startswith("_") and n not in ("laws", "driver", "calibration", "sweep",
                                                                          "paper", "annotations")}
     assert public <= listed, sorted(public - listed)
+
+
+def test_outcomes_are_one_vocabulary_of_enumerations():
+    """A stage's Status, a phase's hand-over and a fit's stop reason are enumerations whose
+    members carry their messages; the phase codes leave Status's free; a stop reason is
+    its string in fit.json."""
+    import json
+
+    from granjax.driver._phase import PhaseEnd
+
+    assert not {int(p) for p in PhaseEnd} & {s.code for s in gj.Status}
+    assert all(r.message for r in gj.StopReason) and all(s.message for s in gj.Status)
+    assert gj.StopReason("ftol").converged and not gj.StopReason.MAX_ITER.converged
+    assert json.dumps({"stop_reason": gj.StopReason.FTOL}) == '{"stop_reason": "ftol"}'
+    assert f"{gj.StopReason.NO_IMPROVEMENT}" == "no_improvement"

@@ -28,14 +28,7 @@ from __future__ import annotations
 
 import os
 
-
-def _errors_module():
-    """equinox's module that reads the mode at trace time (``None`` if it moved)."""
-    try:
-        from equinox import _errors
-    except ImportError:  # pragma: no cover - another equinox layout: leave it alone
-        return None
-    return _errors if isinstance(getattr(_errors, "EQX_ON_ERROR", None), str) else None
+from .._private import equinox_errors as _errors_module
 
 
 def mode() -> str:

@@ -21,14 +21,14 @@ import numpy as np
 
 from .._jit import filter_jit
 from .._state import MaterialState, as_leaves
-from .._status import Status
+from .._status import Status, StopReason
 from ..driver._options import FIRST_PASS_STEPS, with_max_steps
 from ..driver._simulate import simulate
 from ._labdata import LabTest
 from ._optimise import adam, levenberg_marquardt
 from ._settings import FitSettings, settings_from
 from ._uncertainty import laplace
-from ._programs import FIT_OPTIONS, initial_sigma, prepare_tests, program_for
+from ._programs import FIT_OPTIONS, SCORE_POINTS, initial_sigma, prepare_tests, program_for
 from ._residuals import (
     _loss_and_grad,
     _residuals_and_jacobian,
@@ -93,8 +93,8 @@ class FitResult:
     seconds: float
     n_residuals: int
     method: str
-    #: why the best start's optimiser stopped (a key of :data:`STOP_REASONS`)
-    stop_reason: str = "none"
+    #: why the best start's optimiser stopped (a :class:`~granjax.StopReason`, a string)
+    stop_reason: StopReason = StopReason.MAX_ITER
     #: convergence diagnostics: gradient norm, condition number of J^T J, parameters on
     #: a bound (their standard errors are meaningless there)
     diagnostics: dict = dataclasses.field(default_factory=dict)
@@ -314,7 +314,7 @@ def prediction(law, params, tests, settings: FitSettings | None = None, *, predi
     return FitResult(law=law, params=params, free=(), theta=jnp.zeros(0), loss=float(r @ r), se={},
                      correlation=np.zeros((0, 0)), starts=[], history=[], groups=groups,
                      seconds=time.perf_counter() - t0, n_residuals=int(r.size), method="none (prediction)",
-                     stop_reason="prediction", evaluation=evaluate(law, params, tests, predict, groups))
+                     stop_reason=StopReason.PREDICTION, evaluation=evaluate(law, params, tests, predict, groups))
 
 
 def simulate_test(law, params, test: LabTest, options=None):
@@ -323,10 +323,6 @@ def simulate_test(law, params, test: LabTest, options=None):
     sigma0 = initial_sigma(test)
     state0 = MaterialState(sigma=sigma0, eps=jnp.zeros(3), v=jnp.asarray(1.0 + test.e0), x=None)
     return simulate(law, params, prog, state0, options or FIT_OPTIONS)
-
-
-#: Measured control values per test at which a report's R² and RMSE are computed.
-SCORE_POINTS = 40
 
 
 def _score(g, vals, status, i) -> dict:

@@ -98,7 +98,7 @@ def _convergence(doc):
 
 def _cross_kind(doc):
     """The cross-kind validation table (and the protocol's, when it ran), and the oedometer rule."""
-    from ._report import table_entries
+    from ._kinds import table_entries
 
     ck = doc.get("cross_kind", {})
     out = ["<h2>Across kinds</h2><p>median and worst R² per kind and quantity, for the tests each law was "

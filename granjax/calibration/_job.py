@@ -20,7 +20,6 @@ def _compare_fit(name, tests, recipe, log, predict=None, start=None):
     ``predict``: the tests it predicts (default: the recipe's ``[[validate]]``);
     ``start``: parameters to start a refit from (the protocol's previous row)."""
     predict = recipe.validate if predict is None else predict
-    from ..laws._camclay import CamClay
     from ..laws._registry import make_law
 
     law = make_law(name)
@@ -39,9 +38,7 @@ def _compare_fit(name, tests, recipe, log, predict=None, start=None):
     if start is not None:
         start = dict(law.default_params(), **{k: v for k, v in start.items() if k in law.parameter_names()})
     else:
-        start = dict(law.default_params())
-        if isinstance(law, CamClay):
-            start = camclay_start(tests, start)
+        start = law.start_for(law.default_params(), [(t.p0, t.e0) for t in tests])
     if log:
         log(f"side-by-side fit with {name} (its own start, run to convergence):")
     return fit(law, tests, settings.replace(max_iter=max(settings.max_iter, 60)), start=start, log=log,
@@ -143,23 +140,9 @@ def comparison_start(main_law, params, law):
     return dict(law.default_params(), **{k: v for k, v in params.items() if same_meaning(main.get(k), mine.get(k))})
 
 
-def camclay_start(tests, start):
-    """Cam-clay's start for a sand: the defaults, with ``Gamma`` raised where needed so
-    that every sample starts inside its yield surface.
-
-    Starts from the data were tried on KFS and are worse: ``M`` from the drained tests'
-    end ratio ``q/p`` (1.41) stalls LM at a loss of 733 (the default ``M = 1.2`` reaches
-    1.6 in 20 steps), and a sand's ``lam`` from the end states (0.03) makes the dense
-    samples' ``p_c`` (exponential in ``1/(lam - kappa)``) overflow (loss ~1e9)."""
-    out = dict(start)
-    need = max(1.0 + t.e0 + out["lam"] * np.log(t.p0 / out["p_ref"]) for t in tests) + 0.05
-    out["Gamma"] = max(out["Gamma"], float(need))
-    return out
-
-
 def log_cross_kind(ck, log):
     """Print the cross-kind table (and the protocol's, when it ran)."""
-    from ._report import table_entries
+    from ._kinds import table_entries
 
     log("\nacross kinds (median / worst R²):")
     lines = {}

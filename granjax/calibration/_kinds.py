@@ -49,3 +49,12 @@ STRESS_LIKE = frozenset({"q", "p", "sig1", "sig3"})
 #: simulation starts where the first loading reaches this stress, from the void ratio
 #: measured there, with sigma3 = sigma1/2; the points below it are not scored.
 OEDOMETER_SEATING_STRESS = 10.0
+
+
+def table_entries(table):
+    """``(law, role, kind, quantity, stats)`` for every entry of a cross-kind table."""
+    for law, by_role in table.items():
+        for role, by_kind in by_role.items():
+            for kind, by_q in by_kind.items():
+                for q, d in by_q.items():
+                    yield law, role, kind, q, d

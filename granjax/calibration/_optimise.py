@@ -6,17 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._status import StopReason
 
-#: Why an optimiser stopped (``FitResult.stop_reason``, ``fit.json``).
-STOP_REASONS = {
-    "ftol": "the relative loss change fell below ftol",
-    "xtol": "the step fell below xtol (relative to |theta|)",
-    "gtol": "the gradient norm |J^T r| fell below gtol |r|^2",
-    "no_improvement": "no damped step lowered the loss, down to steps below xtol (a local minimum to round-off)",
-    "max_iter": "the iteration cap was reached before convergence (the fit is not converged)",
-    "non_finite": "the loss or its gradient became non-finite",
-    "prediction": "nothing fitted (a prediction with given parameters)",
-}
+
+#: Why an optimiser stopped, by name (``fit.json``'s strings): :class:`~granjax.StopReason`'s messages.
+STOP_REASONS = {r.value: r.message for r in StopReason}
 
 
 def _on_host(r_and_J):
@@ -45,16 +39,16 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
     r, J = r_and_J(theta)
     loss = float(r @ r)
     if not np.isfinite(loss):
-        return theta, loss, [loss], 1, "non_finite"
+        return theta, loss, [loss], 1, StopReason.NON_FINITE
     lam = lam0
     history = [loss]
     n_eval = 1
-    reason = "max_iter"
+    reason = StopReason.MAX_ITER
     for it in range(max_iter):
         A = J.T @ J
         g = J.T @ r
         if float(np.max(np.abs(g))) < gtol * max(loss, 1e-300):
-            reason = "gtol"
+            reason = StopReason.GTOL
             break
         D = np.diag(np.maximum(np.diag(A), 1e-12))
         improved = False
@@ -76,7 +70,7 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
                 break
             lam *= 4.0
         if not improved:
-            reason = "no_improvement"
+            reason = StopReason.NO_IMPROVEMENT
             break
         rel = (loss - loss_new) / max(loss, 1e-300)
         small_step = float(np.linalg.norm(step)) < xtol * (1.0 + float(np.linalg.norm(theta)))
@@ -88,13 +82,13 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
         if on_iter is not None:
             on_iter(theta, loss, history)
         if rel < ftol:
-            reason = "ftol"
+            reason = StopReason.FTOL
             break
         if small_step:
-            reason = "xtol"
+            reason = StopReason.XTOL
             break
     if log:
-        log(f"    LM stopped: {reason} ({STOP_REASONS[reason]})")
+        log(f"    LM stopped: {reason} ({reason.message})")
     return theta, loss, history, n_eval, reason
 
 
@@ -114,9 +108,9 @@ def adam(loss_and_grad, theta, steps=200, lr=0.05, log=None, on_iter=None):
             if on_iter is not None:
                 on_iter(theta, loss, history)
         if not np.all(np.isfinite(np.asarray(g))):
-            return best[1], best[0], history, i + 1, "non_finite"
+            return best[1], best[0], history, i + 1, StopReason.NON_FINITE
         upd, state = opt.update(g, state)
         theta = optax.apply_updates(theta, upd)
         if log and (i % 20 == 0 or i == steps - 1):
             log(f"    Adam {i:4d}  loss {loss:.6e}")
-    return best[1], best[0], history, steps, "max_iter"
+    return best[1], best[0], history, steps, StopReason.MAX_ITER

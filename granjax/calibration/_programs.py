@@ -48,6 +48,10 @@ class Prepared(eqx.Module):
     direction: int = eqx.field(static=True, default=1)
 
 
+#: Measured control values per test at which a report's R² and RMSE (and an
+#: uncertainty's bands and coverage) are computed.
+SCORE_POINTS = 40
+
 FIT_OPTIONS = Options(rtol=1e-6, atol=1e-8, n_save=201, adjoint="forward")
 
 

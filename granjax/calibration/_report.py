@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from ..driver._names import header
-from ._kinds import COMPARED, OEDOMETER_SEATING_STRESS
+from ._kinds import COMPARED, OEDOMETER_SEATING_STRESS, table_entries
 from .._io import write_json
+from .._status import StopReason
 from ..laws._parameters import describe
 from .._plot import pyplot
 
@@ -37,11 +38,8 @@ def _versions():
 
 def convergence(res):
     """Why the fit stopped and how well it converged (``fit.json``, the console)."""
-    from ._optimise import STOP_REASONS
-
-    reason = res.stop_reason
-    return dict({"stop_reason": reason, "message": STOP_REASONS.get(reason, reason),
-                 "converged": reason in ("ftol", "xtol", "gtol", "no_improvement"),
+    reason = StopReason(res.stop_reason)
+    return dict({"stop_reason": reason.value, "message": reason.message, "converged": reason.converged,
                  "iterations": max(len(res.history) - 1, 0)}, **res.diagnostics)
 
 
@@ -331,15 +329,6 @@ def cross_kind(doc, tests, roles) -> dict:
         d = law_doc(doc, law_role)
         out[labels[law_role]] = kind_table(dict(d.get("fit", {}), **d.get("validation", {})), tests, roles)
     return out
-
-
-def table_entries(table):
-    """``(law, role, kind, quantity, stats)`` for every entry of a cross-kind table."""
-    for law, by_role in table.items():
-        for role, by_kind in by_role.items():
-            for kind, by_q in by_kind.items():
-                for q, d in by_q.items():
-                    yield law, role, kind, q, d
 
 
 def cross_kind_rows(table) -> list[dict]:

@@ -20,7 +20,7 @@ that has it:
 
 A parameter without the data for it keeps its default; every estimate is clipped into
 the fit's box and says where it came from (the report shows it). Cam-clay keeps its own
-start rule (:func:`~granjax.calibration._job.camclay_start`: data starts were measured to
+start rule (:meth:`granjax.CamClay.start_for`: data starts were measured to
 stall it).
 """
 

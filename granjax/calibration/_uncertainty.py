@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 from ._kinds import STRESS_LIKE
-from ._programs import prepare_tests, residual_scale
+from ._programs import SCORE_POINTS, prepare_tests, residual_scale
 from ._residuals import group_model_jit
 
 #: The uncertainty levels a fit offers (``"none"``: the fit's point estimate alone).
@@ -185,8 +185,6 @@ def run_bands(law, samples, tests, noise, options, rng):
     """Each parameter set of ``samples`` over ``tests`` at the scoring points (one compiled
     program per group, reused for every sample); the bands, each test's coverage and the
     number of samples whose runs failed (a non-finite value: left out of the bands)."""
-    from ._fit import SCORE_POINTS
-
     bands, coverage, used_noise, failed = {}, {}, {}, set()
     if not samples or not tests:
         return dict(bands, _noise=used_noise), coverage, 0

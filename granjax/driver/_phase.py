@@ -1,7 +1,7 @@
 """One stage phase: a diffeqsolve of fixed control rows, its events and saved points.
 
 A phase integrates ``y = (sigma, eps, v, x)`` with diffrax (Tsit5, PID step control)
-under one reduced set of control rows (:mod:`granjax._mixed`), until the stage's stop
+under one reduced set of control rows (:mod:`granjax.laws._response`), until the stage's stop
 condition, leaving the law's domain, losing every zone, the undrained bifurcation (if
 watched) or a law switch (if watched). The loss of every zone is read from a marker
 integrated beside ``y`` (its rate is 1 where no zone is admissible), so no event
@@ -12,22 +12,31 @@ interpolation coefficients).
 
 from __future__ import annotations
 
+import enum
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 from .._status import Status
 from .._conventions import deviator, deviatoric_strain, mean_stress, volumetric_strain
-from ._mixed import Reduction, _is_rate_law, law_response, phase_reduction
+from ..laws._response import Reduction
 from ._names import STATE_QUANTITIES
 from ._stage import Stage
 
 
-# Internal markers between the phases of one stage (never a returned status, so never a
-# member of Status): the phase ended at the undrained bifurcation (the characteristic
-# phase follows), or at a law switch (e.g. elastic -> plastic; the next phase follows).
-_BIFURCATED = 7
-_SWITCHED = 9
+class PhaseEnd(enum.IntEnum):
+    """How a phase hands over to the next phase of its stage: never a stage's returned
+    status, so not a member of :class:`~granjax.Status`, whose codes it leaves free."""
+
+    #: at the undrained bifurcation: the characteristic phase follows
+    BIFURCATED = 7
+    #: at a law switch (e.g. elastic -> plastic): the next phase follows
+    SWITCHED = 9
+
+
+_BIFURCATED = PhaseEnd.BIFURCATED.value
+_SWITCHED = PhaseEnd.SWITCHED.value
 
 
 def quantities(y, t, u_ref, q_kind):
@@ -64,7 +73,7 @@ def make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_switch, watch
     """``watch_bif`` (a boolean leaf): the bifurcation event is live in this phase.
     ``reference``: give each zone its reference sign (needed where the determinant's
     sign is read: the bifurcation watch and the ``through`` branch labels)."""
-    red = phase_reduction(law, params, S, E, y[0], y[2], y[3], reference=reference)
+    red = law.row_reduction(params, S, E, y[0], y[2], y[3], reference=reference)
     return Phase(red=red, stage=stage, t_stage0=t_stage0, u_ref=u_ref, watch_switch=watch_switch,
                  watch_bif=jnp.asarray(watch_bif))
 
@@ -80,7 +89,7 @@ def phase_response(law, params, phase: Phase, t, y):
     of 24; XLA inlines it, so the compiled program is the same)."""
     sigma, _, v, x = y
     b = phase.stage.rate(t - phase.t_stage0)
-    return law_response(law, params, phase.red, b, sigma, v, x, phase.watch_switch)
+    return law.row_response(params, phase.red, b, sigma, v, x, phase.watch_switch)
 
 
 def _rhs(law, params):
@@ -215,7 +224,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     res = sol.result
     ran_ok = (res == dfx.RESULTS.successful) | (res == dfx.RESULTS.event_occurred)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(y_end)]))
-    lost = Status.NOT_CONVERGED.code if _is_rate_law(law) else Status.NO_ZONE.code
+    lost = law.no_response.code
     status = jnp.where(
         stop_hit, Status.OK.code,
         jnp.where(dom_hit, Status.LEFT_DOMAIN.code, jnp.where(zone_lost, lost,
@@ -317,7 +326,7 @@ def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif
         y, t, go, status, first = carry
         watch_sw = (law.switch(params, y[0], y[2], y[3]) < -law.switch_tol) if law.max_switches else jnp.asarray(False)
         phase = make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_sw, watch_bif,
-                           reference=(bif_event or isinstance(branch, str)) and not _is_rate_law(law))
+                           reference=bif_event or isinstance(branch, str))
         t1 = jnp.where(go, t_stage0 + stage.t_max, t)
         grid, ys, y_last, t_last, st_j = solve_phase(law, params, phase, y, t, t1, bif_event, options)
         piece = points(law, params, phase, grid, ys, stage_index, branch, jnp.where(first, valid0, go))

@@ -2,9 +2,11 @@
 
 Each stage of a program imposes three control rows ``S dsig + E deps = b(t)``; the
 law's zones add three rows ``A dsig + B deps = 0`` each. At every right-hand side the
-driver solves every zone's mixed system (reduced to 3x3 once per phase,
-:mod:`granjax._mixed`), keeps the zones whose admissibility
-``g_sig.dsig + g_eps.deps >= 0`` holds and takes the first. The state
+driver asks the law for the increments the rows allow (:meth:`granjax.AbstractLaw.row_response`,
+the rows reduced to 3x3 once per phase, :mod:`granjax.laws._response`): a zone law solves
+every zone's mixed system, keeps the zones whose admissibility
+``g_sig.dsig + g_eps.deps >= 0`` holds and takes the first; a rate law solves its rate by
+Newton's method. The state
 ``y = (sigma, eps, v, x)`` is integrated with diffrax (Tsit5, PID step control with
 ``rtol``/``atol`` from :class:`Options`); ``dv = -v depsv`` (:mod:`granjax._phase`).
 
@@ -16,7 +18,7 @@ point to round-off.
 
 **Undrained bifurcation.** In stages with ``bifurcation`` set, a third event watches
 the sign of the determinant of the zone in use's mixed system, relative to that zone's
-sign at the isotropic state (``granjax._mixed.phase_reduction``), so that a change of
+sign at the isotropic state (:meth:`granjax.AbstractLaw.row_reduction`), so that a change of
 zone (unloading into extension loading on an undrained reversal) is not taken for a
 singular point. When it vanishes (``nu = 1/2`` for
 the isotropic law: every stress increment along ``(1,1,1)`` leaves the strain
@@ -55,9 +57,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._private import is_jvp_of_custom_vjp
 from .._status import Status
 from .._jit import leaf_jit, per_instance
-from ..laws._base import AbstractLaw
+from ..laws._base import AbstractLaw, check_law
 from ._mixed import increments as increments, response as response
 from ._phase import _BIFURCATED, characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
@@ -192,8 +195,7 @@ def validate(law, params, program, state0):
     It runs at every eager call, so it costs microseconds: the law's methods are looked
     up on its class (an ``eqx.Module`` wraps each method it hands out in a new object),
     and a program's own checks run once per program object (:func:`_check_rows`)."""
-    if not isinstance(law, AbstractLaw):
-        raise ValueError(f"law: expected a granjax law, got {type(law).__name__}")
+    check_law(law)
     if not isinstance(program, Program):
         raise ValueError(f"program: expected a granjax Program, got {type(program).__name__}")
     cls = type(law)
@@ -253,7 +255,7 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     try:
         return auto_adjoint(_simulate_jit, args, options, _jacobian_jit)
     except TypeError as err:
-        if not _is_jvp_of_custom_vjp(err):
+        if not is_jvp_of_custom_vjp(err):
             raise
     # jax.jvp / jax.jacfwd through the "auto" rule, a custom_vjp that JAX cannot push
     # forward: forward mode is the rule's own choice for a few inputs (the same values)
@@ -268,9 +270,5 @@ def _is_pushed_forward(tree) -> bool:
     return any(isinstance(a, JVPTracer) for a in jax.tree_util.tree_leaves(tree))
 
 
-def _is_jvp_of_custom_vjp(err: TypeError) -> bool:
-    """JAX's error for ``jax.jvp`` of a ``custom_vjp`` function (jax 0.10's wording)."""
-    text = str(err)
-    return "forward-mode autodiff" in text and "custom_vjp" in text
 
 

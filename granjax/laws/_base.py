@@ -13,9 +13,14 @@ linear inequalities on the increment
 
 and an optional state condition ``active`` (e.g. "on the yield surface", "q >= 0").
 
-The driver solves the mixed system of each zone, keeps the admissible ones and takes
-the first in the law's order of preference; how many were admissible is reported at
-every saved point (column ``n_admissible``), not hidden.
+The driver asks every law the same two things, and never what kind of law it is:
+:meth:`AbstractLaw.row_reduction` (a stage phase's control rows reduced once, with the
+law's stiffness scale) and :meth:`AbstractLaw.row_response` (the increments those rows
+allow at a state). A zone law answers by solving the mixed system of each zone, keeping
+the admissible ones and taking the first in the law's order of preference; how many were
+admissible is reported at every saved point (column ``n_admissible``), not hidden. A
+rate law (:class:`~granjax.laws._rate.AbstractRateLaw`) answers by Newton's method on its
+rate instead (:mod:`granjax.laws._response`).
 
 Parameters are a dict of array leaves (differentiable, vmappable); a law instance holds
 only configuration (sub-laws, names, options), so ``simulate(law, params, program,
@@ -30,8 +35,10 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from . import _parameters
+from . import _response
 from .._conventions import mean_stress
 from .._jit import per_instance
+from .._status import Status
 
 
 class Zones(eqx.Module):
@@ -113,6 +120,13 @@ class AbstractLaw(eqx.Module):
     def check_state(self, params, sigma, v, x) -> None:
         """Value checks on a concrete initial state (called outside jit). Raise ValueError."""
 
+    def start_for(self, params, states) -> dict:
+        """Start values of a fit from ``params`` for samples at ``states`` (``[(p0, e0)]``,
+        isotropic): ``params`` changed where the law cannot start every sample otherwise
+        (default: unchanged)."""
+        del states
+        return dict(params)
+
     # --- internal state ------------------------------------------------------------
     def init_internal(self, params, sigma, v):
         """Internal variables at the initial state (a pytree of arrays)."""
@@ -126,7 +140,27 @@ class AbstractLaw(eqx.Module):
 
     # --- the law -------------------------------------------------------------------
     def zones(self, params, sigma, v, x) -> Zones:
+        """The zones at a state (a zone law's description of itself; the driver reaches
+        them through :meth:`row_response`)."""
         raise NotImplementedError
+
+    # --- what the driver asks ---------------------------------------------------------
+    def row_reduction(self, params, S, E, sigma, v, x, reference=False):
+        """The control rows ``S dsig + E deps = b`` of a phase, reduced once at its initial
+        state (:class:`~granjax.laws._response.Reduction`); ``reference``: with each
+        zone's sign at the isotropic state, so that a change of zone is not taken for a
+        singular point (a law without zones ignores it)."""
+        return _response.zone_reduction(self, params, S, E, sigma, v, x, reference)
+
+    def row_response(self, params, red, b, sigma, v, x, before_switch=False):
+        """The increments the reduced rows ``red`` with right-hand side ``b`` allow at a
+        state: ``(dsig, deps, zone, n_admissible, det)``; ``n_admissible`` 0 ends the
+        phase with :attr:`no_response`, ``det`` (in ``[-1, 1]``) changes sign where the
+        mixed system is singular. ``before_switch``: the phase watches the law's switch."""
+        return _response.zone_response(self, params, red, b, sigma, v, x, before_switch)
+
+    #: The status of a phase where :meth:`row_response` finds no admissible increment.
+    no_response: ClassVar[Status] = Status.NO_ZONE
 
     def domain(self, params, sigma, v, x):
         """A scalar, positive inside the law's domain.
@@ -175,6 +209,12 @@ class AbstractLaw(eqx.Module):
         """``s1/s3`` of the characteristic state (``1 + M`` for Rowe), if the law has one."""
         del params
         return None
+
+
+def check_law(law, field="law") -> None:
+    """Raise ValueError naming ``field`` unless ``law`` is a granjax law."""
+    if not isinstance(law, AbstractLaw):
+        raise ValueError(f"{field}: expected a granjax law, got {type(law).__name__}")
 
 
 @per_instance

@@ -158,6 +158,19 @@ class CamClay(AbstractLaw):
         v = self.normal_line_intercept(params) - kappa * jnp.log(p0 / p_ref) - (lam - kappa) * jnp.log(p_c / p_ref)
         return MaterialState(sigma=sigma, eps=jnp.zeros(3), v=v, x=jnp.reshape(p_c, (1,)))
 
+    def start_for(self, params, states):
+        """``Gamma`` raised where needed so that every sample at ``states`` (isotropic ``(p0,
+        e0)``) starts inside its yield surface, 0.05 of specific volume above the highest.
+
+        Starts from the data were tried on KFS and are worse: ``M`` from the drained tests'
+        end ratio ``q/p`` (1.41) stalls LM at a loss of 733 (the default ``M = 1.2`` reaches
+        1.6 in 20 steps), and a sand's ``lam`` from the end states (0.03) makes the dense
+        samples' ``p_c`` (exponential in ``1/(lam - kappa)``) overflow (loss ~1e9)."""
+        out = dict(params)
+        need = max(1.0 + e0 + float(out["lam"]) * np.log(p0 / float(out["p_ref"])) for p0, e0 in states) + 0.05
+        out["Gamma"] = max(float(out["Gamma"]), float(need))
+        return out
+
     def check_state(self, params, sigma, v, x):
         p_c = float(np.asarray(x).reshape(-1)[0])
         p_y = float(self.yield_size(params, jnp.asarray(sigma)))

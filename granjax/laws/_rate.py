@@ -9,9 +9,9 @@ the law is rate independent), and the rate of its internal state. Hypoplasticity
 ``dsig = L(sigma, e) deps + N(sigma, e) |deps|``, is the standard example: nonlinear in
 ``deps`` everywhere, not piecewise linear like a zone law.
 
-The driver solves the three control rows ``S dsig + E deps = b`` together with
-``dsig = H(deps)`` at every right-hand side by Newton's method on the rows' three free
-unknowns (:func:`granjax.driver._mixed.rate_response`), starting from the linear part
+Its :meth:`~AbstractRateLaw.row_response` solves the three control rows ``S dsig + E deps
+= b`` together with ``dsig = H(deps)`` at every right-hand side by Newton's method on the
+rows' three free unknowns (:func:`granjax.laws._response.rate_response`), starting from the linear part
 :meth:`AbstractRateLaw.tangent_guess`, with the exact tangent from automatic
 differentiation, and differentiates the solution by the implicit function theorem.
 
@@ -28,7 +28,9 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
+from . import _response
 from ._base import AbstractLaw, Zones
+from .._status import Status
 
 
 def safe_norm(x):
@@ -82,7 +84,23 @@ class AbstractRateLaw(AbstractLaw):
         return jax.jacfwd(lambda e: self.stress_rate(params, sigma, v, x, e))(d)
 
     def zones(self, params, sigma, v, x) -> Zones:
-        raise TypeError(f"law {self.name!r} is a rate law: it has no zones (the driver solves its rate directly)")
+        raise TypeError(f"law {self.name!r} is a rate law: it has no zones (row_response solves its rate)")
+
+    def row_reduction(self, params, S, E, sigma, v, x, reference=False):
+        """The rows reduced with the scale of the law's linear part (no zones: no reference
+        signs, ``reference`` ignored)."""
+        del reference
+        return _response.rate_reduction(self, params, S, E, sigma, v, x)
+
+    def row_response(self, params, red, b, sigma, v, x, before_switch=False):
+        """Newton's method on the rate under the reduced rows
+        (:func:`~granjax.laws._response.rate_response`): zone 0, ``n_admissible`` 1 where
+        it converged."""
+        del before_switch
+        return _response.rate_response(self, params, red, b, sigma, v, x)
+
+    #: A rate law's phase ends with this where Newton does not converge.
+    no_response: ClassVar[Status] = Status.NOT_CONVERGED
 
     def follows_characteristic_line(self) -> bool:
         return False

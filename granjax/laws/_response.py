@@ -1,0 +1,289 @@
+"""A law's response under mixed control rows: the rows reduced to 3x3 once per stage
+phase, and each kind of law's solve of them (the laws call these from their
+:meth:`~granjax.AbstractLaw.response`; the driver calls only the law).
+
+A stage imposes three control rows on the increment ``z = (dsig, deps)`` and a zone
+three constitutive rows:
+
+    C z = [S  E] z = b(t)          (control, constant within a phase)
+    D z = [A  B] z = 0             (zone: A dsig + B deps = 0)
+
+Within a phase ``C`` is constant, so it is reduced once: ``z = P b + N w`` with
+``C P = I`` and ``N`` an orthonormal basis of the null space of ``C``. A zone then
+needs only the 3x3 system ``(D N) w = -D P b``, solved in closed form (Cramer, by cross
+products): no LAPACK call inside the integrator, and everything fuses.
+
+The unknowns are equilibrated first: the stress part is divided by a stiffness
+``scale`` (kPa, ``|B|/|A|`` of the law's first zone at the phase's initial state), so
+that stress and strain columns are of one size. ``det(D N)`` changes sign exactly where
+the 6x6 mixed system is singular (``det[C; D] = det(D N) det[C; N^T]``, and the second
+factor is a nonzero constant of the phase), so the undrained bifurcation is watched on
+the 3x3 determinant; it is reported with the sign of the 6x6 determinant, scaled to
+``[-1, 1]`` (columns, then rows of ``D N`` normalised).
+
+A **rate law** (:class:`~granjax.laws._rate.AbstractRateLaw`, ``dsig = H(deps)``
+nonlinear in ``deps``) has no zones: :func:`rate_response` solves the reduced system
+``scale z_s(w) - H(deps(w)) = 0`` for the same three unknowns ``w`` by Newton's method,
+from the solution with the law's linear part, with the exact tangent by automatic
+differentiation; its derivatives come from the implicit function theorem (one Newton
+correction whose matrix carries no derivative).
+"""
+
+from __future__ import annotations
+
+import functools
+import operator
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+
+def _mv(A, x):
+    """``A @ x`` for a small matrix, as a sum of its columns times ``x``'s entries.
+
+    The zone solve's products are 3x6 and 6x3: as ``dot``s, XLA:CPU runs each as a
+    kernel of its own, and under ``vmap`` as one tiny matrix product per lane (with a
+    ``jnp.sum``, a YNNPACK reduction kernel where that is on). Written out, they are
+    multiplies and adds that XLA fuses with their neighbours: a batched zone solve takes
+    less than half the time per lane (``python -m benchmarks.kernels`` shows the kernels).
+    """
+    terms = [A[..., :, k] * x[..., None, k] for k in range(A.shape[-1])]
+    return functools.reduce(operator.add, terms)
+
+
+def _mm(A, B):
+    """``A @ B`` for small matrices, written out as :func:`_mv`."""
+    terms = [A[..., :, k, None] * B[..., None, k, :] for k in range(A.shape[-1])]
+    return functools.reduce(operator.add, terms)
+
+
+def _adjugate(M):
+    """Columns of the adjugate of a 3x3 matrix (``M adj = det I``), by cross products."""
+    return jnp.stack([jnp.cross(M[1], M[2]), jnp.cross(M[2], M[0]), jnp.cross(M[0], M[1])], axis=1)
+
+
+def solve3(M, r):
+    """``M^-1 r`` for 3x3 ``M`` by Cramer's rule, and ``det M`` (a polynomial: its
+    derivative stays finite at singular matrices, which the implicit differentiation of
+    the bifurcation event needs)."""
+    adj = _adjugate(M)
+    det = M[0, 0] * adj[0, 0] + M[0, 1] * adj[1, 0] + M[0, 2] * adj[2, 0]
+    return _mv(adj, r) / det, det
+
+
+def _inv3(M):
+    adj = _adjugate(M)
+    return adj / jnp.dot(M[0], adj[:, 0])
+
+
+def _safe(x):
+    return jnp.where(x > 0, x, 1.0)
+
+
+def _equilibrated_solve(M, r):
+    """``M^-1 r`` for a 3x3 ``M`` with its columns, then rows, scaled to unit norm first
+    (closed form), and the scaled determinant of ``M``."""
+    cn = _safe(jnp.linalg.norm(M, axis=0))
+    Mc = M / cn[None, :]
+    rn = _safe(jnp.linalg.norm(Mc, axis=1))
+    u, det = solve3(Mc / rn[:, None], r / rn)
+    return u / cn, det
+
+
+class Reduction(eqx.Module):
+    """The control rows of one phase, reduced: ``z = P b + N w`` (equilibrated units:
+    ``z = (dsig / scale, deps)``)."""
+
+    scale: jnp.ndarray  # kPa
+    P: jnp.ndarray      # (6, 3): C P = I (rows of C normalised, folded into P)
+    N: jnp.ndarray      # (6, 3): orthonormal basis of ker C
+    sign: jnp.ndarray   # sign of det[C; N^T]: det[C; D] has the sign of det(D N) * sign
+    #: per zone (in the law's order of entries): the sign of its determinant at the
+    #: isotropic state of the phase's mean stress, or None. With it, ``det`` is reported
+    #: relative to each zone's own regular sign, so that a change of zone is not taken
+    #: for a singular point (``zone_reduction(..., reference=True)``).
+    ref: jnp.ndarray | None = None
+
+
+def zone_scale(A, B):
+    """The stiffness (kPa) that makes stress and strain columns of one size: ``|B| / |A|``."""
+    nA, nB = jnp.linalg.norm(A), jnp.linalg.norm(B)
+    return jnp.where((nA > 0) & (nB > 0), nB / _safe(nA), 1.0)
+
+
+def _null_basis(Pi):
+    """Three orthonormal columns spanning the range of the rank-3 projector ``Pi``
+    (Gram-Schmidt with column pivoting; any basis gives the same increments)."""
+    cols = []
+    for _ in range(3):
+        norms = jnp.sum(Pi * Pi, axis=0)
+        j = jnp.argmax(norms)
+        u = Pi[:, j] / jnp.sqrt(norms[j])
+        cols.append(u)
+        Pi = Pi - jnp.outer(u, u @ Pi)
+    return jnp.stack(cols, axis=1)
+
+
+def reduce_rows(S, E, scale) -> Reduction:
+    """Reduce the control rows ``S dsig + E deps = b`` (once per phase)."""
+    C = jnp.concatenate([S * scale, E], axis=1)
+    rn = _safe(jnp.linalg.norm(C, axis=1))
+    Cn = C / rn[:, None]
+    Ginv = _inv3(Cn @ Cn.T)
+    Pn = Cn.T @ Ginv                                  # Cn Pn = I
+    N = _null_basis(jnp.eye(6) - Pn @ Cn)
+    sign = jnp.sign(jax.lax.stop_gradient(jnp.linalg.det(jnp.concatenate([Cn, N.T], axis=0))))
+    return Reduction(scale=jnp.asarray(scale, dtype=float), P=Pn / rn[None, :], N=N, sign=sign)
+
+
+def solve_zone(red: Reduction, A, B, b):
+    """Increments ``(dsig, deps)`` of one zone ``A dsig + B deps = 0`` under the reduced
+    control rows, and the scaled determinant of its mixed system."""
+    D = jnp.concatenate([A * red.scale, B], axis=1)  # (3, 6)
+    zp = _mv(red.P, b)
+    u, det = _equilibrated_solve(_mm(D, red.N), -_mv(D, zp))
+    z = zp + _mv(red.N, u)
+    return z[:3] * red.scale, z[3:], det * red.sign
+
+
+def _rows(a, index):
+    """``a[index]`` for a static integer ``index``: slices, which XLA fuses, where indexing
+    by an array is a gather (under ``vmap``, a kernel of its own)."""
+    index = [int(i) for i in index]
+    if index == list(range(len(index))):
+        return a[: len(index)]
+    return jnp.concatenate([a[i:i + 1] for i in index])
+
+
+def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=False):
+    """Solve every zone under the reduced rows, pick the admissible one.
+
+    ``before_switch`` (a boolean scalar): the phase watches the law's switch, so only
+    :meth:`~granjax.AbstractLaw.zones_before_switch` are allowed.
+
+    Returns ``(dsig, deps, zone, n_admissible, det)``: ``det`` is the scaled determinant
+    of the chosen zone's mixed system, times the zone's reference sign if ``red`` has
+    one (its sign change then marks a singular point of the zone in use, never a change
+    of zone).
+    """
+    zones = law.zones(params, sigma, v, x)
+    if law.max_switches:
+        restricted = law.zones_before_switch(zones)
+        zones = jax.tree_util.tree_map(lambda a, b_: jnp.where(before_switch, a, b_), restricted, zones)
+    # Entries of one zone id share (A, B) (the Zones contract): solve each system once.
+    ids = None if zones.ids is None else np.asarray(zones.ids)
+    if ids is None:
+        first = inverse = np.arange(zones.A.shape[0])
+    else:
+        uniq, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    dsig, deps, det = jax.vmap(lambda A, B: solve_zone(red, A, B, b))(_rows(zones.A, first), _rows(zones.B, first))
+    dsig, deps, det = _rows(dsig, inverse), _rows(deps, inverse), _rows(det, inverse)
+    if red.ref is not None:
+        det = det * red.ref
+    crit = jnp.sum(zones.g_sig * dsig[:, None, :], axis=-1) + jnp.sum(zones.g_eps * deps[:, None, :], axis=-1)
+    # the round-off scale of each condition, in its own units (a stress increment in kPa
+    # must not swamp a strain condition)
+    size = (jnp.linalg.norm(zones.g_sig, axis=-1) * jnp.linalg.norm(dsig, axis=-1)[:, None]
+            + jnp.linalg.norm(zones.g_eps, axis=-1) * jnp.linalg.norm(deps, axis=-1)[:, None])
+    admissible = jnp.all(crit >= -1e-10 * size, axis=-1)
+    if zones.active is not None:
+        admissible = admissible & zones.active
+    if ids is None:
+        n_adm = jnp.sum(admissible)
+    else:
+        n_adm = sum(jnp.any(admissible[ids == i]) for i in uniq).astype(int)
+    zone = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(jnp.min(crit, axis=-1)))
+    reported = zone if zones.ids is None else jnp.asarray(zones.ids)[zone]
+    return dsig[zone], deps[zone], reported, n_adm, det[zone]
+
+
+def _rate_residual(law, red: Reduction, prepared, b, w):
+    """``z_s(w) - H(deps(w)) / scale``: the rate law's rows, in ``z``'s units."""
+    z = red.P @ b + red.N @ w
+    return z[:3] - law.rate(prepared, z[3:]) / red.scale
+
+
+def newton(law, red: Reduction, prepared, b):
+    """Newton's method on :func:`_rate_residual` (values only, no derivatives): from the
+    solution with the law's linear part, then with the exact tangent, until the residual
+    is below ``law.newton_rtol`` relative to the increment or ``law.newton_max_iter``
+    iterations. Returns ``(w, residual, iterations)``."""
+    D = jnp.concatenate([jnp.eye(3), -law.tangent_of(prepared) / red.scale], axis=1)  # z_s - L deps / scale
+    zp = red.P @ b
+    w0, _ = _equilibrated_solve(D @ red.N, -(D @ zp))
+
+    def resid(w):
+        return _rate_residual(law, red, prepared, b, w)
+
+    def cond(c):
+        w, r, k = c
+        return (k < law.newton_max_iter) & (jnp.linalg.norm(r) > law.newton_rtol * (jnp.linalg.norm(zp + red.N @ w)
+                                                                                       + 1e-300))
+
+    def body(c):
+        w, r, k = c
+        w = w + _equilibrated_solve(jax.jacfwd(resid)(w), -r)[0]
+        return w, resid(w), k + 1
+
+    return jax.lax.while_loop(cond, body, (w0, resid(w0), jnp.asarray(0)))
+
+
+def rate_response(law, params, red: Reduction, b, sigma, v, x):
+    """Increments of a rate law ``dsig = H(deps)`` under the reduced control rows.
+
+    Newton's method on ``R(w) = z_s(w) - H(deps(w)) / scale`` (``z = P b + N w``, the
+    stress part ``z_s`` in units of ``scale``): the first iterate solves the rows with
+    the law's linear part :meth:`~granjax.laws._rate.AbstractRateLaw.tangent_guess`,
+    later ones use the exact tangent ``dR/dw``. The loop runs on values without
+    derivatives; one last correction ``w = w* - J(w*)^-1 R(w*)``, with ``J`` held
+    constant, carries the implicit function theorem's derivatives
+    ``dw/dtheta = -J^-1 dR/dtheta``.
+
+    Returns ``(dsig, deps, zone, n_admissible, det)`` as :func:`zone_response` does:
+    zone 0, ``n_admissible`` 1 where Newton converged (0 stops the phase with
+    ``Status.NOT_CONVERGED``), ``det`` the scaled determinant of ``J`` at the solution.
+    """
+    scale = red.scale
+    sg = jax.lax.stop_gradient
+    prepared = law.prepare(params, sigma, v, x)  # the state's part, once per right-hand side
+    fixed = sg(prepared)
+
+    def resid(w, prepared, b):
+        return _rate_residual(law, red, prepared, b, w)
+
+    b0 = sg(b)
+    w, r, _ = newton(law, red, fixed, b0)
+    w = sg(w)
+    J = sg(jax.jacfwd(resid)(w, fixed, b0))
+    size = jnp.linalg.norm(red.P @ b0 + red.N @ w) + 1e-300
+    converged = jnp.all(jnp.isfinite(r)) & (jnp.linalg.norm(r) <= 1e3 * law.newton_rtol * size)
+    dw, det = _equilibrated_solve(J, -resid(w, prepared, b))
+    z = red.P @ b + red.N @ (w + dw)
+    return z[:3] * scale, z[3:], jnp.asarray(0), converged.astype(int), det * red.sign
+
+
+def zone_reduction(law, params, S, E, sigma, v, x, reference=False) -> Reduction:
+    """The reduction of rows ``S, E`` with the scale of a zone law's first zone at a state.
+
+    ``reference=True`` adds each zone's reference sign: the sign of its determinant
+    under these rows at the isotropic state ``(p, p, p)`` of the same ``v, x`` (a
+    loading zone's regular side: ``nu < 1/2`` in compression, ``nu_ext > 1/2`` in
+    extension, for the Evesque laws)."""
+    zones = law.zones(params, sigma, v, x)
+    red = reduce_rows(S, E, zone_scale(zones.A[0], zones.B[0]))
+    if not reference:
+        return red
+    iso = law.zones(params, jnp.full_like(sigma, jnp.mean(sigma)), v, x)
+    det = jax.vmap(lambda A, B: solve_zone(red, A, B, jnp.zeros(3))[2])(iso.A, iso.B)
+    ref = jax.lax.stop_gradient(jnp.where(det < 0, -1.0, 1.0))
+    return eqx.tree_at(lambda r: r.ref, red, ref, is_leaf=lambda a: a is None)
+
+
+def rate_reduction(law, params, S, E, sigma, v, x) -> Reduction:
+    """The reduction of rows ``S, E`` with the scale of a rate law's linear part (it has
+    no zones, so no reference signs)."""
+    L = law.tangent_guess(params, sigma, v, x)
+    return reduce_rows(S, E, zone_scale(jnp.eye(3), -L))
