@@ -1,4 +1,4 @@
-"""What a batched engine other than ``vmap`` over the driver would buy (issue 29, item 2).
+"""What a batched engine other than ``vmap`` over the driver would buy.
 
 ``python -m benchmarks.batch_engines [--lanes N] [--repeats K]`` integrates one chunk of
 ``N`` drained paths (the benchmark's drained triaxial path to ``eps1 = 0.2``, the Evesque
@@ -8,7 +8,7 @@ best of ``K`` calls of its compiled program), its steps, and its largest differe
 ``q`` from the driver's, relative to the largest ``q``.
 
 - ``driver_vmap``: ``jax.vmap`` over :func:`granjax.simulate`, what sweeps and fits run.
-- ``lane_steps_batch_minor``: the engine item 2 of issue 29 describes. A loop of ours
+- ``lane_steps_batch_minor``: a shared-chunk engine. A loop of ours
   steps the chunk with diffrax's own ``Tsit5.step`` and ``PIDController.adapt_step_size``,
   vmapped over the lanes with the batch as the minor (last) axis. Each lane has its own
   step size, and keeps its steps' interpolation coefficients; its saved points are

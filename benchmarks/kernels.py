@@ -6,8 +6,8 @@ profiler with XLA:CPU's per-kernel trace events on, and prints one JSON line: th
 seconds per lane, then the ``K`` kernels that took the most time (milliseconds per batch,
 calls per batch, HLO name). ``--lanes 1`` profiles a single path. The kernels' names
 are those of the optimised HLO, so ``compiled.as_text()`` tells what each one computes
-(this is how the YNNPACK reductions, the sort and the small ``dot``s of issue 29's fourth
-part were found: benchmarks/RESULTS.md).
+(this is how the YNNPACK reductions, the sort and the small ``dot``s of the batched
+programs were found).
 
 It sets ``XLA_FLAGS`` itself (the command line's flags plus the trace events), so run it
 as a fresh process.

@@ -56,6 +56,7 @@ from .calibration import (  # noqa: E402
     read_kfs as read_kfs,
     read_kfs_dir as read_kfs_dir,
     residuals as residuals,
+    model_at as model_at,
     scores as scores,
     simulate_test as simulate_test,
     write_report as write_report,

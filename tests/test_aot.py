@@ -60,24 +60,24 @@ def test_a_fit_groups_trajectories_from_an_exported_program(tmp_path):
     second call of that structure traces nothing."""
     from granjax._runtime import _export as _aot
     from granjax.calibration._programs import FIT_OPTIONS, prepare_tests
-    from granjax.calibration._residuals import group_trajectories_jit
+    from granjax.calibration._residuals import simulate_group_compiled
     from granjax.calibration._demo import demo_dir
 
     tests = gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:2]
     (g,) = prepare_tests(tests)
-    ref = group_trajectories_jit(LAW, P, g, FIT_OPTIONS)
+    ref = simulate_group_compiled(LAW, P, g, FIT_OPTIONS)
     try:
         _aot.enable_exports(tmp_path)
-        first = group_trajectories_jit(LAW, P, g, FIT_OPTIONS)
-        (entry,) = tmp_path.glob("export-group_trajectories-*.bin")
+        first = simulate_group_compiled(LAW, P, g, FIT_OPTIONS)
+        (entry,) = tmp_path.glob("export-simulate_group-*.bin")
         n0 = num_traces()
-        again = group_trajectories_jit(LAW, dict(P, M=2.1), g, FIT_OPTIONS)
+        again = simulate_group_compiled(LAW, dict(P, M=2.1), g, FIT_OPTIONS)
         assert num_traces() == n0 and entry.exists()
     finally:
         _aot._EXPORTS.clear()
     np.testing.assert_allclose(np.asarray(first.q), np.asarray(ref.q), rtol=1e-12, atol=1e-9)
     assert np.all(np.asarray(first.status) == 0)
-    plain = group_trajectories_jit(LAW, dict(P, M=2.1), g, FIT_OPTIONS)
+    plain = simulate_group_compiled(LAW, dict(P, M=2.1), g, FIT_OPTIONS)
     np.testing.assert_allclose(np.asarray(again.q), np.asarray(plain.q), rtol=1e-12, atol=1e-9)
 
 

@@ -253,11 +253,11 @@ def test_write_report_runs_no_model(tmp_path, monkeypatch):
     def no_model(*args, **kwargs):
         raise AssertionError("the report ran a model")
 
-    for mod, name in ((_residuals, "group_trajectories_jit"), (_residuals, "group_model_jit"),
-                      (_fit, "groups_trajectories_jit"), (_fit, "group_model_jit"), (_fit, "scores"),
+    for mod, name in ((_residuals, "simulate_group_compiled"), (_residuals, "group_model_values_compiled"),
+                      (_fit, "simulate_groups_compiled"), (_fit, "group_model_values_compiled"), (_fit, "scores"),
                       (gj.driver._simulate, "simulate"), (_residuals, "simulate")):
         monkeypatch.setattr(mod, name, no_model)
-    assert not any(hasattr(_report, n) for n in ("scores", "group_trajectories_jit", "prepare_tests"))
+    assert not any(hasattr(_report, n) for n in ("scores", "simulate_group_compiled", "prepare_tests"))
     doc = gj.write_report(tmp_path / "r", res, drained, undrained, log=None)
     assert doc["fit"] == res.evaluation.scores_of("fitted")
     assert set(doc["validation"]) == {t.id for t in undrained}
@@ -328,3 +328,47 @@ def test_outcomes_are_one_vocabulary_of_enumerations():
     assert gj.StopReason("ftol").converged and not gj.StopReason.MAX_ITER.converged
     assert json.dumps({"stop_reason": gj.StopReason.FTOL}) == '{"stop_reason": "ftol"}'
     assert f"{gj.StopReason.NO_IMPROVEMENT}" == "no_improvement"
+
+
+def test_every_dotted_reference_in_code_and_docs_names_something_that_exists():
+    """``granjax.a.b`` in a docstring, a comment or a document points to a module (and an
+    attribute of it) that exists: a renamed or removed module leaves no reference behind."""
+    import importlib
+    import re
+
+    files = [*PKG.rglob("*.py"), *(ROOT / "benchmarks").rglob("*.py"), *(ROOT / "examples").rglob("*.py"),
+             *(ROOT / "calibration").glob("*.py"), ROOT / "README.md", *(ROOT / "docs").glob("*.md"),
+             *(ROOT / "calibration").glob("*.md"), *(ROOT / "benchmarks").glob("*.md")]
+    pattern = re.compile(r"(?<![\w/.-])granjax(?:\.[A-Za-z_]\w*)+")
+
+    def exists(ref):
+        parts = ref.split(".")
+        for i in range(len(parts), 0, -1):
+            try:
+                obj = importlib.import_module(".".join(parts[:i]))
+            except ImportError:
+                continue
+            for name in parts[i:]:
+                fields = getattr(obj, "__dataclass_fields__", {})
+                if not hasattr(obj, name) and name not in fields:
+                    return False
+                obj = getattr(obj, name, None)
+            return True
+        return False
+
+    bad = [f"{path.relative_to(ROOT)}:{n}: {m.group(0)}" for path in files
+           for n, line in enumerate(path.read_text().splitlines(), 1) for m in pattern.finditer(line)
+           if not exists(m.group(0))]
+    assert not bad, bad
+
+
+def test_no_code_or_document_narrates_the_projects_issues():
+    """Code and documents say what the code does now; which issue changed it is git's."""
+    import re
+
+    files = [p for folder in ("granjax", "tests", "benchmarks", "examples", "calibration", "docs")
+             for p in (ROOT / folder).rglob("*") if p.suffix in (".py", ".md", ".toml")] + [ROOT / "README.md"]
+    pattern = re.compile(r"\bissues? #?\d+|\bissue \d+'s", re.I)
+    bad = [f"{p.relative_to(ROOT)}:{n}" for p in files for n, line in enumerate(p.read_text().splitlines(), 1)
+           if pattern.search(line)]
+    assert not bad, bad

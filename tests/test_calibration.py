@@ -70,7 +70,7 @@ def test_kfs_reader_errors_on_headers_and_files(tmp_path):
 
 def test_kfs_reader_warnings(tmp_path):
     # a tiny backward step is logger noise: dropped with a warning; a silly e is an error
-    # naming the line (issue 16), unless e_range widens the range
+    # naming the line, unless e_range widens the range
     body = _rows(6) + "10.01\t1\t-4.5\t6\t0.79\t200\t160\t1.2\n10.005\t1\t-4.5\t6\t0.79\t201\t160\t1.2\n10.02\t1\t-4.5\t6\t0.79\t202\t160\t1.2\n"
     with pytest.warns(DataWarning, match="steps back"):
         t = read_kfs(_kfs_file(tmp_path, body))
@@ -191,13 +191,13 @@ def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights(monkeypatch)
     for q in ("q", "epsv"):
         np.testing.assert_array_equal(weighted["drained"].weight[q], plain["drained"].weight[q])
     simulated = []  # the groups the evaluation simulates apart from the fit
-    run_groups = cal.groups_trajectories_jit
+    run_groups = cal.simulate_groups_compiled
 
     def recording(law_, params_, groups_, options_):
         simulated.extend(groups_)
         return run_groups(law_, params_, groups_, options_)
 
-    monkeypatch.setattr(cal, "groups_trajectories_jit", recording)
+    monkeypatch.setattr(cal, "simulate_groups_compiled", recording)
     res = cal.fit(law, tests, free=("M", "E_ref"), start=dict(TRUE, M=2.0, E_ref=20_000.0), n_points=20,
                   kind_weights={"undrained": 0.5}, log=None)
     assert {g.kind for g in res.groups} == {"drained", "undrained"}
@@ -373,7 +373,7 @@ def test_kfs_drained_calibration(kfs, tmp_path):
 
 @pytest.mark.slow
 def test_kfs_hyperbolic_stiffness_fits_the_drained_tests(kfs):
-    """Issue 15's stiffness option on the real sand (calibration/kfs_hyperbolic.toml): the
+    """The hyperbolic stiffness option on the real sand (calibration/kfs_hyperbolic.toml): the
     16 drained tests fitted from the recipe's start, converged and inside the bounds, to
     a median R^2(q) the density law does not reach (0.86 with kfs.toml: README there)."""
     with warnings.catch_warnings():

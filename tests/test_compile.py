@@ -1,4 +1,4 @@
-"""What compiles once: the jit key is the program's structure only (issue 13)."""
+"""What compiles once: the jit key is the program's structure only."""
 
 import jax.numpy as jnp
 import numpy as np

@@ -1,4 +1,4 @@
-"""evesque_compression: Evesque's law with a compression zone (the prediction issue).
+"""evesque_compression: Evesque's law with a compression zone.
 
 Increments that do not raise the stress ratio get the skeleton's own compressibility
 (Bauer's law in p and e); ratio-raising ones the isotropic law's response plus the

@@ -2,7 +2,7 @@
 
 Every case either works (finite results, its rows honoured) or fails with a
 :class:`granjax.ConfigError` whose message is one line naming the field or the file
-position: never another exception, a NaN, or a silent pass (issue 16)."""
+position: never another exception, a NaN, or a silent pass."""
 
 import math
 import re
@@ -22,7 +22,8 @@ PRESETS = ["isotropic", "drained_triaxial", "drained_extension", "constant_p", "
            "proportional", "true_triaxial", "rows", "triaxial"]
 UNTILS = ["eps1 >= 0.01", "q >= 50", "p <= 10", "p >= 300", "eps1 <= -0.002", "sig1 >= 500", "t >= 5",
           "foo >= 1", "eps1 => 1", "eps1 >= abc", "", "epsv >= 0.001"]
-FIELD = re.compile(r"(law|initial|stages\[\d+\]|solver|<dict>)")
+#: a message that names its field begins with it (``stages[1].rate = ...``, ``law 'evesque': ...``)
+FIELD = re.compile(r"^(<dict>: )?'?(law\b|initial\b|stages\b|solver\b|until\b)")
 
 junk = st.one_of(st.just(0.0), st.floats(allow_nan=True), st.text(max_size=3), st.booleans(), st.floats(-1e6, -1e-3))
 
@@ -100,10 +101,35 @@ def test_random_programs_parse_or_name_the_field(doc):
         return
     except ValueError as exc:  # value checks of simulate(): must name the field too
         event("ValueError from validate")
-        _one_line_naming(exc, re.compile(r"(law|initial|stages\[\d+\]|program)"))
+        _one_line_naming(exc, re.compile(r"^(law\b|initial\b|stages\[\d+\]|program\b)"))
         return
     event("valid")
+    _holds_what_the_document_says(doc, cfg)
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _holds_what_the_document_says(doc, cfg):
+    """A program that parsed and validated holds the document's values, each where it was
+    written: junk that passed would show here (a key dropped, a value changed)."""
+    params = doc["law"]["params"]
+    assert "bogus" not in params, "an unknown parameter was accepted"
+    for k, v in params.items():
+        assert _number(v) and float(cfg.params[k]) == float(v), (k, v)
+    init = doc["initial"]
+    if "p" in init:
+        assert _number(init["p"]) and float(np.mean(np.asarray(cfg.state0.sigma))) == pytest.approx(init["p"])
+    if "e" in init:
+        assert _number(init["e"]) and float(cfg.state0.v) == pytest.approx(1.0 + init["e"])
     assert len(cfg.program) == len(doc["stages"])
+    for spec, stage in zip(doc["stages"], cfg.program.stages):
+        assert "colour" not in spec, "an unknown stage key was accepted"
+        quantity, op, value = spec["until"].split()
+        assert (stage.until.quantity, stage.until.op, float(stage.until.value)) == (quantity, op, float(value))
+        if "rate" in spec:
+            assert _number(spec["rate"]) and spec["rate"] != 0.0, spec
 
 
 @settings(max_examples=20, deadline=None)

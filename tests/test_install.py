@@ -1,4 +1,4 @@
-"""A clean, non-editable install behaves like a library (issue 16): ``pip install .`` into a
+"""A clean, non-editable install behaves like a library: ``pip install .`` into a
 fresh virtual environment, then ``granjax`` from another directory runs the demo, writes
 only into its output folder, and importing granjax leaves matplotlib's backend alone.
 

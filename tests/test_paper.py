@@ -38,13 +38,14 @@ def test_granjax_paper_command(tmp_path):
             assert re.search(rf"^def {name}\(", (root / path).read_text(), re.M), ref
     # what each row says of the paper's claim, apart from whether the check passed
     verdicts = {v: {r["id"] for r in doc["claims"] if r["verdict"] == v} for v in doc["verdicts"]}
-    assert verdicts["corrected"] == {"eq3_sign_slip", "aniso_undrained_slope", "mcc_oedometric"}
+    assert verdicts["corrected"] == {"eq3_sign_slip", "aniso_undrained_slope", "mcc_oedometric", "K0_paper_35",
+                                     "K0_paper_40"}  # the paper states only K0 ~ 1 - sin phi
     assert verdicts["not_reproduced"] == {"branch_dissipation", "hvorslev_one_plane", "hvorslev_loose_side"}
     assert verdicts["extension"] == {"hvorslev_loose_state_rowe"}
     assert all(by_id[i]["note"].startswith("SLIP") for i in verdicts["corrected"])
     assert all(by_id[i]["note"].startswith("NOT REPRODUCED") for i in verdicts["not_reproduced"])
     counts = doc["counts"]
-    assert counts["reproduced"] == len(doc["claims"]) - 7 and counts["checks_passed"] == counts["checks"]
+    assert counts["reproduced"] == len(doc["claims"]) - 9 and counts["checks_passed"] == counts["checks"]
     from _images import assert_is_a_figure
 
     for name in ("fig2_undrained.png", "fig4_camclay.png", "k0_jaky.png", "hvorslev_roscoe.png"):

@@ -1,4 +1,4 @@
-"""Reliability and packaging (issue 16): inputs users meet, the installed package, status
+"""Reliability and packaging: inputs users meet, the installed package, status
 codes, interrupted calibrations."""
 
 import dataclasses
@@ -186,7 +186,7 @@ def test_levenberg_marquardt_damps_until_a_step_descends():
     """A Gauss-Newton step that overshoots by far, with a small damping: LM must raise the
     damping until it descends, not stop on ``no_improvement`` far from the minimum (the
     fixed twelve tries of lambda x 4 from 1e-12 stopped here at theta = 0.1, |g| = 0.03,
-    as they stopped issue 15's Cam-clay fit at a relative gradient of 6 %)."""
+    as they stopped a Cam-clay fit of KFS at a relative gradient of 6 %)."""
     import jax.numpy as jnp
 
     from granjax.calibration._optimise import levenberg_marquardt
@@ -233,8 +233,8 @@ def test_calibration_checkpoints_and_resumes(tmp_path):
 def test_standard_errors_hold_a_parameter_on_its_bound():
     """A parameter on its bound has no standard error (NaN), and the others' are those of
     the fit with it held: before, the saturated bounded map (dphi/dtheta = 0) put a
-    non-finite column into J and every standard error came out NaN (issue 15's
-    hyperbolic fit with n on its bound 1)."""
+    non-finite column into J and every standard error came out NaN (the hyperbolic
+    stiffness fit of KFS with n on its bound 1)."""
     from granjax.calibration._fit import standard_errors
 
     rng = np.random.default_rng(3)

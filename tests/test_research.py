@@ -377,3 +377,46 @@ def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
     th, loss, hist, _, _ = levenberg_marquardt(r_and_J, space.to_theta(ex.START), max_iter=2)
     assert len(hist) == 3 and hist[-1] < hist[0]
     assert loss < 0.5 * float(r_iso @ r_iso) and float(space.to_phys(th)["delta_inf"]) < 0.75
+
+
+def test_the_api_pages_loss_example_runs_and_is_the_calibrations_residual():
+    """docs/api.md's "freezing parameters" example, run as printed, on a lab test: its loss
+    is the calibration's own q residuals (unweighted) for the same data, and its gradient
+    matches finite differences."""
+    import re
+    from pathlib import Path
+
+    import jax
+    import jax.numpy as jnp
+
+    from granjax.calibration._programs import FIT_OPTIONS, initial_sigma, program_for
+
+    law = gj.EvesqueIsotropic()
+    true = dict(law.default_params(), M=2.2)
+    c = gj.check(gj.simulate(law, true, gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1")),
+                             gj.initial_state(p=150.0, e=0.75))).columns()
+    rng = np.random.default_rng(3)
+    test = gj.LabTest(id="T", kind="drained", p0=150.0, e0=0.75,
+                      data={"eps1": c["eps1"], "q": c["q"] * (1 + 0.01 * rng.standard_normal(c["q"].size)),
+                            "epsv": c["epsv"], "p": c["p"]})
+    (g,) = gj.prepare_tests([test], n_points=25, quantity_weights={"epsv": 0.0})
+    prog, _ = program_for(test)
+    s0 = gj.MaterialState(sigma=initial_sigma(test), eps=jnp.zeros(3), v=jnp.asarray(1.0 + test.e0), x=None)
+    text = (Path(__file__).resolve().parents[1] / "docs" / "api.md").read_text()
+    block = re.search(r"```python\n(def loss\(free, fixed\):.*?)```", text, re.S).group(1)
+    fixed = {k: v for k, v in law.default_params().items() if k not in ("M", "E_ref")}
+    env = {"granjax": gj, "jnp": jnp, "jax": jax, "law": law, "prog": prog, "s0": s0, "fixed": fixed,
+           "eps1_data": g.x[0], "q_data": g.data["q"][0]}
+    exec(compile(block, "docs/api.md", "exec"), env)  # noqa: S102 - the documented example, as printed
+    free = {"M": 2.0, "E_ref": 6e4}
+    params = dict(fixed, **free)
+    r = gj.residuals(law, params, [g], FIT_OPTIONS)
+    w = float(g.weight["q"][0])
+    n = g.x.shape[1]
+    # (the example runs with simulate's default Options, the residuals with the fit's: the
+    # same to the solvers' tolerances)
+    assert float(env["loss"](free, fixed)) == pytest.approx(float(jnp.sum(r[:n] ** 2)) / w ** 2, rel=1e-4)
+    grad = jax.grad(env["loss"])(free, fixed)
+    h = 1e-6 * free["M"]
+    fd = (env["loss"](dict(free, M=free["M"] + h), fixed) - env["loss"](dict(free, M=free["M"] - h), fixed)) / (2 * h)
+    assert float(grad["M"]) == pytest.approx(float(fd), rel=1e-5)

@@ -1,4 +1,4 @@
-"""Responses along ordinary but non-monotonic programs (issue 14): unloading swells,
+"""Responses along ordinary but non-monotonic programs: unloading swells,
 an undrained reversal keeps its rows, loose undrained samples reach the characteristic
 line, and the strain-induced anisotropy keeps Jaky's K0."""
 
@@ -89,7 +89,7 @@ def test_cyclic_undrained_program_stays_undrained():
 @pytest.mark.parametrize("e0", [0.95, 1.00])
 def test_loose_undrained_sample_reaches_the_characteristic_line(e0):
     """psi0 > 0 (looser than critical): the isotropic law's undrained path is vertical and
-    must reach q = M'' p (r = 1 + M), not stall below it (before issue 14 it stopped at
+    must reach q = M'' p (r = 1 + M), not stall below it (without the residual stiffness it stopped at
     eta = 1.064 < M'' = 1.2 for e0 = 0.95, from eps1 = 4 % to 20 %). Past the loose knee
     the residual stiffness carries it on; E and 1 - 2 nu vanish together on the line."""
     from granjax.laws._stiffness import state_parameter
@@ -124,7 +124,7 @@ def test_loose_drained_sample_keeps_its_properties():
     """The loose-state change keeps the drained law: dilatancy M/(1+M) at the origin, a
     contracting sample hardening to r = 1 + M with vanishing dilatancy (the critical state
     at large strain). How far it contracts towards psi = 0 depends on k_res (k_res -> 0:
-    all the way, as before issue 14, at the price of the undrained stall)."""
+    all the way, as without the residual stiffness, at the price of the undrained stall)."""
     from granjax.laws._stiffness import state_parameter
 
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.4"))

@@ -1,4 +1,4 @@
-"""The hyperbolic stiffness option (issue 15): closed forms, its limits, the properties it
+"""The hyperbolic stiffness option: closed forms, its limits, the properties it
 keeps, and gradients in its parameters against central differences."""
 
 import jax
@@ -68,10 +68,22 @@ def test_signed_power_is_smooth_at_zero():
 
 
 def test_the_stiffness_option_keeps_K0_and_the_characteristic_state():
-    """Only C0 changes: the oedometric asymptote is Rowe's (0.5 at M = 2) and a drained
-    dense sample still ends at the critical state s1/s3 = 1 + M."""
+    """Only C0 changes: the oedometric asymptote is Rowe's (0.5 at M = 2), and along a
+    drained path the characteristic state (no volume change, between contraction and
+    dilation) is still at s1/s3 = 1 + M, Rowe's law holding at every point."""
     params = dict(HYP.default_params(), a_E=1.6, k_E=5.0, M=2.0)
     assert oedometric_K0(HYP, params) == pytest.approx(float(gj.oedometric_K0_rowe(2.0)), abs=1e-3)
+    for e0 in (0.6, 0.75):  # dense: it contracts, then dilates
+        c = gj.check(gj.simulate(HYP, params, gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.1")),
+                                 gj.initial_state(p=100.0, e=e0), gj.Options(rtol=1e-10, atol=1e-12,
+                                                                              n_save=2001))).columns()
+        r = c["sig1"] / c["sig3"]
+        K = -np.gradient(c["epsv"], c["eps1"])  # the dilatancy, -depsv/deps1
+        # Rowe, r = (1 + M)(1 + K), to the differences' accuracy
+        assert np.max(np.abs(r[5:-5] / (3.0 * (1.0 + K[5:-5])) - 1.0)) < 2e-3
+        i = int(np.flatnonzero((K[:-1] < 0) & (K[1:] >= 0))[0])  # the characteristic state
+        at = r[i] + (r[i + 1] - r[i]) * (0.0 - K[i]) / (K[i + 1] - K[i])
+        assert at == pytest.approx(3.0, rel=1e-3)
 
 
 @pytest.mark.slow

@@ -1,6 +1,6 @@
 """Ahead-of-time driver programs for the command line (``jax.export``).
 
-The persistent compilation cache (:mod:`granjax._cache`) skips XLA's compilation, not
+The persistent compilation cache (:mod:`granjax._runtime._cache`) skips XLA's compilation, not
 JAX's tracing: a warm ``granjax simulate`` would still spend seconds tracing diffrax.
 :func:`simulate_exported` therefore also keeps the *exported* program (StableHLO, via
 ``jax.export``) of each program structure on disk, next to the compilation cache; a
@@ -10,7 +10,7 @@ for any function of granjax's own classes; the command line turns it on
 (:func:`enable_exports`) for a fit's residual Jacobian and the batched trajectories of
 its scores and report. A program with a host callback cannot be exported and runs the
 ordinary way; the command line traces none (equinox's checks as NaN,
-:mod:`granjax._checks`), and the mode its checks were traced with is part of the key.
+:mod:`granjax._runtime._checks`), and the mode its checks were traced with is part of the key.
 
 The key is everything static: the law (its class and configuration), the structural
 program (:meth:`granjax.Program.structural`), the static options, the shapes and dtypes

@@ -22,6 +22,7 @@ from ._labdata import (
     read_kfs as read_kfs,
     read_kfs_dir as read_kfs_dir,
 )
+from ._residuals import model_at as model_at
 from ._recipe import Recipe as Recipe, load_recipe as load_recipe
 from ._report import write_report as write_report
 from ._settings import FitSettings as FitSettings

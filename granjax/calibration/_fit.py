@@ -32,11 +32,11 @@ from ._programs import FIT_OPTIONS, SCORE_POINTS, initial_sigma, prepare_tests, 
 from ._residuals import (
     _loss_and_grad,
     _residuals_and_jacobian,
-    group_model_jit,
-    groups_trajectories_jit,
+    group_model_values_compiled,
+    simulate_groups_compiled,
     jacobian_unflatten,
     jit_key,
-    model_values,
+    model_at_points,
     residuals,
 )
 from ._space import Space, fit_bounds
@@ -239,7 +239,7 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
                      (law, base_leaves, space, key_groups, budget[0], theta0), unflatten)
     # (the fitted groups' own trajectories come with the Jacobian at the optimum: only
     # the scoring groups that are not a fitted group's tests are simulated apart)
-    prefetch = Background(groups_trajectories_jit, law, base,
+    prefetch = Background(simulate_groups_compiled, law, base,
                           _not_fitted(prepare_tests(list(tests) + list(predict), SCORE_POINTS), groups),
                           options) if evaluate_tests else None
     rng = np.random.default_rng(settings.seed)
@@ -350,7 +350,7 @@ def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
     options = options or FIT_OPTIONS
     out = {}
     for g in prepare_tests(tests, n_points):
-        vals, status = group_model_jit(law, params, g, options)
+        vals, status = group_model_values_compiled(law, params, g, options)
         for i, t in enumerate(g.tests):
             out[t.id] = _score(g, vals, status, i)
     return out
@@ -358,7 +358,7 @@ def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
 
 #: the model at a group's sampled points, one compiled program per group structure (not
 #: a dozen eager operations, each a compilation the first time in a process)
-_model_values = filter_jit(model_values)
+_model_at_points_jit = filter_jit(model_at_points)
 
 
 def _same_paths(a, b) -> bool:
@@ -399,10 +399,10 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
     out_scores, curves, runs = {}, {}, {}
     score_groups = prepare_tests(list(fitted) + list(predicted), SCORE_POINTS)
     known = {id(g): tr for g in score_groups for f, tr in fitted_runs if _same_paths(g, f)}
-    simulated = iter(groups_trajectories_jit(law, params, [g for g in score_groups if id(g) not in known], options))
+    simulated = iter(simulate_groups_compiled(law, params, [g for g in score_groups if id(g) not in known], options))
     for g in score_groups:
         tr = known[id(g)] if id(g) in known else next(simulated)
-        vals = _model_values(tr, jit_key([g])[0])
+        vals = _model_at_points_jit(tr, jit_key([g])[0])
         tr = jax.tree_util.tree_map(np.asarray, tr)  # sliced per test on the host
         for i, t in enumerate(g.tests):
             one = jax.tree_util.tree_map(lambda a, i=i: a[i], tr)
@@ -413,9 +413,9 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
     for g in groups:  # the same trajectories, at the fit's sampled points
         if all(id(t) in runs for t in g.tests):
             tr = jax.tree_util.tree_map(lambda *a: np.stack(a), *[runs[id(t)] for t in g.tests])
-            sampled.append((g, _model_values(tr, jit_key([g])[0])))
+            sampled.append((g, _model_at_points_jit(tr, jit_key([g])[0])))
         else:  # a group of tests the evaluation does not hold
-            sampled.append((g, group_model_jit(law, params, g, options)[0]))
+            sampled.append((g, group_model_values_compiled(law, params, g, options)[0]))
     return Evaluation(fitted=fitted, predicted=predicted, scores=out_scores, curves=curves, sampled=sampled)
 
 

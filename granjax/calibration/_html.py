@@ -119,7 +119,7 @@ def _cross_kind(doc):
 
 
 def write_html(path, doc, rows, figures=()):
-    """Write the page; ``rows``: :func:`granjax._figures.summary_rows`; ``figures``: image
+    """Write the page; ``rows``: :func:`granjax.calibration._figures.summary_rows`; ``figures``: image
     files beside it, shown in order."""
     from ._figures import columns_of
 

@@ -133,7 +133,7 @@ def cross_kind_protocol(recipe, log, done=None):
 
 def comparison_start(main_law, params, law):
     """Start of the comparison ``law`` from the main law's ``params``: the parameters that
-    mean the same in both (:func:`~granjax._parameters.same_meaning`: the critical state
+    mean the same in both (:func:`~granjax.laws._parameters.same_meaning`: the critical state
     line's ``Gamma``, ``lam``, ``p_ref``; Rowe's ``M`` is not Cam-clay's), the comparison
     law's defaults for the rest."""
     main, mine = main_law.parameter_table(), law.parameter_table()

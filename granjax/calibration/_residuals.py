@@ -19,15 +19,32 @@ from ._programs import FIT_OPTIONS, Prepared, _with_stops
 from ._space import Space
 
 
+def model_at(traj, quantity, eps1, direction=1):
+    """The model's ``quantity`` (a column of :data:`granjax.COLUMNS`, or ``"e"``) at the
+    measured axial strains ``eps1`` of a test: the trajectory's saved points interpolated
+    on its axial strain, the padding beyond ``valid`` ignored (a shorter run holds its
+    last value). ``direction`` -1: an extension test, whose ``eps1`` falls. Pure JAX: the
+    loss of a shear test in research code, and the calibration's own residuals.
+
+    Example::
+
+        traj = granjax.simulate(law, params, prog, s0)
+        loss = jnp.sum((granjax.model_at(traj, "q", eps1_data) - q_data) ** 2)
+    """
+    col = traj.e if quantity == "e" else traj.column(quantity)
+    xp = jax.lax.cummax(jnp.where(traj.valid, direction * traj.eps[:, 0], -jnp.inf))
+    xp = jnp.where(jnp.isfinite(xp), xp, direction * traj.eps[0, 0])
+    return jnp.interp(direction * jnp.asarray(eps1), xp, col)
+
+
 def _interp_column(tr, x, seg, kind, quantity, n_seg, direction=1):
-    """Model ``quantity`` at measured control values ``x`` (segment ``seg``); ``direction``
-    -1: an extension test, whose ``eps1`` falls."""
+    """Model ``quantity`` at measured control values ``x`` (segment ``seg``): a shear test's
+    at its ``eps1`` (:func:`model_at`), an oedometer's at its ``sig1`` per loading or
+    unloading segment."""
+    if kind != "oedometric":
+        return model_at(tr, quantity, x, direction)
     valid = tr.valid
     col = tr.e if quantity == "e" else tr.column(quantity)
-    if kind != "oedometric":
-        xp = jax.lax.cummax(jnp.where(valid, direction * tr.eps[:, 0], -jnp.inf))
-        xp = jnp.where(jnp.isfinite(xp), xp, direction * tr.eps[0, 0])
-        return jnp.interp(direction * x, xp, col)
     out = jnp.zeros_like(x)
     s1 = tr.sigma[:, 0]
     for k in range(n_seg):
@@ -51,7 +68,7 @@ def _held_outside(col, inside):
     return jnp.where(jnp.any(inside), held, col)  # a segment the run never reached: as before
 
 
-def group_trajectories(law, params, g: Prepared, options):
+def simulate_group(law, params, g: Prepared, options):
     """Trajectories of every test of a group along its measured path, one test after the
     other (``lax.map``: one copy of the path's program, whatever the number of tests).
 
@@ -79,7 +96,7 @@ def _tests_of_a_group(law, params, program, sigma, v, stops, options):
 _tests_loop = leaf_jit(_tests_of_a_group, static_numbers=(0,), frozen=(0, 2, 6))
 
 
-def model_values(tr, g: Prepared):
+def model_at_points(tr, g: Prepared):
     """Model values of every compared quantity at the sampled points (batched trajectories)."""
     def one(tr_i, x, seg):
         return {q: _interp_column(tr_i, x, seg, g.kind, q, g.n_seg, g.direction) for q in g.data}
@@ -87,10 +104,10 @@ def model_values(tr, g: Prepared):
     return jax.vmap(one)(tr, g.x, g.seg)
 
 
-def group_model(law, params, g: Prepared, options):
+def group_model_values(law, params, g: Prepared, options):
     """``(values, status)`` of a group: model values at the sampled points, stage status."""
-    tr = group_trajectories(law, params, g, options)
-    return model_values(tr, g), tr.status
+    tr = simulate_group(law, params, g, options)
+    return model_at_points(tr, g), tr.status
 
 
 def jit_key(groups):
@@ -107,34 +124,34 @@ def path_key(g: Prepared) -> Prepared:
     return dataclasses.replace(g, x=None, seg=None, data={}, weight={}, tests=())
 
 
-_group_trajectories = filter_jit(group_trajectories)
+_simulate_group_jit = filter_jit(simulate_group)
 
 
-def group_trajectories_jit(law, params, g: Prepared, options):
-    """:func:`group_trajectories` under one ``filter_jit`` (reused by scores, plots,
+def simulate_group_compiled(law, params, g: Prepared, options):
+    """:func:`simulate_group` under one ``filter_jit`` (reused by scores, plots,
     reports), from an exported program where the command line enabled them
-    (:func:`granjax._aot.call_exported`)."""
+    (:func:`granjax._runtime._export.call_exported`)."""
     params, options = as_leaves(({k: np.asarray(v, dtype=float) for k, v in params.items()}, options))
     x0 = jax.eval_shape(law.init_internal, params, g.state0.sigma[0], g.state0.v[0])  # its structure
-    return call_exported("group_trajectories", _group_trajectories, (law, params, path_key(g), options),
+    return call_exported("simulate_group", _simulate_group_jit, (law, params, path_key(g), options),
                          trajectory_unflatten(x0))
 
 
-def groups_trajectories_jit(law, params, groups, options):
-    """:func:`group_trajectories_jit` of each of ``groups``, each in its own thread, so
+def simulate_groups_compiled(law, params, groups, options):
+    """:func:`simulate_group_compiled` of each of ``groups``, each in its own thread, so
     that their programs compile side by side: XLA compiles without Python's lock, and a
     first evaluation (a drained and an undrained group, say) waits for its longest
     program, not for their sum."""
     groups = list(groups)
     if len(groups) < 2:
-        return [group_trajectories_jit(law, params, g, options) for g in groups]
-    runs = [Background(group_trajectories_jit, law, params, g, options) for g in groups]
+        return [simulate_group_compiled(law, params, g, options) for g in groups]
+    runs = [Background(simulate_group_compiled, law, params, g, options) for g in groups]
     return [run.result() for run in runs]
 
 
-def group_model_jit(law, params, g: Prepared, options):
-    tr = group_trajectories_jit(law, params, g, options)
-    return model_values(tr, g), tr.status
+def group_model_values_compiled(law, params, g: Prepared, options):
+    tr = simulate_group_compiled(law, params, g, options)
+    return model_at_points(tr, g), tr.status
 
 
 def residual_fn(law, base_params, space, groups, options):
@@ -167,8 +184,8 @@ def _residuals_ran_out_and_runs(law, params, groups, options):
     """:func:`_residuals_and_ran_out`, and each group's trajectories."""
     parts, runs, ran_out = [], [], jnp.asarray(False)
     for g in groups:
-        tr = group_trajectories(law, params, g, options)
-        vals = model_values(tr, g)
+        tr = simulate_group(law, params, g, options)
+        vals = model_at_points(tr, g)
         ran_out = ran_out | jnp.any(tr.status == Status.MAX_STEPS.code)
         for q in g.data:
             parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())

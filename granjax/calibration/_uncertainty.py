@@ -40,7 +40,7 @@ import numpy as np
 
 from ._kinds import STRESS_LIKE
 from ._programs import SCORE_POINTS, prepare_tests, residual_scale
-from ._residuals import group_model_jit
+from ._residuals import group_model_values_compiled
 
 #: The uncertainty levels a fit offers (``"none"``: the fit's point estimate alone).
 UNCERTAINTY_METHODS = ("none", "laplace")
@@ -189,7 +189,7 @@ def run_bands(law, samples, tests, noise, options, rng):
     if not samples or not tests:
         return dict(bands, _noise=used_noise), coverage, 0
     for g in prepare_tests(tests, SCORE_POINTS):
-        runs = [group_model_jit(law, params, g, options)[0] for params in samples]
+        runs = [group_model_values_compiled(law, params, g, options)[0] for params in samples]
         x = np.asarray(g.x)
         inside = {t.id: [] for t in g.tests}
         for q in g.data:

@@ -8,7 +8,7 @@ every zone's mixed system, keeps the zones whose admissibility
 ``g_sig.dsig + g_eps.deps >= 0`` holds and takes the first; a rate law solves its rate by
 Newton's method. The state
 ``y = (sigma, eps, v, x)`` is integrated with diffrax (Tsit5, PID step control with
-``rtol``/``atol`` from :class:`Options`); ``dv = -v depsv`` (:mod:`granjax._phase`).
+``rtol``/``atol`` from :class:`Options`); ``dv = -v depsv`` (:mod:`granjax.driver._phase`).
 
 Stages end on their stop condition, located by a diffrax event (regula falsi on the
 step that crossed it, then a secant step: :mod:`granjax.driver._events`); the next
@@ -232,7 +232,7 @@ def _check_rows(program: Program) -> bool:
 def simulate(law, params, program, state0, options: Options | None = None) -> Trajectory:
     """Integrate ``program`` from ``state0`` with ``law`` and ``params``.
 
-    Pure and jitted (:func:`granjax._dispatch.leaf_jit`: arrays and numbers are
+    Pure and jitted (:func:`granjax._jit.leaf_jit`: arrays and numbers are
     inputs, the rest keys the compilation): composes with ``jax.vmap`` (over params,
     initial states, program values), ``jax.grad`` (``adjoint="auto"`` or ``"reverse"``) and
     ``jax.jacfwd``/``jax.jvp`` (``"auto"``, which then runs as ``"forward"``, or

@@ -72,7 +72,7 @@ class AbstractLaw(eqx.Module):
 
     # --- parameters ---------------------------------------------------------------
     def parameters(self) -> tuple:
-        """The law's :class:`~granjax._parameters.Parameter` records, in order (default:
+        """The law's :class:`~granjax.laws._parameters.Parameter` records, in order (default:
         none; a user law may instead override :meth:`parameter_names` and
         :meth:`default_params`)."""
         return ()

@@ -32,7 +32,7 @@ class AbstractNuLaw(eqx.Module):
     fixed_characteristic: ClassVar[bool] = True
 
     def parameters(self) -> tuple:
-        """The nu-law's :class:`~granjax._parameters.Parameter` records."""
+        """The nu-law's :class:`~granjax.laws._parameters.Parameter` records."""
         return (ROWE_M,)
 
     def parameter_names(self) -> tuple[str, ...]:
@@ -136,7 +136,7 @@ class Dissipation(AbstractNuLaw):
         def residual(K, _):
             return (s1 - s3 * (1.0 + K) - self.D(params, s1, s3, K)) / s3
 
-        import optimistix as optx  # imported where traced (granjax._phase says why)
+        import optimistix as optx  # imported where traced (granjax.driver._phase says why)
 
         solver = optx.Newton(rtol=self.rtol, atol=self.rtol)
         sol = optx.root_find(residual, solver, jnp.asarray(0.0, dtype=sigma.dtype), max_steps=64, throw=False)

@@ -10,7 +10,7 @@ components' tables (:func:`table`), and from it derive
 - ``law.parameter_names()`` and ``law.default_params()``,
 - ``law.check_param_values(params)`` (each parameter's domain, then the component's
   constraints between parameters, e.g. Cam-clay's ``kappa < lam``),
-- the calibration's bounds (``granjax._calibrate.fit_bounds``) and default free set
+- the calibration's bounds (``granjax.calibration._space.fit_bounds``) and default free set
   (``law.default_free()``).
 
 Two parameters mean the same thing only when name **and** meaning agree

@@ -1,6 +1,6 @@
 """A law's response under mixed control rows: the rows reduced to 3x3 once per stage
 phase, and each kind of law's solve of them (the laws call these from their
-:meth:`~granjax.AbstractLaw.response`; the driver calls only the law).
+:meth:`~granjax.AbstractLaw.row_response`; the driver calls only the law).
 
 A stage imposes three control rows on the increment ``z = (dsig, deps)`` and a zone
 three constitutive rows:

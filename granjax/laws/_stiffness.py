@@ -19,7 +19,7 @@ from ._parameters import A_E, CSL_GAMMA, CSL_LAM, E_REF, K_E, K_P, K_RES, N_EXP,
 
 class AbstractStiffness(eqx.Module):
     def parameters(self) -> tuple:
-        """The stiffness law's :class:`~granjax._parameters.Parameter` records."""
+        """The stiffness law's :class:`~granjax.laws._parameters.Parameter` records."""
         return ()
 
     def parameter_names(self) -> tuple[str, ...]:

@@ -44,6 +44,8 @@ _VERDICT_OF = {
     "eq3_sign_slip": "corrected", "aniso_undrained_slope": "corrected", "mcc_oedometric": "corrected",
     "branch_dissipation": "not_reproduced", "hvorslev_one_plane": "not_reproduced",
     "hvorslev_loose_side": "not_reproduced", "hvorslev_loose_state_rowe": "extension",
+    # the paper states only K0 ~ 1 - sin phi; these values are the corrected derivation's
+    "K0_paper_35": "corrected", "K0_paper_40": "corrected",
 }
 
 
@@ -209,7 +211,7 @@ def _eta_rowe(b, M):
 
 
 def _hvorslev_rows(rows, hr, law, P, M, M2):
-    """The Hvorslev-Roscoe claims, from :func:`~granjax._hvorslev.hvorslev_roscoe`'s summary."""
+    """The Hvorslev-Roscoe claims, from :func:`~granjax.paper._hvorslev.hvorslev_roscoe`'s summary."""
     cs = hr["critical_state"]
     dense = [p for p in hr["paths"] if p["kind"] == "drained" and p["side"] == "dense"]
     closed = hr["drained_arrival_closed_form"]["slope_pcs_dv_dp"]
@@ -358,7 +360,10 @@ def claims(log=print):
              f"closed-form K0 at phi = {phi:g}° (from the corrected derivation: the paper itself "
              "states only K0 ~ 1 - sin phi)",
              f"K0 = {paper} (close to Jaky 1 - sin phi = {1 - np.sin(np.deg2rad(phi)):.4f})", paper,
-             float(oedometric_K0_rowe(rowe_M_from_phi(phi))), 6e-4, ["tests/test_claims.py::test_K0_near_jaky"])
+             float(oedometric_K0_rowe(rowe_M_from_phi(phi))), 6e-4, ["tests/test_claims.py::test_K0_near_jaky"],
+             note="SLIP (Eq. 3's sign): the paper states only K0 ~ 1 - sin phi; this value is the closed form "
+                  "of the derivation with the sign corrected, within "
+                  f"{abs(paper / (1 - np.sin(np.deg2rad(phi))) - 1) * 100:.1f} % of Jaky's")
     grid = np.linspace(20, 45, 101)
     data["k0_jaky.png"] = {"phi": grid, "rowe": np.array([float(oedometric_K0_rowe(rowe_M_from_phi(f))) for f in grid]),
                            "simulated": dict(K0s)}

@@ -96,7 +96,7 @@ class Sweep(eqx.Module):
     def evaluate(self, x):
         """``(quantities (k,), status)`` of design row ``x``: ``status`` is 0 when every
         stage met its stop condition, else the first failing stage's code
-        (``granjax.results``)."""
+        (``granjax.Status``)."""
         params, state0, program = self.build(x)
         traj = _simulate(self.law, params, program, state0, self.options)
         run = Run(self.law, params, program, state0)
@@ -113,7 +113,7 @@ class Sweep(eqx.Module):
 
 def make_sweep(law, params, program, initial, names, quantities, options=None) -> Sweep:
     """A :class:`Sweep` with every number made an array leaf (so new values never
-    recompile) and quantities parsed (:func:`granjax._qoi.parse_quantity`)."""
+    recompile) and quantities parsed (:func:`granjax.sweep._quantities.parse_quantity`)."""
     as_leaf = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
     quantities = tuple(parse_quantity(q) for q in quantities)
     labels = [q.label for q in quantities]

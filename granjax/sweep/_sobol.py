@@ -1,6 +1,6 @@
 """Sobol sensitivity indices from a Saltelli design, with bootstrap intervals.
 
-For outputs ``f_A, f_B, f_ABi`` on the blocks of :func:`granjax._designs.saltelli`
+For outputs ``f_A, f_B, f_ABi`` on the blocks of :func:`granjax.sweep._designs.saltelli`
 (``n`` rows each) and ``V = Var([f_A, f_B])``:
 
 * first order (Saltelli et al. 2010, Eq. (b) of their Table 2):

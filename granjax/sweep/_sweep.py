@@ -166,7 +166,7 @@ def local_sensitivities(sweep: Sweep, x0):
 
 def tornado(sweep: Sweep, design: Design, chunk=1024, devices=None):
     """Quantities at the nominal point and with each variable alone at its low and high
-    value (:attr:`~granjax._designs.Variable.range`): rows ``nominal, low_1, high_1, ...``."""
+    value (:attr:`~granjax.sweep._designs.Variable.range`): rows ``nominal, low_1, high_1, ...``."""
     x0 = np.array([v.center for v in design.variables])
     rows = [x0]
     for j, v in enumerate(design.variables):
