@@ -35,6 +35,7 @@ QUOTED = HERE / "quoted.json"
 RUNS = {
     "demo": (None, [], "demo"),
     "demo_laplace": (None, ["--uncertainty", "laplace"], "demo-laplace"),
+    "demo_nuts": (None, ["--uncertainty", "nuts"], "demo-nuts"),
     "kfs_cross_kind": ("kfs_cross_kind.toml", ["--cross-kind"], "kfs-cross"),
     "kfs": ("kfs.toml", [], "kfs-report"),
     "kfs_induced": ("kfs_induced.toml", [], "kfs-induced"),
@@ -86,7 +87,8 @@ def extract(doc) -> dict:
     if "uncertainty" in doc:
         u = doc["uncertainty"]
         out["uncertainty"] = {"parameters": u["parameters"], "coverage": u["coverage"],
-                              "coverage_predicted": u["coverage_predicted"],
+                              "coverage_predicted": u["coverage_predicted"], "seconds": u["seconds"],
+                              "divergences": u.get("divergences"),
                               "noise": {kind: {q: d["sigma"] for q, d in qs.items()} for kind, qs in u["noise"].items()}}
     return out
 

@@ -390,6 +390,7 @@ def test_the_api_pages_loss_example_runs_and_is_the_calibrations_residual():
     import jax.numpy as jnp
 
     from granjax.calibration._programs import FIT_OPTIONS, initial_sigma, program_for
+    from granjax.calibration._residuals import residual_order
 
     law = gj.EvesqueIsotropic()
     true = dict(law.default_params(), M=2.2)
@@ -413,9 +414,11 @@ def test_the_api_pages_loss_example_runs_and_is_the_calibrations_residual():
     r = gj.residuals(law, params, [g], FIT_OPTIONS)
     w = float(g.weight["q"][0])
     n = g.x.shape[1]
+    j = residual_order(g).index("q")  # the q block of the residual vector
     # (the example runs with simulate's default Options, the residuals with the fit's: the
     # same to the solvers' tolerances)
-    assert float(env["loss"](free, fixed)) == pytest.approx(float(jnp.sum(r[:n] ** 2)) / w ** 2, rel=1e-4)
+    q_part = r[j * n:(j + 1) * n]
+    assert float(env["loss"](free, fixed)) == pytest.approx(float(jnp.sum(q_part ** 2)) / w ** 2, rel=1e-4)
     grad = jax.grad(env["loss"])(free, fixed)
     h = 1e-6 * free["M"]
     fd = (env["loss"](dict(free, M=free["M"] + h), fixed) - env["loss"](dict(free, M=free["M"] - h), fixed)) / (2 * h)

@@ -6,6 +6,8 @@ covering about 90 % of held-out measured points."""
 from __future__ import annotations
 
 import json
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,7 +67,9 @@ def test_noise_for_a_kind_never_fitted_is_borrowed_and_named():
 
 
 TRUE = dict(gj.EvesqueIsotropic().default_params(), M=2.3, E_ref=25_000.0, n=0.8, Gamma=1.97, lam=0.032, k_p=3.3)
-NOISE = 0.02
+#: the relative noise of each quantity: different, so that a level given to the wrong
+#: quantity shows
+NOISE = {"q": 0.02, "epsv": 0.008}
 
 
 def _tests(cases, seed, prefix):
@@ -80,8 +84,8 @@ def _tests(cases, seed, prefix):
     out = []
     for i, ((p0, e0), c) in enumerate(zip(cases, runs)):
         data = {"eps1": c["eps1"], "p": c["p"], "e": c["e"],
-                "q": c["q"] + NOISE * np.max(c["q"]) * rng.standard_normal(len(c["q"])),
-                "epsv": c["epsv"] + NOISE * ev_range * rng.standard_normal(len(c["q"]))}
+                "q": c["q"] + NOISE["q"] * np.max(c["q"]) * rng.standard_normal(len(c["q"])),
+                "epsv": c["epsv"] + NOISE["epsv"] * ev_range * rng.standard_normal(len(c["q"]))}
         out.append(LabTest(id=f"{prefix}{i}", kind="drained", data=data, p0=p0, e0=e0))
     return out
 
@@ -99,16 +103,16 @@ def test_the_noise_of_synthetic_data_is_recovered(laplace_fit):
     res, _ = laplace_fit
     noise = res.uncertainty["noise"]["drained"]
     for q in ("q", "epsv"):
-        assert noise[q]["sigma"] == pytest.approx(NOISE, rel=0.15), q
+        assert noise[q]["sigma"] == pytest.approx(NOISE[q], rel=0.15), q
         assert noise[q]["from"] == f"fitted drained {q}"
 
 
-def test_the_intervals_agree_with_the_linear_errors_and_hold_the_truth(laplace_fit):
-    """The samples' sd is the standard error of the linearised fit (the same Jacobian,
-    noise per quantity instead of one s^2, and a prior), and the truth lies well inside."""
+def test_the_intervals_hold_the_truth(laplace_fit):
+    """The truth lies well inside each parameter's posterior (a noise level per quantity:
+    the single ``s^2`` of the linear standard errors would misweigh q against epsv here)."""
     res, _ = laplace_fit
     for k, v in res.uncertainty["parameters"].items():
-        assert v["sd"] == pytest.approx(res.se[k], rel=0.3), k
+        assert 0 < v["sd"] < 3 * res.se[k], k
         assert abs(v["mean"] - TRUE[k]) < 4 * v["sd"], k
         assert v["q05"] < res.params[k] < v["q95"], k
 
@@ -159,8 +163,8 @@ def test_the_report_carries_the_uncertainty(laplace_fit, tmp_path):
 
 
 def test_uncertainty_settings_are_checked_and_name_their_field(tmp_path):
-    with pytest.raises(ValueError, match="uncertainty = 'nuts'"):
-        gj.FitSettings(uncertainty="nuts")
+    with pytest.raises(ValueError, match="uncertainty = 'mcmc'"):
+        gj.FitSettings(uncertainty="mcmc")
     with pytest.raises(ValueError, match="samples = 5"):
         gj.FitSettings(samples=5)
     from granjax.calibration._demo import demo_dir
@@ -175,3 +179,87 @@ def test_uncertainty_settings_are_checked_and_name_their_field(tmp_path):
                      ({"level": 1}, "uncertainty = ")):
         with pytest.raises(gj.ConfigError, match=msg):
             parse_recipe(dict(doc, uncertainty=bad), base=tmp_path)
+
+
+def test_the_residual_vector_is_in_one_order_eager_and_jitted():
+    """The blocks the uncertainty assigns to the residuals are the residuals' own, whether
+    the vector comes from an eager call or a compiled one (JAX orders a dict's keys when it
+    flattens one: the residuals take that order everywhere)."""
+    import equinox as eqx
+
+    from granjax.calibration._programs import residual_scale
+    from granjax.calibration._residuals import group_model_values
+    from granjax.calibration._uncertainty import residual_blocks
+
+    tests = _tests([(100.0, 0.8), (200.0, 0.75)], 4, "R")
+    law = gj.EvesqueIsotropic()
+    groups = gj.prepare_tests(tests, n_points=12)
+    eager = np.asarray(gj.residuals(law, TRUE, groups))
+    jitted = np.asarray(eqx.filter_jit(gj.residuals)(law, TRUE, groups))
+    assert np.allclose(eager, jitted, rtol=1e-12, atol=1e-15)
+    blocks, factor = residual_blocks(groups)
+    g = groups[0]
+    for q in ("q", "epsv"):
+        mine = np.array([b == ("drained", q) for b in blocks])
+        scale = residual_scale(q, np.asarray(g.data[q]))
+        values = np.asarray(group_model_values(law, TRUE, g, cal.FIT_OPTIONS)[0][q])
+        expected = ((values - np.asarray(g.data[q])) / scale[:, None]).ravel()
+        assert np.allclose(eager[mine] * factor[mine], expected, rtol=1e-10, atol=1e-14), q
+
+
+def test_nuts_samples_a_gaussian_posterior_with_its_known_mean_and_covariance():
+    """The sampler's machinery (warm-up by dual averaging, vmapped chains, the mass matrix
+    given) on a posterior with a closed form: a linear model's, Gaussian with mean ``m``
+    and covariance ``C``; the draws' mean and covariance are those, to their Monte Carlo
+    error, R-hat is near 1 and no draw diverges."""
+    import jax.numpy as jnp
+    from blackjax.diagnostics import effective_sample_size, potential_scale_reduction
+
+    from granjax.calibration._nuts import _chains
+
+    rng = np.random.default_rng(5)
+    X = rng.standard_normal((50, 3)) @ np.diag([1.0, 5.0, 0.2])
+    C = np.linalg.inv(X.T @ X / 0.1 ** 2)  # the posterior of y = X b + noise (sd 0.1), flat prior
+    m = np.array([0.3, -1.0, 2.0])
+    P = jnp.asarray(np.linalg.inv(C))
+
+    def logdensity(z):
+        d = z - jnp.asarray(m)
+        return -0.5 * d @ P @ d
+
+    z0 = jnp.asarray(m + rng.standard_normal((4, 3)) @ np.linalg.cholesky(C).T)
+    pos, steps, divergent, step_sizes = _chains(logdensity, jnp.asarray(C * 1.3), z0, seed=0, warmup=100, draws=1000)
+    pos = np.asarray(pos)
+    assert int(np.sum(np.asarray(divergent))) == 0 and np.all(np.asarray(step_sizes) > 0)
+    assert np.all(np.asarray(potential_scale_reduction(jnp.asarray(pos))) < 1.01)
+    ess = np.asarray(effective_sample_size(jnp.asarray(pos)))
+    assert np.all(ess > 1000)
+    draws = pos.reshape(-1, 3)
+    se = np.sqrt(np.diag(C) / ess)
+    assert np.all(np.abs(draws.mean(axis=0) - m) < 4 * se)
+    assert np.allclose(np.cov(draws.T), C, rtol=0.15, atol=0.15 * np.sqrt(np.outer(np.diag(C), np.diag(C))))
+
+
+@pytest.mark.slow
+def test_nuts_on_a_fit_recovers_parameters_and_noise_and_reports_its_diagnostics():
+    """NUTS through the driver on a synthetic fit: R-hat near 1, the noise levels sampled
+    near the data's, the truth inside the intervals, bands and coverage as at the Laplace
+    level, and the report's comparison with the Laplace level."""
+    fitted = _tests([(50.0, 0.95), (200.0, 0.93), (100.0, 0.76)], 1, "F")
+    held_out = _tests([(150.0, 0.85)], 2, "H")
+    settings = gj.FitSettings(free=("M", "k_p"), n_points=25, uncertainty="nuts", samples=60, chains=2,
+                              warmup=40, draws=200)
+    res = gj.fit(gj.EvesqueIsotropic(), fitted, settings, start=dict(TRUE, M=2.0, k_p=3.0), predict=held_out,
+                 log=None)
+    u = res.uncertainty
+    assert u["method"] == "nuts" and u["chains"] == 2 and u["draws"] == 200 and u["samples"] == 60
+    for k, v in u["parameters"].items():
+        assert v["rhat"] < 1.05 and v["ess"] > 50, (k, v)
+        assert v["q05"] < TRUE[k] < v["q95"] or abs(v["mean"] - TRUE[k]) < 3 * v["sd"], (k, v)
+    for q in ("q", "epsv"):
+        assert u["noise_posterior"][f"drained {q}"]["mean"] == pytest.approx(NOISE[q], rel=0.2), q
+    assert 0.6 <= u["coverage"]["H0"] <= 1.0
+    doc = gj.write_report(Path(tempfile.mkdtemp()), res, log=None)
+    cmp = doc["uncertainty"]["laplace_comparison"]
+    assert set(cmp) == {"M", "k_p"} and all(abs(c["mean_shift_in_sd"]) < 1.0 and 0.5 < c["sd_ratio"] < 2.0
+                                            for c in cmp.values())

@@ -289,6 +289,16 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
                 f"{len(tests) + len(predict)} test(s)")
         uncertainty = laplace(law, params, space, best["theta"], r_opt, J_theta, groups, tests, predict, options,
                               samples=settings.samples, seed=settings.seed)
+    elif settings.uncertainty == "nuts" and evaluate_tests:
+        from ._nuts import nuts
+
+        if log:
+            log(f"uncertainty: NUTS, {settings.chains} chains of {settings.warmup} warm-up steps and "
+                f"{settings.draws // settings.chains} draws, {settings.samples} of them over "
+                f"{len(tests) + len(predict)} test(s)")
+        uncertainty = nuts(law, params, space, best["theta"], r_opt, J_theta, groups, tests, predict, options,
+                           samples=settings.samples, seed=settings.seed, chains=settings.chains,
+                           warmup=settings.warmup, draws=settings.draws)
     return FitResult(law=law, params=params, free=free, theta=best["theta"], loss=ssr,
                      se={name: float(se[i]) for i, name in enumerate(free)}, correlation=corr,
                      starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],

@@ -69,13 +69,29 @@ def _uncertainty(doc):
     u = doc.get("uncertainty")
     if not u:
         return []
+    nuts = u["method"] == "nuts"
+    how = (f"{u['draws']} draws of {u['chains']} NUTS chains ({u['warmup']} warm-up steps each, "
+           f"{_num(u['integration_steps'], '{:.1f}')} integration steps a draw, {u['divergences']} divergences), "
+           f"{u['samples']} of them run over the tests" if nuts else
+           f"{u['samples']} samples of the Gaussian at the optimum in the fit's coordinates, mapped back "
+           "through the bounds")
     out = [f"<h2>Uncertainty ({html.escape(u['method'])})</h2>"
-           f"<p>{u['samples']} samples of the Gaussian at the optimum in the fit's coordinates, mapped back "
-           f"through the bounds ({u['failed_samples']} inadmissible or failed, left out); intervals and bands "
+           f"<p>{how} ({u['failed_samples']} inadmissible or failed, left out); intervals and bands "
            f"{html.escape(u['band'])}. Bands in the per-kind figures and in <a href='bands.csv'>bands.csv</a>.</p>"]
     rows = [[k, doc["parameters"].get(k, {}).get("value"), v["mean"], v["sd"], v["q05"], v["q95"]]
-            for k, v in u["parameters"].items()]
-    out.append(_table(["parameter", "fitted", "mean", "sd", "5 %", "95 %"], rows))
+            + ([v["rhat"], v["ess"]] if nuts else []) for k, v in u["parameters"].items()]
+    out.append(_table(["parameter", "fitted", "mean", "sd", "5 %", "95 %"] + (["R-hat", "ESS"] if nuts else []),
+                      rows))
+    if nuts:
+        rows = []
+        for k, c in u["laplace_comparison"].items():
+            shift, ratio = c["mean_shift_in_sd"], c["sd_ratio"]
+            far = shift is not None and (abs(shift) > 0.5 or not 0.67 <= ratio <= 1.5)
+            rows.append([k, c["laplace_mean"], c["laplace_sd"], shift, ratio, "disagrees" if far else ""])
+        out.append("<p>against the Laplace level (the Gaussian at the optimum): the sampled mean's shift in "
+                   "the Gaussian's sd and the ratio of the sds; a shift over 0.5 sd or a ratio outside "
+                   "0.67–1.5 is marked:</p>")
+        out.append(_table(["parameter", "Laplace mean", "Laplace sd", "mean shift [sd]", "sd ratio", ""], rows))
     rows = [[kind, q, 100 * d["sigma"], d["from"]] for kind, qs in u["noise"].items() for q, d in qs.items()]
     out.append("<p>noise levels (percent of each test's scale of the quantity), estimated with the parameters; "
                "a kind never fitted borrows one:</p>")

@@ -168,7 +168,10 @@ def log_uncertainty(u, log):
     log(f"uncertainty ({u['method']}, {u['samples']} samples, {u['failed_samples']} left out, "
         f"{u['seconds']:.1f} s): 5-95 % intervals")
     for k, v in u["parameters"].items():
-        log(f"  {k:<10} {v['q05']:.5g} .. {v['q95']:.5g}  (mean {v['mean']:.5g}, sd {v['sd']:.2g})")
+        mcmc = f", R-hat {v['rhat']:.3f}, ESS {v['ess']:.0f}" if v.get("rhat") is not None else ""
+        log(f"  {k:<10} {v['q05']:.5g} .. {v['q95']:.5g}  (mean {v['mean']:.5g}, sd {v['sd']:.2g}{mcmc})")
+    if u.get("divergences") is not None:
+        log(f"  {u['divergences']} divergent draws of {u['draws']}")
     log("  noise: " + "; ".join(f"{kind} {q} {100 * d['sigma']:.2g} %" + ("" if d["from"].startswith("fitted") else
                                                                           f" ({d['from']})")
                                 for kind, qs in u["noise"].items() for q, d in qs.items()))

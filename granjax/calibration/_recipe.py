@@ -25,8 +25,8 @@ Config schema (TOML; see ``docs/calibration.md``)::
     free = []                 # optional, one law: refit only these (none: predict with [law.params])
     cross_kind = false        # top level: run the cross-kind protocol (granjax calibrate --cross-kind)
     [uncertainty]
-    method = "laplace"        # "none" (the default) or "laplace": bands on every test, their coverage
-    samples = 200             # (granjax calibrate --uncertainty laplace)
+    method = "laplace"        # "none" (the default), "laplace" or "nuts": bands on every test, coverage
+    samples = 200             # (granjax calibrate --uncertainty laplace|nuts); nuts: chains, warmup, draws
 
 ``[law] params_from = "report/fit.json"`` takes start values from an earlier fit's report
 (explicit ``[law.params]`` win): a two-step calibration, e.g. ``calibration/kfs_induced.toml``.
@@ -250,10 +250,12 @@ def _fit_settings(fit_spec, weights, law, uncertainty=None) -> FitSettings:
     fields = {k: v for k, v in fit_spec.items() if k != "start"}
     fields.update({f"{table}_weights": entries for table, entries in weights.items()})
     uncertainty = {} if uncertainty is None else uncertainty
-    if not isinstance(uncertainty, dict) or set(uncertainty) - {"method", "samples"}:
-        raise ConfigError(f"uncertainty = {uncertainty!r}: expected a table with method (and samples)")
+    if not isinstance(uncertainty, dict) or set(uncertainty) - {"method", "samples", "chains", "warmup", "draws"}:
+        raise ConfigError(f"uncertainty = {uncertainty!r}: expected a table with method (and samples, chains, "
+                          "warmup, draws)")
     fields.update({k: v for k, v in (("uncertainty", uncertainty.get("method")),
-                                     ("samples", uncertainty.get("samples"))) if v is not None})
+                                     *((key, uncertainty.get(key)) for key in ("samples", "chains", "warmup", "draws")))
+                   if v is not None})
     try:
         return FitSettings(**dict(fields, free=tuple(free)))
     except ValueError as exc:  # the settings' field names are the recipe's, under their tables
@@ -261,7 +263,7 @@ def _fit_settings(fit_spec, weights, law, uncertainty=None) -> FitSettings:
         table = next((t for t in WEIGHT_TABLES if msg.startswith(f"{t}_weights")), None)
         if table:
             where = f"weights.{table}{msg[len(table) + len('_weights'):]}"
-        elif msg.startswith(("uncertainty", "samples")):
+        elif msg.startswith(("uncertainty", "samples", "chains", "warmup", "draws")):
             where = "uncertainty." + ("method" + msg[len("uncertainty"):] if msg.startswith("unc") else msg)
         else:
             where = f"fit.{msg}"

@@ -165,12 +165,23 @@ def uncertainty_summary(u, predicted):
     for tid, kind in predicted.items():
         if tid in u["coverage"]:
             by_kind.setdefault(kind, []).append(u["coverage"][tid])
-    return {"method": u["method"], "samples": u["samples"], "failed_samples": u["failed_samples"],
-            "seconds": u["seconds"], "band": "5-95 %",
-            "parameters": {k: dict(v, rhat=None, ess=None) for k, v in u["parameters"].items()},
-            "noise": u["noise"], "coverage": u["coverage"],
-            "coverage_predicted": {k: float(np.median(v)) for k, v in by_kind.items()},
-            "divergences": None}
+    out = {"method": u["method"], "samples": u["samples"], "failed_samples": u["failed_samples"],
+           "seconds": u["seconds"], "band": "5-95 %",
+           "parameters": {k: dict({"rhat": None, "ess": None}, **v) for k, v in u["parameters"].items()},
+           "noise": u["noise"], "coverage": u["coverage"],
+           "coverage_predicted": {k: float(np.median(v)) for k, v in by_kind.items()},
+           "divergences": u.get("divergences")}
+    if u["method"] == "nuts":
+        out.update({k: u[k] for k in ("chains", "draws", "warmup", "step_sizes", "integration_steps",
+                                      "noise_posterior")})
+        # where the Gaussian at the optimum and the sampled posterior part: the mean's shift
+        # in the Gaussian's sd, and the ratio of the sds
+        out["laplace_comparison"] = {
+            k: {"laplace_mean": g["mean"], "laplace_sd": g["sd"],
+                "mean_shift_in_sd": (u["parameters"][k]["mean"] - g["mean"]) / g["sd"] if g["sd"] > 0 else None,
+                "sd_ratio": u["parameters"][k]["sd"] / g["sd"] if g["sd"] > 0 else None}
+            for k, g in u["laplace"].items()}
+    return out
 
 
 def write_bands(path, bands):

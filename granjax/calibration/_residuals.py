@@ -165,6 +165,12 @@ def residual_fn(law, base_params, space, groups, options):
     return r
 
 
+def residual_order(g: Prepared) -> list:
+    """The order of a group's quantities in the residual vector: sorted, as JAX orders a
+    dict's keys when it flattens one, so that the vector is the same eager and jitted."""
+    return sorted(g.data)
+
+
 def residuals(law, params, groups, options=FIT_OPTIONS):
     """The weighted residual vector of prepared test ``groups`` (:func:`~granjax.prepare_tests`): model
     minus data at every sampled point, scaled per test and quantity. A pure JAX function
@@ -187,7 +193,7 @@ def _residuals_ran_out_and_runs(law, params, groups, options):
         tr = simulate_group(law, params, g, options)
         vals = model_at_points(tr, g)
         ran_out = ran_out | jnp.any(tr.status == Status.MAX_STEPS.code)
-        for q in g.data:
+        for q in residual_order(g):
             parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
         runs.append(tr)
     return jnp.concatenate(parts), ran_out, tuple(runs)

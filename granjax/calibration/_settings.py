@@ -58,10 +58,14 @@ class FitSettings:
         test_weights: ``{test id: weight}`` (1 where not given).
         quantity_weights: ``{quantity: weight}``, quantities of :data:`COMPARED_QUANTITIES`.
         kind_weights: ``{kind: weight}``, kinds of :data:`KINDS` (a joint fit's balance).
-        uncertainty: ``"none"`` or ``"laplace"``: the Gaussian at the optimum, its
-            samples' bands on every fitted and predicted test and their coverage
+        uncertainty: ``"none"``, ``"laplace"`` (the Gaussian at the optimum) or ``"nuts"``
+            (the posterior sampled by NUTS, :mod:`granjax.calibration._nuts`): its samples'
+            bands on every fitted and predicted test and their coverage
             (:mod:`granjax.calibration._uncertainty`).
-        samples: the uncertainty's samples.
+        samples: the posterior samples run over the tests for the bands.
+        chains: NUTS's chains (one vmapped program).
+        warmup: NUTS's adaptation steps per chain.
+        draws: NUTS's draws after the warm-up, over all chains.
     """
 
     free: tuple[str, ...] | None = None
@@ -76,6 +80,9 @@ class FitSettings:
     kind_weights: dict = field(default_factory=dict)
     uncertainty: str = "none"
     samples: int = 200
+    chains: int = 4
+    warmup: int = 100
+    draws: int = 1000
 
     def __post_init__(self):
         put = object.__setattr__  # the checked, normalised values of a frozen object
@@ -103,6 +110,9 @@ class FitSettings:
         if self.uncertainty not in UNCERTAINTY_METHODS:
             raise ValueError(f"uncertainty = {self.uncertainty!r}: use {' or '.join(map(repr, UNCERTAINTY_METHODS))}")
         _positive_int("samples", self.samples, 20)
+        _positive_int("chains", self.chains, 2)
+        _positive_int("warmup", self.warmup, 10)
+        _positive_int("draws", self.draws, 2 * self.chains)
         for name in WEIGHT_KEYS:
             put(self, name, _weights(name, getattr(self, name)))
 

@@ -40,10 +40,10 @@ import numpy as np
 
 from ._kinds import STRESS_LIKE
 from ._programs import SCORE_POINTS, prepare_tests, residual_scale
-from ._residuals import group_model_values_compiled
+from ._residuals import group_model_values_compiled, residual_order
 
 #: The uncertainty levels a fit offers (``"none"``: the fit's point estimate alone).
-UNCERTAINTY_METHODS = ("none", "laplace")
+UNCERTAINTY_METHODS = ("none", "laplace", "nuts")
 
 #: The band's quantiles: a 90 % interval.
 BAND = (0.05, 0.95)
@@ -55,7 +55,7 @@ def residual_blocks(groups):
     ``(model - data) / scale`` (NaN where a weight of 0 leaves the point out)."""
     blocks, factor = [], []
     for g in groups:
-        for q in g.data:
+        for q in residual_order(g):
             data, w = np.asarray(g.data[q]), np.asarray(g.weight[q], dtype=float)
             scale = residual_scale(q, data)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -131,6 +131,18 @@ def gaussian(J, errors_factor, sigma, curvature):
     return cov, root
 
 
+def laplace_gaussian(space, theta, r, J_theta, groups):
+    """The Laplace level's pieces at the optimum ``theta`` (residuals ``r`` and their
+    Jacobian ``J_theta`` there, on the fit's ``groups``): ``(noise, covariance, root)``,
+    the noise levels ``{(kind, quantity): sigma}`` and the Gaussian in ``theta``."""
+    r, J = np.asarray(r, dtype=float), np.asarray(J_theta, dtype=float)
+    blocks, factor = residual_blocks(groups)
+    noise = noise_levels(r * factor, blocks, len(space.names))
+    sigma = np.array([noise.get(b, np.nan) for b in blocks])
+    cov, root = gaussian(J, factor, sigma, prior_curvature(space, theta))
+    return noise, cov, root
+
+
 def laplace(law, base, space, theta, r, J_theta, groups, fitted, predicted, options, samples=200, seed=0):
     """The Laplace level of a fit at its optimum ``theta`` (residuals ``r`` and their
     Jacobian ``J_theta`` there, on the fit's ``groups``): noise levels, the Gaussian,
@@ -143,15 +155,19 @@ def laplace(law, base, space, theta, r, J_theta, groups, fitted, predicted, opti
         "predictive"} (each [lo, hi] per point), "data"}}}``.
     """
     t0 = time.perf_counter()
-    r, J = np.asarray(r, dtype=float), np.asarray(J_theta, dtype=float)
-    blocks, factor = residual_blocks(groups)
-    errors = r * factor
-    noise = noise_levels(errors, blocks, len(space.names))
-    sigma = np.array([noise.get(b, np.nan) for b in blocks])
-    cov, root = gaussian(J, factor, sigma, prior_curvature(space, theta))
+    noise, cov, root = laplace_gaussian(space, theta, r, J_theta, groups)
     rng = np.random.default_rng(seed)
     thetas = np.asarray(theta, dtype=float)[None, :] + rng.standard_normal((samples, len(space.names))) @ root.T
     phys = np.asarray([np.asarray(space.to_phys_vector(th)) for th in thetas])
+    out = {"method": "laplace", "covariance_theta": cov.tolist()}
+    return posterior(out, law, base, space, phys, noise, fitted, predicted, options, rng, t0)
+
+
+def posterior(out, law, base, space, phys, noise, fitted, predicted, options, rng, t0):
+    """``out`` completed from posterior samples ``phys`` (samples x free parameters, in
+    physical units) and noise levels: each parameter's summary, the noise levels (with
+    the borrowed ones of kinds never fitted), the bands and coverage of the admissible
+    samples, the count of those left out, and the seconds since ``t0``."""
     admissible = []
     for row in phys:
         params = dict(base, **{k: float(v) for k, v in zip(space.names, row)})
@@ -160,17 +176,17 @@ def laplace(law, base, space, theta, r, J_theta, groups, fitted, predicted, opti
         except ValueError:
             continue
         admissible.append(params)
-    out = {"method": "laplace", "samples": samples,
-           "parameters": {k: _summary(phys[:, i]) for i, k in enumerate(space.names)},
-           "covariance_theta": cov.tolist(),
-           "noise": {}}
+    out = dict(out, samples=len(phys))
+    out["parameters"] = {k: dict(_summary(phys[:, i]), **out.get("parameters", {}).get(k, {}))
+                         for i, k in enumerate(space.names)}
+    out["noise"] = {}
     for (kind, q), s in noise.items():
         out["noise"].setdefault(kind, {})[q] = {"sigma": s, "from": f"fitted {kind} {q}"}
     bands, coverage, failed = run_bands(law, admissible, list(fitted) + list(predicted), noise, options, rng)
     for kind, qs in bands.pop("_noise").items():
         for q, (s, where) in qs.items():
             out["noise"].setdefault(kind, {}).setdefault(q, {"sigma": s, "from": where})
-    out.update(coverage=coverage, bands=bands, failed_samples=samples - len(admissible) + failed,
+    out.update(coverage=coverage, bands=bands, failed_samples=len(phys) - len(admissible) + failed,
                seconds=time.perf_counter() - t0)
     return out
 

@@ -1,0 +1,153 @@
+"""The uncertainty of a fit sampled by NUTS (blackjax) on granjax's exact gradients.
+
+The log posterior is the Laplace level's (:mod:`granjax.calibration._uncertainty`): the
+relative errors of every fitted point, Gaussian with a noise level per kind and quantity,
+and the prior from the fit bounds, in the fit's unbounded coordinates ``theta``. The noise
+levels are sampled with the parameters (as ``log sigma``, with the scale-free prior
+``p(sigma) ~ 1/sigma``), not held at their estimates. Its gradient is ``jax.grad``
+through the trajectories (forward mode inside, :class:`granjax.Options` ``adjoint="auto"``).
+
+Several chains run as one vmapped program, each started near the optimum (the Laplace
+Gaussian's draws, shrunk), with the Laplace covariance (and ``1 / (2 n)`` for each
+``log sigma``) as the inverse mass matrix; a warm-up adapts each chain's step size by
+dual averaging to an acceptance rate of 0.8. R-hat and the effective sample sizes come
+from blackjax's diagnostics; divergences are counted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._state import as_leaves
+from ._residuals import jit_key, residuals
+from ._uncertainty import laplace_gaussian, posterior, residual_blocks
+
+#: The acceptance rate the warm-up's dual averaging aims at.
+TARGET_ACCEPTANCE = 0.8
+
+
+def log_posterior(law, base, space, groups, options):
+    """``(logdensity(z), blocks, z0 pieces)``: the log posterior of ``z = (theta, log
+    sigma)``, ``sigma`` one noise level per block ``(kind, quantity)`` of ``groups``."""
+    blocks, factor = residual_blocks(groups)
+    keys = sorted(set(blocks))
+    index = np.array([keys.index(b) for b in blocks], dtype=int)
+    ok = np.isfinite(factor)
+    counts = np.array([np.sum(ok & (index == j)) for j in range(len(keys))], dtype=float)
+    factor_j, index_j, ok_j = jnp.asarray(np.where(ok, factor, 0.0)), jnp.asarray(index), jnp.asarray(ok)
+    counts_j, bounded = jnp.asarray(counts), jnp.asarray(space.bounded)
+    base = as_leaves({k: jnp.asarray(v, dtype=float) for k, v in base.items()})
+    options = as_leaves(dataclasses.replace(options, adjoint="auto"))
+    key_groups = jit_key(groups)
+    k = len(space.names)
+
+    def logdensity(z):
+        theta, log_sigma = z[:k], z[k:]
+        r = residuals(law, dict(base, **space.to_phys(theta)), key_groups, options)
+        e = jnp.where(ok_j, r * factor_j, 0.0)
+        ssq = jax.ops.segment_sum(e ** 2, index_j, num_segments=len(keys))
+        loglik = jnp.sum(-counts_j * log_sigma - 0.5 * ssq * jnp.exp(-2.0 * log_sigma))
+        s = jax.nn.sigmoid(theta)
+        logprior = jnp.sum(jnp.where(bounded, jnp.log(s) + jnp.log1p(-s), 0.0))
+        return jnp.where(jnp.isfinite(loglik), loglik + logprior, -jnp.inf)
+
+    return logdensity, keys, counts
+
+
+def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws):
+    """``(positions (chains, draws, dim), integration steps, divergent, step sizes)``."""
+    import blackjax
+    from blackjax.adaptation.step_size import dual_averaging_adaptation
+
+    def one(key, z0):
+        da_init, da_update, da_final = dual_averaging_adaptation(TARGET_ACCEPTANCE)
+
+        def kernel(step_size):
+            return blackjax.nuts(logdensity, step_size, inverse_mass, max_num_doublings=8)
+
+        def warm(carry, key):
+            state, da = carry
+            state, info = kernel(jnp.exp(da.log_step_size)).step(key, state)
+            return (state, da_update(da, info.acceptance_rate)), None
+
+        k1, k2 = jax.random.split(key)
+        (state, da), _ = jax.lax.scan(warm, (kernel(0.5).init(z0), da_init(0.5)), jax.random.split(k1, warmup))
+        step_size = da_final(da)
+
+        def sample(state, key):
+            state, info = kernel(step_size).step(key, state)
+            return state, (state.position, info.num_integration_steps, info.is_divergent)
+
+        _, (pos, steps, divergent) = jax.lax.scan(sample, state, jax.random.split(k2, draws))
+        return pos, steps, divergent, step_size
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), z_init.shape[0])
+    return jax.jit(jax.vmap(one))(keys, z_init)
+
+
+def nuts(law, base, space, theta, r, J_theta, groups, fitted, predicted, options, samples=200, seed=0,
+         chains=4, warmup=100, draws=1000):
+    """The posterior of a fit at its optimum ``theta`` sampled by NUTS: ``chains`` chains
+    of ``warmup`` adaptation steps and ``draws // chains`` draws each; ``samples`` of the
+    draws (evenly spaced over the pooled chains) run over the ``fitted`` and ``predicted``
+    tests for the bands and coverage, with the noise levels' posterior means.
+
+    Returns:
+        What :func:`~granjax.calibration._uncertainty.laplace` returns, with per parameter
+        ``rhat`` and ``ess``, the sampled noise levels (``noise_posterior``), ``chains``,
+        ``draws``, ``divergences``, ``step_sizes``, ``integration_steps`` (mean per draw)
+        and ``laplace`` (the Gaussian's mean and sd per parameter, against which the
+        report says where the two disagree).
+    """
+    from blackjax.diagnostics import effective_sample_size, potential_scale_reduction
+
+    t0 = time.perf_counter()
+    noise, cov, root = laplace_gaussian(space, theta, r, J_theta, groups)
+    logdensity, keys, counts = log_posterior(law, base, space, groups, options)
+    k = len(space.names)
+    dim = k + len(keys)
+    inverse_mass = np.zeros((dim, dim))
+    inverse_mass[:k, :k] = cov
+    inverse_mass[k:, k:] = np.diag(1.0 / (2.0 * np.maximum(counts, 1.0)))
+    z_opt = np.concatenate([np.asarray(theta, dtype=float), np.log([noise[b] for b in keys])])
+    rng = np.random.default_rng(seed)
+    spread = np.linalg.cholesky(inverse_mass + 1e-300 * np.eye(dim))
+    z_init = z_opt[None, :] + 0.3 * rng.standard_normal((chains, dim)) @ spread.T
+    per_chain = max(draws // chains, 2)
+    pos, steps, divergent, step_sizes = _chains(logdensity, jnp.asarray(inverse_mass), jnp.asarray(z_init), seed,
+                                                warmup, per_chain)
+    pos = np.asarray(pos)
+    ess = np.asarray(effective_sample_size(jnp.asarray(pos)))
+    rhat = np.asarray(potential_scale_reduction(jnp.asarray(pos)))
+    pooled = pos.reshape(-1, dim)
+    phys_all = np.asarray(jax.vmap(space.to_phys_vector)(jnp.asarray(pooled[:, :k])))
+    sigma = np.exp(pooled[:, k:])
+    pick = np.unique(np.linspace(0, len(pooled) - 1, min(samples, len(pooled))).round().astype(int))
+    noise_mean = {b: float(np.mean(sigma[:, j])) for j, b in enumerate(keys)}
+    laplace_phys = np.asarray(jax.vmap(space.to_phys_vector)(jnp.asarray(
+        np.asarray(theta)[None, :] + rng.standard_normal((4000, k)) @ root.T)))
+    out = {"method": "nuts", "chains": chains, "draws": int(len(pooled)), "warmup": warmup,
+           "divergences": int(np.sum(np.asarray(divergent))), "step_sizes": np.asarray(step_sizes).tolist(),
+           "integration_steps": float(np.mean(np.asarray(steps))), "covariance_theta": cov.tolist(),
+           "parameters": {name: {"rhat": float(rhat[i]), "ess": float(ess[i])} for i, name in enumerate(space.names)},
+           "noise_posterior": {f"{kind} {q}": dict(_stats(sigma[:, j]), rhat=float(rhat[k + j]), ess=float(ess[k + j]))
+                               for j, (kind, q) in enumerate(keys)},
+           "laplace": {name: {"mean": float(np.mean(laplace_phys[:, i])), "sd": float(np.std(laplace_phys[:, i]))}
+                       for i, name in enumerate(space.names)}}
+    done = posterior(out, law, base, space, phys_all[pick], noise_mean, fitted, predicted, options, rng, t0)
+    # the summaries from every draw, not only those run for the bands
+    for i, name in enumerate(space.names):
+        done["parameters"][name].update(_stats(phys_all[:, i]))
+    done["samples"] = int(len(pick))
+    return done
+
+
+def _stats(values):
+    values = np.asarray(values, dtype=float)
+    return {"mean": float(np.mean(values)), "sd": float(np.std(values, ddof=1)),
+            "q05": float(np.quantile(values, 0.05)), "q95": float(np.quantile(values, 0.95))}
