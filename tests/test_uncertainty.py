@@ -228,7 +228,8 @@ def test_nuts_samples_a_gaussian_posterior_with_its_known_mean_and_covariance():
         return -0.5 * d @ P @ d
 
     z0 = jnp.asarray(m + rng.standard_normal((4, 3)) @ np.linalg.cholesky(C).T)
-    pos, steps, divergent, step_sizes = _chains(logdensity, jnp.asarray(C * 1.3), z0, seed=0, warmup=100, draws=1000)
+    pos, steps, divergent, step_sizes, _ = _chains(logdensity, jnp.asarray(C * 1.3), z0, seed=0, warmup=100,
+                                                   draws=1000)
     pos = np.asarray(pos)
     assert int(np.sum(np.asarray(divergent))) == 0 and np.all(np.asarray(step_sizes) > 0)
     assert np.all(np.asarray(potential_scale_reduction(jnp.asarray(pos))) < 1.01)

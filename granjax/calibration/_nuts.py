@@ -4,8 +4,8 @@ The log posterior is the Laplace level's (:mod:`granjax.calibration._uncertainty
 relative errors of every fitted point, Gaussian with a noise level per kind and quantity,
 and the prior from the fit bounds, in the fit's unbounded coordinates ``theta``. The noise
 levels are sampled with the parameters (as ``log sigma``, with the scale-free prior
-``p(sigma) ~ 1/sigma``), not held at their estimates. Its gradient is ``jax.grad``
-through the trajectories (forward mode inside, :class:`granjax.Options` ``adjoint="auto"``).
+``p(sigma) ~ 1/sigma``), not held at their estimates. Its gradient is exact, through the
+trajectories, in forward mode (one tangent per coordinate, as the fit's Jacobian).
 
 Several chains run as one vmapped program, each started near the optimum (the Laplace
 Gaussian's draws, shrunk), with the Laplace covariance (and ``1 / (2 n)`` for each
@@ -42,11 +42,11 @@ def log_posterior(law, base, space, groups, options):
     factor_j, index_j, ok_j = jnp.asarray(np.where(ok, factor, 0.0)), jnp.asarray(index), jnp.asarray(ok)
     counts_j, bounded = jnp.asarray(counts), jnp.asarray(space.bounded)
     base = as_leaves({k: jnp.asarray(v, dtype=float) for k, v in base.items()})
-    options = as_leaves(dataclasses.replace(options, adjoint="auto"))
+    options = as_leaves(dataclasses.replace(options, adjoint="forward"))
     key_groups = jit_key(groups)
     k = len(space.names)
 
-    def logdensity(z):
+    def value(z):
         theta, log_sigma = z[:k], z[k:]
         r = residuals(law, dict(base, **space.to_phys(theta)), key_groups, options)
         e = jnp.where(ok_j, r * factor_j, 0.0)
@@ -56,11 +56,31 @@ def log_posterior(law, base, space, groups, options):
         logprior = jnp.sum(jnp.where(bounded, jnp.log(s) + jnp.log1p(-s), 0.0))
         return jnp.where(jnp.isfinite(loglik), loglik + logprior, -jnp.inf)
 
+    # its gradient in forward mode, one tangent per coordinate (a fit's handful), as the
+    # fit's Jacobian is taken: the sampler asks for a reverse-mode gradient, which this
+    # rule answers without diffrax's reverse mode through the paths
+    def value_and_gradient(z):
+        g, v = jax.jacfwd(lambda z_: (value(z_), value(z_)), has_aux=True)(z)
+        return v, g
+
+    @jax.custom_vjp
+    def logdensity(z):
+        return value(z)
+
+    def fwd(z):
+        v, g = value_and_gradient(z)
+        return v, g
+
+    def bwd(g, ct):
+        return (ct * g,)
+
+    logdensity.defvjp(fwd, bwd)
     return logdensity, keys, counts
 
 
 def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws):
-    """``(positions (chains, draws, dim), integration steps, divergent, step sizes)``."""
+    """``(positions (chains, draws, dim), integration steps, divergent, step sizes, the
+    warm-up's integration steps)``: a gradient each integration step."""
     import blackjax
     from blackjax.adaptation.step_size import dual_averaging_adaptation
 
@@ -73,10 +93,11 @@ def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws):
         def warm(carry, key):
             state, da = carry
             state, info = kernel(jnp.exp(da.log_step_size)).step(key, state)
-            return (state, da_update(da, info.acceptance_rate)), None
+            return (state, da_update(da, info.acceptance_rate)), info.num_integration_steps
 
         k1, k2 = jax.random.split(key)
-        (state, da), _ = jax.lax.scan(warm, (kernel(0.5).init(z0), da_init(0.5)), jax.random.split(k1, warmup))
+        (state, da), warm_steps = jax.lax.scan(warm, (kernel(0.5).init(z0), da_init(0.5)),
+                                               jax.random.split(k1, warmup))
         step_size = da_final(da)
 
         def sample(state, key):
@@ -84,7 +105,7 @@ def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws):
             return state, (state.position, info.num_integration_steps, info.is_divergent)
 
         _, (pos, steps, divergent) = jax.lax.scan(sample, state, jax.random.split(k2, draws))
-        return pos, steps, divergent, step_size
+        return pos, steps, divergent, step_size, warm_steps
 
     keys = jax.random.split(jax.random.PRNGKey(seed), z_init.shape[0])
     return jax.jit(jax.vmap(one))(keys, z_init)
@@ -119,8 +140,8 @@ def nuts(law, base, space, theta, r, J_theta, groups, fitted, predicted, options
     spread = np.linalg.cholesky(inverse_mass + 1e-300 * np.eye(dim))
     z_init = z_opt[None, :] + 0.3 * rng.standard_normal((chains, dim)) @ spread.T
     per_chain = max(draws // chains, 2)
-    pos, steps, divergent, step_sizes = _chains(logdensity, jnp.asarray(inverse_mass), jnp.asarray(z_init), seed,
-                                                warmup, per_chain)
+    pos, steps, divergent, step_sizes, warm_steps = _chains(logdensity, jnp.asarray(inverse_mass),
+                                                            jnp.asarray(z_init), seed, warmup, per_chain)
     pos = np.asarray(pos)
     ess = np.asarray(effective_sample_size(jnp.asarray(pos)))
     rhat = np.asarray(potential_scale_reduction(jnp.asarray(pos)))
@@ -133,7 +154,8 @@ def nuts(law, base, space, theta, r, J_theta, groups, fitted, predicted, options
         np.asarray(theta)[None, :] + rng.standard_normal((4000, k)) @ root.T)))
     out = {"method": "nuts", "chains": chains, "draws": int(len(pooled)), "warmup": warmup,
            "divergences": int(np.sum(np.asarray(divergent))), "step_sizes": np.asarray(step_sizes).tolist(),
-           "integration_steps": float(np.mean(np.asarray(steps))), "covariance_theta": cov.tolist(),
+           "integration_steps": float(np.mean(np.asarray(steps))),
+           "gradients": int(np.sum(np.asarray(steps)) + np.sum(np.asarray(warm_steps))), "covariance_theta": cov.tolist(),
            "parameters": {name: {"rhat": float(rhat[i]), "ess": float(ess[i])} for i, name in enumerate(space.names)},
            "noise_posterior": {f"{kind} {q}": dict(_stats(sigma[:, j]), rhat=float(rhat[k + j]), ess=float(ess[k + j]))
                                for j, (kind, q) in enumerate(keys)},
