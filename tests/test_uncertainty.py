@@ -264,3 +264,25 @@ def test_nuts_on_a_fit_recovers_parameters_and_noise_and_reports_its_diagnostics
     cmp = doc["uncertainty"]["laplace_comparison"]
     assert set(cmp) == {"M", "k_p"} and all(abs(c["mean_shift_in_sd"]) < 1.0 and 0.5 < c["sd_ratio"] < 2.0
                                             for c in cmp.values())
+
+
+def test_the_log_posteriors_gradient_is_its_finite_differences():
+    """The sampler's gradient (forward-mode Jacobian of the residuals, the likelihood's and
+    prior's derivatives written out) against central differences of the log density."""
+    import jax
+    import jax.numpy as jnp
+
+    from granjax.calibration._nuts import log_posterior
+    from granjax.calibration._space import Space, fit_bounds
+
+    law = gj.EvesqueIsotropic()
+    tests = _tests([(100.0, 0.8), (200.0, 0.75)], 6, "G")
+    groups = gj.prepare_tests(tests, n_points=15)
+    space = Space(("M", "E_ref", "k_p"), fit_bounds(law))
+    logd, keys, counts = log_posterior(law, TRUE, space, groups, cal.FIT_OPTIONS)
+    z = jnp.concatenate([space.to_theta(dict(TRUE, M=2.2, E_ref=24_000.0, k_p=3.1)), jnp.log(jnp.array([0.02, 0.01]))])
+    g = np.asarray(jax.grad(logd)(z))
+    for i in range(z.size):
+        h = 1e-5
+        fd = (float(logd(z.at[i].add(h))) - float(logd(z.at[i].add(-h)))) / (2 * h)
+        assert g[i] == pytest.approx(fd, rel=1e-4, abs=1e-4 * max(1.0, abs(fd))), (i, g[i], fd)

@@ -46,22 +46,34 @@ def log_posterior(law, base, space, groups, options):
     key_groups = jit_key(groups)
     k = len(space.names)
 
-    def value(z):
-        theta, log_sigma = z[:k], z[k:]
-        r = residuals(law, dict(base, **space.to_phys(theta)), key_groups, options)
-        e = jnp.where(ok_j, r * factor_j, 0.0)
+    def residual_vector(theta):
+        return residuals(law, dict(base, **space.to_phys(theta)), key_groups, options)
+
+    def parts(theta, log_sigma, r):
+        e = jnp.where(ok_j, r * factor_j, 0.0)  # the relative errors
         ssq = jax.ops.segment_sum(e ** 2, index_j, num_segments=len(keys))
         loglik = jnp.sum(-counts_j * log_sigma - 0.5 * ssq * jnp.exp(-2.0 * log_sigma))
         s = jax.nn.sigmoid(theta)
         logprior = jnp.sum(jnp.where(bounded, jnp.log(s) + jnp.log1p(-s), 0.0))
-        return jnp.where(jnp.isfinite(loglik), loglik + logprior, -jnp.inf)
+        total = loglik + logprior
+        return jnp.where(jnp.isfinite(total), total, -jnp.inf), e, ssq, s
 
-    # its gradient in forward mode, one tangent per coordinate (a fit's handful), as the
-    # fit's Jacobian is taken: the sampler asks for a reverse-mode gradient, which this
-    # rule answers without diffrax's reverse mode through the paths
+    def value(z):
+        return parts(z[:k], z[k:], residual_vector(z[:k]))[0]
+
+    # its gradient from the residuals' Jacobian in forward mode (one tangent per fitted
+    # parameter, as the fit's own Jacobian), the likelihood's and the prior's derivatives
+    # written out: the sampler asks for a reverse-mode gradient, which this rule answers
+    # without diffrax's reverse mode through the paths
     def value_and_gradient(z):
-        g, v = jax.jacfwd(lambda z_: (value(z_), value(z_)), has_aux=True)(z)
-        return v, g
+        theta, log_sigma = z[:k], z[k:]
+        J, r = jax.jacfwd(lambda th: (lambda r_: (r_, r_))(residual_vector(th)), has_aux=True)(theta)
+        v, e, ssq, s = parts(theta, log_sigma, r)
+        w = jnp.exp(-2.0 * log_sigma)[index_j]
+        Je = jnp.where(ok_j[:, None], J * factor_j[:, None], 0.0)
+        d_theta = -(w * e) @ Je + jnp.where(bounded, 1.0 - 2.0 * s, 0.0)
+        d_log_sigma = -counts_j + ssq * jnp.exp(-2.0 * log_sigma)
+        return v, jnp.concatenate([d_theta, d_log_sigma])
 
     @jax.custom_vjp
     def logdensity(z):
