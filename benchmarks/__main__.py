@@ -345,7 +345,7 @@ def cli_benchmark():
 
 def suite_benchmark():
     """The README's test command, timed, with the XLA compilations of every worker
-    counted (tests/conftest.py writes them where GRANJAX_COUNT_COMPILES points)."""
+    counted (benchmarks/suite_profile.py writes them where GRANJAX_COUNT_COMPILES points)."""
     import tempfile
 
     root = Path(__file__).resolve().parents[1]
