@@ -38,7 +38,7 @@ def main(argv=None):
 
     import granjax as gj
     from granjax.calibration._demo import demo_recipe
-    from granjax.calibration._nuts import _chains, log_posterior
+    from granjax.calibration._nuts import _chains, log_posterior, mass_matrix_inverse
     from granjax.calibration._programs import FIT_OPTIONS
     from granjax.calibration._space import Space, fit_bounds
     from granjax.calibration._uncertainty import laplace_gaussian
@@ -54,9 +54,7 @@ def main(argv=None):
     noise, cov, _ = laplace_gaussian(space, res.theta, r, J, res.groups)
     logdensity, keys, counts = log_posterior(recipe.law, res.params, space, res.groups, FIT_OPTIONS)
     k, dim = len(space.names), len(space.names) + len(keys)
-    inv_mass = np.zeros((dim, dim))
-    inv_mass[:k, :k] = cov
-    inv_mass[k:, k:] = np.diag(1.0 / (2.0 * counts))
+    inv_mass = mass_matrix_inverse(cov, counts)
     z_opt = np.concatenate([np.asarray(res.theta), np.log([noise[b] for b in keys])])
     rng = np.random.default_rng(0)
     root = np.linalg.cholesky(inv_mass)

@@ -25,7 +25,7 @@ import numpy as np
 
 from .._state import as_leaves
 from ._residuals import jit_key, residuals
-from ._uncertainty import laplace_gaussian, posterior, residual_blocks
+from ._uncertainty import laplace_gaussian, posterior, residual_blocks, summary
 
 #: The acceptance rate the warm-up's dual averaging aims at.
 TARGET_ACCEPTANCE = 0.8
@@ -90,6 +90,17 @@ def log_posterior(law, base, space, groups, options):
     return logdensity, keys, counts
 
 
+def mass_matrix_inverse(cov, counts):
+    """The sampler's inverse mass matrix in ``z = (theta, log sigma)``: the Laplace
+    covariance ``cov`` in ``theta``, and ``1 / (2 n)`` for each ``log sigma`` (its variance
+    given ``n`` points of its block)."""
+    k, m = cov.shape[0], len(counts)
+    out = np.zeros((k + m, k + m))
+    out[:k, :k] = cov
+    out[k:, k:] = np.diag(1.0 / (2.0 * np.maximum(np.asarray(counts, dtype=float), 1.0)))
+    return out
+
+
 def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws):
     """``(positions (chains, draws, dim), integration steps, divergent, step sizes, the
     warm-up's integration steps)``: a gradient each integration step."""
@@ -144,9 +155,7 @@ def nuts(law, base, space, theta, r, J_theta, groups, fitted, predicted, options
     logdensity, keys, counts = log_posterior(law, base, space, groups, options)
     k = len(space.names)
     dim = k + len(keys)
-    inverse_mass = np.zeros((dim, dim))
-    inverse_mass[:k, :k] = cov
-    inverse_mass[k:, k:] = np.diag(1.0 / (2.0 * np.maximum(counts, 1.0)))
+    inverse_mass = mass_matrix_inverse(cov, counts)
     z_opt = np.concatenate([np.asarray(theta, dtype=float), np.log([noise[b] for b in keys])])
     rng = np.random.default_rng(seed)
     spread = np.linalg.cholesky(inverse_mass + 1e-300 * np.eye(dim))
@@ -169,19 +178,13 @@ def nuts(law, base, space, theta, r, J_theta, groups, fitted, predicted, options
            "integration_steps": float(np.mean(np.asarray(steps))),
            "gradients": int(np.sum(np.asarray(steps)) + np.sum(np.asarray(warm_steps))), "covariance_theta": cov.tolist(),
            "parameters": {name: {"rhat": float(rhat[i]), "ess": float(ess[i])} for i, name in enumerate(space.names)},
-           "noise_posterior": {f"{kind} {q}": dict(_stats(sigma[:, j]), rhat=float(rhat[k + j]), ess=float(ess[k + j]))
+           "noise_posterior": {f"{kind} {q}": dict(summary(sigma[:, j]), rhat=float(rhat[k + j]), ess=float(ess[k + j]))
                                for j, (kind, q) in enumerate(keys)},
            "laplace": {name: {"mean": float(np.mean(laplace_phys[:, i])), "sd": float(np.std(laplace_phys[:, i]))}
                        for i, name in enumerate(space.names)}}
     done = posterior(out, law, base, space, phys_all[pick], noise_mean, fitted, predicted, options, rng, t0)
     # the summaries from every draw, not only those run for the bands
     for i, name in enumerate(space.names):
-        done["parameters"][name].update(_stats(phys_all[:, i]))
+        done["parameters"][name].update(summary(phys_all[:, i]))
     done["samples"] = int(len(pick))
     return done
-
-
-def _stats(values):
-    values = np.asarray(values, dtype=float)
-    return {"mean": float(np.mean(values)), "sd": float(np.std(values, ddof=1)),
-            "q05": float(np.quantile(values, 0.05)), "q95": float(np.quantile(values, 0.95))}

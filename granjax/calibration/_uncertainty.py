@@ -177,7 +177,7 @@ def posterior(out, law, base, space, phys, noise, fitted, predicted, options, rn
             continue
         admissible.append(params)
     out = dict(out, samples=len(phys))
-    out["parameters"] = {k: dict(_summary(phys[:, i]), **out.get("parameters", {}).get(k, {}))
+    out["parameters"] = {k: dict(summary(phys[:, i]), **out.get("parameters", {}).get(k, {}))
                          for i, k in enumerate(space.names)}
     out["noise"] = {}
     for (kind, q), s in noise.items():
@@ -191,7 +191,8 @@ def posterior(out, law, base, space, phys, noise, fitted, predicted, options, rn
     return out
 
 
-def _summary(values):
+def summary(values):
+    """A sample's mean, sd and 5 % and 95 % quantiles."""
     values = np.asarray(values, dtype=float)
     return {"mean": float(np.mean(values)), "sd": float(np.std(values, ddof=1)) if values.size > 1 else float("nan"),
             "q05": float(np.quantile(values, BAND[0])), "q95": float(np.quantile(values, BAND[1]))}
