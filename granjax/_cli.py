@@ -26,7 +26,7 @@ from pathlib import Path
 from ._io import check_writable
 from ._version import version as _version
 from ._status import ConfigError, SimulationError
-from .calibration._uncertainty import UNCERTAINTY_METHODS
+from .calibration import UNCERTAINTY_METHODS
 
 #: What the command line's exit code means (the same for every command).
 EXIT_CODES = {
@@ -39,10 +39,10 @@ EXIT_CODES = {
 
 
 def _cmd_simulate(args) -> int:
-    from ._runtime._export import simulate_exported
-    from .driver._program_toml import load_program
-    from .driver._simulate import check
-    from .driver._csv import write_csv
+    from ._runtime import simulate_exported
+    from .driver import load_program
+    from .driver import check
+    from .driver import write_csv
     from ._plot import plot_trajectory
 
     cfg = load_program(args.program)
@@ -73,7 +73,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_paper(args) -> int:
-    from .paper._claims import paper
+    from .paper import paper
 
     rows = paper(check_writable(args.output or "granjax-paper", folder=True))
     return 0 if all(r["passed"] for r in rows) else 1
@@ -82,7 +82,7 @@ def _cmd_paper(args) -> int:
 def _cmd_sweep(args) -> int:
     import shutil
 
-    from .sweep._job import load_sweep, run_sweep, summary
+    from .sweep import load_sweep, run_sweep, summary
 
     sweep, design, settings = load_sweep(args.config)
     if args.chunk:
@@ -105,9 +105,9 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_calibrate(args) -> int:
-    from .calibration._demo import demo_recipe
-    from .calibration._job import run
-    from .calibration._recipe import load_recipe, parse_comparison, parse_recipe
+    from .calibration import demo_recipe
+    from .calibration import run
+    from .calibration import load_recipe, parse_comparison, parse_recipe
 
     inputs = args.inputs or []
     out = Path(args.output or "granjax-calibration")
@@ -189,8 +189,8 @@ def data_spec(f, args, command) -> dict:
 
 
 def _cmd_inspect(args) -> int:
-    from .calibration._inspect import inspection, plot_raw
-    from .calibration._recipe import load_tests
+    from .calibration import inspection, plot_raw
+    from .calibration import load_tests
 
     tests = load_tests([data_spec(f, args, "inspect") for f in args.files], Path.cwd(), "inspect")
     print(inspection(tests))
@@ -200,8 +200,8 @@ def _cmd_inspect(args) -> int:
 
 
 def _cmd_init(args) -> int:
-    from .calibration._init import write_recipe
-    from .calibration._recipe import load_recipe, load_tests
+    from .calibration import write_recipe
+    from .calibration import load_recipe, load_tests
 
     specs = [data_spec(f, args, "init") for f in args.files]
     tests = [load_tests([spec], Path.cwd(), f"init: {f}") for spec, f in zip(specs, args.files)]

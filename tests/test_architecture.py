@@ -3,6 +3,7 @@ that import only downwards, a report that formats and runs no model, and a comma
 that checks where it writes before it works."""
 
 import ast
+import re
 import json
 import subprocess
 import sys
@@ -199,6 +200,48 @@ def test_no_module_imports_back_up_a_layer():
                     bad.append((str(path.relative_to(ROOT)), mod))
                 continue
             if mine in LAYERS and target not in LAYERS[mine]:
+                bad.append((str(path.relative_to(ROOT)), mod))
+    assert not bad, bad
+
+
+def _calls(name):
+    """``[(path, enclosing function, call node)]`` of every call of ``name`` in the package."""
+    out = []
+    for path in PKG.rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        for fn in ast.walk(tree):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for node in ast.walk(fn):
+                    if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None)) == name:
+                        out.append((path.relative_to(PKG).as_posix(), fn.name, node))
+    return out
+
+
+def test_the_driver_has_one_entry():
+    """Every caller of the driver (simulate, the sweeps, the exported programs) checks its
+    inputs through ``prepare``, the one place that calls ``validate``; the phases take
+    their settings as one object, never positional flags; the phase codes are named."""
+    assert {(p, f) for p, f, _ in _calls("validate")} == {("driver/_simulate.py", "prepare")}
+    callers = {p for p, _, _ in _calls("prepare")}
+    assert {"driver/_simulate.py", "sweep/_model.py", "_runtime/_export.py"} <= callers, callers
+    for path, fn, node in _calls("run_rows"):
+        flags = [a for a in node.args if isinstance(a, ast.Constant)]
+        assert not flags and len(node.args) <= 7, f"{path}:{node.lineno}: run_rows({len(node.args)} arguments)"
+    text = (PKG / "driver" / "_phase.py").read_text()
+    assert "class PhaseEnd(enum.IntEnum)" in text and not re.search(r"==\s*[79]\b", text)
+
+
+def test_a_package_is_used_through_its_init():
+    """A module uses another package's names through that package's ``__init__``
+    (``from ..laws import reduce_rows``), never by reaching into its private modules
+    (``from ..laws._response import ...``): what a package offers the others is listed
+    in one place, and its modules can move without breaking them."""
+    bad = []
+    for path in PKG.rglob("*.py"):
+        mine = _room(".".join(path.relative_to(ROOT).with_suffix("").parts))
+        for mod in _imports(path):
+            parts = mod.split(".")
+            if len(parts) >= 3 and parts[2].startswith("_") and _room(mod) != mine:
                 bad.append((str(path.relative_to(ROOT)), mod))
     assert not bad, bad
 

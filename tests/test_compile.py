@@ -66,11 +66,11 @@ def _diffeqsolves(law, params, prog, state0):
     """How many diffeqsolves the driver traces for ``prog`` (each is compiled)."""
     import jax
 
-    from granjax.driver._simulate import _simulate
+    from granjax.driver._simulate import integrate
     from granjax._state import as_leaves
 
     p, s, o = as_leaves((params, state0, gj.Options()))
-    return str(jax.make_jaxpr(lambda p_, s_: _simulate(law, p_, prog.structural(), s_, o))(p, s)).count(
+    return str(jax.make_jaxpr(lambda p_, s_: integrate(law, p_, prog.structural(), s_, o))(p, s)).count(
         "name=diffeqsolve")
 
 
@@ -404,7 +404,7 @@ def test_a_stage_scan_is_transformed_once_by_jvp_and_once_by_vmap():
     where its initial carry was not. The undrained stage's carry starts unperturbed and
     unbatched (its start time, the initial state, the flags), so its body, a whole
     diffeqsolve, was transformed twice by ``jvp`` and twice by ``vmap``
-    (``granjax.driver._phase.entangled``)."""
+    (``granjax.driver._phase.transformed_like``)."""
     import jax
 
     prog = gj.program(gj.undrained(1e-3, "eps1 >= 0.05"))

@@ -50,3 +50,14 @@ def configure_runtime(compilation_cache=True, exports=True, xla_flags=True, nan_
     applied["compilation_cache"] = enable_compilation_cache() if compilation_cache else None
     applied["exports"] = enable_exports() if exports and applied["compilation_cache"] is not None else None
     return applied
+
+# granjax's own packages use these through this package (not re-exported by granjax)
+from ._background import Background as Background
+from ._cache import release_if_near_map_limit as release_if_near_map_limit
+from ._export import (
+    call_exported as call_exported,
+    prepare_exported as prepare_exported,
+    simulate_exported as simulate_exported,
+    trajectory_structure as trajectory_structure,
+    trajectory_unflatten as trajectory_unflatten,
+)

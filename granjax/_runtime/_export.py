@@ -36,10 +36,10 @@ import jax
 import numpy as np
 
 from ._checks import mode as checks_mode
-from ..driver._simulate import _simulate, validate
+from ..driver import integrate, prepare
 from .._state import as_leaves
-from ..driver._options import Options
-from ..driver._trajectory import Trajectory
+from ..driver import Options
+from ..driver import Trajectory
 
 
 @functools.lru_cache(maxsize=1)
@@ -223,17 +223,16 @@ def simulate_exported(law, params, program, state0, options: Options | None = No
     with the same structure exists (written there otherwise). ``folder=None``: the
     compilation cache's folder; no folder (cache disabled): plain ``simulate``."""
     from ._cache import cache_dir
-    from ..driver._simulate import simulate
+    from ..driver import simulate
 
     options = Options() if options is None else options
     folder = cache_dir() if folder is None else Path(folder)
     if folder is None or not _own_classes_only(law):
         return simulate(law, params, program, state0, options)
-    validate(law, params, program, state0)
+    law, params, program, state0, options = prepare(law, params, program, state0, options)
     params, state0, options = as_leaves((params, state0, options))
     params = {k: np.asarray(v, dtype=float) for k, v in params.items()}
-    program = program.structural()
     # the internal variables' structure only (no eager op runs)
     x0 = jax.eval_shape(law.init_internal, params, state0.sigma, state0.v) if state0.x is None else state0.x
-    return call_exported("simulate", _simulate, (law, params, program, state0, options),
+    return call_exported("simulate", integrate, (law, params, program, state0, options),
                          trajectory_unflatten(x0), folder)

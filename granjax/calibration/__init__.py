@@ -26,3 +26,15 @@ from ._residuals import model_at as model_at
 from ._recipe import Recipe as Recipe, load_recipe as load_recipe
 from ._report import write_report as write_report
 from ._settings import FitSettings as FitSettings
+
+# granjax's own packages use these through this package (not re-exported by granjax)
+from ._demo import demo_recipe as demo_recipe
+from ._init import write_recipe as write_recipe
+from ._inspect import inspection as inspection, plot_raw as plot_raw
+from ._job import run as run
+from ._recipe import (
+    load_tests as load_tests,
+    parse_comparison as parse_comparison,
+    parse_recipe as parse_recipe,
+)
+from ._uncertainty import UNCERTAINTY_METHODS as UNCERTAINTY_METHODS

@@ -22,7 +22,7 @@ import subprocess
 import sys
 import threading
 
-from .._runtime._background import Background
+from .._runtime import Background
 
 
 class FigureWorker:

@@ -22,8 +22,8 @@ import numpy as np
 from .._jit import filter_jit
 from .._state import MaterialState, as_leaves
 from .._status import Status, StopReason
-from ..driver._options import FIRST_PASS_STEPS, with_max_steps
-from ..driver._simulate import simulate
+from ..driver import FIRST_PASS_STEPS, with_max_steps
+from ..driver import simulate
 from ._labdata import LabTest
 from ._optimise import adam, levenberg_marquardt
 from ._settings import FitSettings, settings_from
@@ -40,8 +40,8 @@ from ._residuals import (
     residuals,
 )
 from ._space import Space, fit_bounds
-from .._runtime._background import Background
-from .._runtime._export import call_exported, prepare_exported
+from .._runtime import Background
+from .._runtime import call_exported, prepare_exported
 
 
 @dataclass

@@ -65,7 +65,7 @@ def write_recipe(path, specs, tests_by_spec, title=None) -> dict:
     Raises:
         ConfigError: ``path`` exists, or the files hold no test to fit.
     """
-    from ..driver._program_toml import parse_law
+    from ..driver import parse_law
 
     path = Path(path)
     if path.exists():

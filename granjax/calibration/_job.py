@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .._runtime._background import Background
+from .._runtime import Background
 from .._status import ConfigError
-from ..laws._parameters import same_meaning
+from ..laws import same_meaning
 from ._fit import fit, prediction
 
 
@@ -20,7 +20,7 @@ def _compare_fit(name, tests, recipe, log, predict=None, start=None):
     ``predict``: the tests it predicts (default: the recipe's ``[[validate]]``);
     ``start``: parameters to start a refit from (the protocol's previous row)."""
     predict = recipe.validate if predict is None else predict
-    from ..laws._registry import make_law
+    from ..laws import make_law
 
     law = make_law(name)
     settings = recipe.fit.replace(free=None, bounds={}, method="lm", starts=1, uncertainty="none")

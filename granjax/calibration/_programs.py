@@ -16,7 +16,7 @@ import numpy as np
 
 from .._state import MaterialState
 from ..driver import _stage as st
-from ..driver._options import Options
+from ..driver import Options
 from ._kinds import COMPARED, OEDOMETER_SEATING_STRESS, STRESS_LIKE
 from ._labdata import LabTest
 

@@ -223,7 +223,7 @@ class Recipe:
 
 def load_recipe(path) -> Recipe:
     """Read a calibration recipe (TOML)."""
-    from ..driver._program_toml import read_toml
+    from ..driver import read_toml
 
     path = Path(path)
     return parse_recipe(read_toml(path, "calibration config"), base=path.parent, source=str(path))
@@ -272,7 +272,7 @@ def _fit_settings(fit_spec, weights, law, uncertainty=None) -> FitSettings:
 
 def parse_recipe(doc, base=Path("."), source="<dict>") -> Recipe:
     """A recipe from its TOML document ``doc`` (paths relative to ``base``)."""
-    from ..driver._program_toml import parse_law
+    from ..driver import parse_law
 
     unknown = set(doc) - {"title", "law", "fit", "weights", "data", "validate", "compare", "output", "cross_kind",
                           "uncertainty"}
@@ -320,7 +320,7 @@ def parse_recipe(doc, base=Path("."), source="<dict>") -> Recipe:
 def parse_comparison(compare_spec, where="compare") -> Comparison:
     """``[compare]`` as a :class:`Comparison`, each law's name and free set checked
     (``where``: the field an error names)."""
-    from ..laws._registry import make_law
+    from ..laws import make_law
 
     if not isinstance(compare_spec, dict):
         raise ConfigError(f"{where}: expected a table, got {compare_spec!r}")

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..driver._names import header
+from ..driver import header
 from ._kinds import COMPARED, OEDOMETER_SEATING_STRESS, table_entries
 from .._io import write_json
 from .._status import StopReason
-from ..laws._parameters import describe
+from ..laws import describe
 from .._plot import pyplot
 
 
@@ -58,8 +58,8 @@ def critical_state(law, params) -> dict:
     (Matsuoka-Nakai: the same angle in compression and extension). Empty for a law with
     none of them."""
     from .._conventions import M_triaxial, phi_from_rowe_M, rowe_M_from_phi
-    from ..laws._hypoplastic import PHI_C
-    from ..laws._parameters import CAMCLAY_M, ROWE_M, same_meaning
+    from ..laws import PHI_C
+    from ..laws import CAMCLAY_M, ROWE_M, same_meaning
 
     table = law.parameter_table()
     if same_meaning(table.get("M"), CAMCLAY_M):
@@ -80,9 +80,9 @@ def critical_void_ratio(law, params, p):
     """The law's critical state line ``e_cs(p)``, by its parameters' meaning: the Evesque
     laws' and Cam-clay's ``v = Gamma - lam ln(p/p_ref)``, hypoplasticity's
     ``e_c = e_c0 exp(-(3p/h_s)^n)``; ``None`` for a law with neither."""
-    from ..laws._hypoplastic import EC0, HS, N_B, limit_void_ratios
-    from ..laws._parameters import CSL_GAMMA, same_meaning
-    from ..laws._stiffness import critical_specific_volume
+    from ..laws import EC0, HS, N_B, limit_void_ratios
+    from ..laws import CSL_GAMMA, same_meaning
+    from ..laws import critical_specific_volume
 
     table = law.parameter_table()
     if same_meaning(table.get("Gamma"), CSL_GAMMA):  # (Cam-clay's Gamma has the same meaning)

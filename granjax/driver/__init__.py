@@ -26,3 +26,9 @@ from ._stage import (
     undrained as undrained,
 )
 from ._trajectory import COLUMNS as COLUMNS, Trajectory as Trajectory, check as check
+
+# granjax's own packages use these through this package (not re-exported by granjax)
+from ._names import header as header
+from ._options import FIRST_PASS_STEPS as FIRST_PASS_STEPS, with_max_steps as with_max_steps
+from ._program_toml import parse_law as parse_law, read_toml as read_toml, toml_number as toml_number
+from ._simulate import integrate as integrate, prepare as prepare

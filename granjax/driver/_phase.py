@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from .._status import Status
 from .._conventions import deviator, deviatoric_strain, mean_stress, volumetric_strain
-from ..laws._response import Reduction
+from ..laws import Reduction
 from ._names import STATE_QUANTITIES
 from ._stage import Stage
 
@@ -85,8 +85,7 @@ def phase_response(law, params, phase: Phase, t, y):
     One nested jit: a phase calls it a dozen times (the right-hand side, the initial
     zone check, the bifurcation event, the saved points' columns), and JAX traces it,
     and transforms it for a derivative, once per signature instead of once per call
-    (the undrained Jacobian traces in 8 s instead of 14, its ``grad`` in 16 s instead
-    of 24; XLA inlines it, so the compiled program is the same)."""
+    (XLA inlines it, so the compiled program is the same)."""
     sigma, _, v, x = y
     b = phase.stage.rate(t - phase.t_stage0)
     return law.row_response(params, phase.red, b, sigma, v, x, phase.watch_switch)
@@ -244,9 +243,8 @@ def characteristic_rows(S, E, bif_row, r_star):
     return S, E
 
 
-def points(law, params, phase: Phase, grid, ys, stage_index, branch, valid):
-    """Output columns at the saved points; ``branch="through"`` labels points past the
-    sign change of the mixed-system determinant with 2."""
+def points(law, params, phase: Phase, grid, ys, rows: RowSet, valid):
+    """Output columns at the saved points, labelled as ``rows`` says (:class:`RowSet`)."""
     q_kind = phase.stage.q_kind
 
     def one(t, y):
@@ -257,18 +255,18 @@ def points(law, params, phase: Phase, grid, ys, stage_index, branch, valid):
     zone, n_adm, q, eta, epsq, u, det = jax.vmap(one)(grid, ys)
     n = grid.shape[0]
     u = u if not phase.stage.drained else jnp.zeros_like(u)
-    if isinstance(branch, str):  # "through"
+    if rows.through:
         branch_col = jnp.where(jnp.sign(det) * jnp.sign(det[0]) < 0, 2, 0)
     else:
-        branch_col = jnp.full((n,), branch)
+        branch_col = jnp.full((n,), rows.label)
     return dict(
-        stage=jnp.full((n,), stage_index), t=grid, sigma=ys[0], eps=ys[1], v=ys[2], x=ys[3],
+        stage=jnp.full((n,), rows.index), t=grid, sigma=ys[0], eps=ys[1], v=ys[2], x=ys[3],
         zone=zone, n_admissible=n_adm, branch=branch_col, u_excess=u, q=q,
         eta=eta, epsq=epsq, valid=jnp.full((n,), valid),
     )
 
 
-def entangled(carry, witness):
+def transformed_like(carry, witness):
     """``carry`` unchanged, each of its leaves made to depend, for JAX's transformations
     only, on every numeric array leaf of ``witness`` (``select(True, leaf, witness)``,
     which XLA folds away: the compiled forward programs are the same).
@@ -278,7 +276,7 @@ def entangled(carry, witness):
     tangent, which are batched), and again each time the body's outputs widen it. A
     stage's carry starts from values that are neither perturbed nor batched (its start
     time, the initial state, the status flags) and leaves the body both, so each
-    transformed scan transformed its body (a whole diffeqsolve) twice. Entangled with what
+    transformed scan transformed its body (a whole diffeqsolve) twice. Made to depend on what
     the body reads (the law, its parameters, the stages), the carry is perturbed wherever
     they are and batched wherever they are, and each transformation takes the body once."""
     leaves = [a for a in jax.tree_util.tree_leaves(witness)
@@ -287,49 +285,70 @@ def entangled(carry, witness):
         return carry
     w = sum(jnp.sum(a.astype(float)) for a in leaves)
 
-    def tie(a):
+    def depend(a):
         a = jnp.asarray(a)
         return jax.lax.select(jnp.full(a.shape, True), a, jnp.broadcast_to(w, a.shape).astype(a.dtype))
 
-    return jax.tree_util.tree_map(tie, carry)
+    return jax.tree_util.tree_map(depend, carry)
 
 
 def scan_outputs(body, init, xs, length, witness=()):
     """``lax.scan(body, init, xs)`` returning the final carry and the list of each
     step's output (unstacked, in order). A scan of length one is a plain call, so a
     single stage or phase compiles exactly as it would without the scan. ``witness``:
-    what the body reads besides its carry and ``xs`` (see :func:`entangled`)."""
+    what the body reads besides its carry and ``xs`` (see :func:`transformed_like`)."""
     if length == 1:
         carry, out = body(init, jax.tree_util.tree_map(lambda a: a[0], xs))
         return carry, [out]
-    init = entangled(init, (witness, init, xs))
+    init = transformed_like(init, (witness, init, xs))
     carry, stacked = jax.lax.scan(body, init, xs, length=length)
     return carry, [jax.tree_util.tree_map(lambda a, i=i: a[i], stacked) for i in range(length)]
 
 
-def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif_event, branch, stage_index,
-             options, valid0=None):
+class RowSet(eqx.Module):
+    """How a stage runs one set of its rows (:func:`run_rows`).
+
+    ``S``, ``E``: the rows; ``t_stage0``: the stage's start (its rates are functions of
+    ``t - t_stage0``); ``u_ref``: the excess pore pressure's reference; ``go``: the set
+    runs (else it returns a zero-length piece); ``valid``: its first phase's points are
+    output; ``index``: the stage's index. ``bifurcation`` (static) traces the bifurcation
+    event, armed where ``watch_bifurcation`` (a boolean leaf) holds. ``through`` (static)
+    labels the points by the determinant's sign (2 past its sign change), else every
+    point carries ``label`` (an integer leaf: 0 on the stage's own rows, 1 on the
+    characteristic line)."""
+
+    S: jnp.ndarray
+    E: jnp.ndarray
+    t_stage0: jnp.ndarray
+    u_ref: jnp.ndarray
+    go: jnp.ndarray
+    valid: jnp.ndarray
+    index: jnp.ndarray
+    label: jnp.ndarray = 0
+    watch_bifurcation: jnp.ndarray = False
+    bifurcation: bool = eqx.field(static=True, default=False)
+    through: bool = eqx.field(static=True, default=False)
+
+
+def run_rows(law, params, stage, rows: RowSet, y, t, options):
     """Run one set of rows from ``(y, t)``: a phase, then up to ``law.max_switches``
     further phases, each started where the previous one met a law switch.
 
     The phases share one program structure, so they are one ``lax.scan`` (one compiled
-    diffeqsolve, whatever ``max_switches``). ``watch_bif`` (boolean leaf) arms the
-    bifurcation event, which is traced when ``bif_event`` (static) is set; ``branch``
-    is ``"through"`` or the branch label (an integer leaf); ``valid0`` is the first
-    phase's ``valid`` flag (default ``go``).
+    diffeqsolve, whatever ``max_switches``).
 
     Returns the output pieces, the status, the final state and time."""
-    go = jnp.asarray(go)
-    valid0 = go if valid0 is None else jnp.asarray(valid0)
+    go = jnp.asarray(rows.go)
+    valid0 = jnp.asarray(rows.valid)
 
     def one(carry, _):
         y, t, go, status, first = carry
         watch_sw = (law.switch(params, y[0], y[2], y[3]) < -law.switch_tol) if law.max_switches else jnp.asarray(False)
-        phase = make_phase(law, params, stage, S, E, y, t_stage0, u_ref, watch_sw, watch_bif,
-                           reference=bif_event or isinstance(branch, str))
-        t1 = jnp.where(go, t_stage0 + stage.t_max, t)
-        grid, ys, y_last, t_last, st_j = solve_phase(law, params, phase, y, t, t1, bif_event, options)
-        piece = points(law, params, phase, grid, ys, stage_index, branch, jnp.where(first, valid0, go))
+        phase = make_phase(law, params, stage, rows.S, rows.E, y, rows.t_stage0, rows.u_ref, watch_sw,
+                           rows.watch_bifurcation, reference=rows.bifurcation or rows.through)
+        t1 = jnp.where(go, rows.t_stage0 + stage.t_max, t)
+        grid, ys, y_last, t_last, st_j = solve_phase(law, params, phase, y, t, t1, rows.bifurcation, options)
+        piece = points(law, params, phase, grid, ys, rows, jnp.where(first, valid0, go))
         status = jnp.where(go, st_j, status).astype(status.dtype)
         y = jax.tree_util.tree_map(lambda a, b_: jnp.where(go, a, b_), y_last, y)
         t = jnp.where(go, t_last, t)
@@ -337,6 +356,7 @@ def run_rows(law, params, stage, S, E, y, t, t_stage0, u_ref, go, watch_bif, bif
         return (y, t, go, status, jnp.asarray(False)), piece
 
     init = (y, jnp.asarray(t, dtype=float), go, jnp.asarray(Status.SKIPPED.code, dtype=jnp.int32), jnp.asarray(True))
-    (y, t, _, status, _), pieces = scan_outputs(one, init, None, 1 + law.max_switches, (law, params, stage, S, E))
+    (y, t, _, status, _), pieces = scan_outputs(one, init, None, 1 + law.max_switches,
+                                                (law, params, stage, rows.S, rows.E))
     status = jnp.where(status == _SWITCHED, Status.MAX_SWITCHES.code, status).astype(jnp.int32)
     return pieces, status, y, t

@@ -11,8 +11,8 @@ import numpy as np
 from . import _stage as st
 from ._simulate import MaterialState, Options, initial_state
 from .._status import ConfigError
-from ..laws._base import AbstractLaw
-from ..laws._registry import make_law
+from ..laws import AbstractLaw
+from ..laws import make_law
 
 _STAGE_KEYS = {
     "isotropic": {"rate", "until", "control", "t_max"},
@@ -42,7 +42,7 @@ class Config:
     source: str = "<dict>"
 
 
-def _number(value, where):
+def toml_number(value, where):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{where} = {value!r}: expected a number")
     if not np.isfinite(value):
@@ -70,7 +70,7 @@ def parse_stage(spec: dict, i: int) -> st.Stage:
             f"(allowed: {', '.join(sorted(_STAGE_KEYS[preset]))})"
         )
     until = _require(spec, "until", where)
-    t_max = _number(spec["t_max"], f"{where}.t_max") if "t_max" in spec else None
+    t_max = toml_number(spec["t_max"], f"{where}.t_max") if "t_max" in spec else None
     try:
         st.parse_condition(until)
         if preset == "rows":
@@ -81,7 +81,7 @@ def parse_stage(spec: dict, i: int) -> st.Stage:
                            table_b=spec.get("table_rates"), branch=spec.get("branch"),
                            bif_row=int(spec.get("bif_row", 2)), drained=bool(spec.get("drained", True)),
                            q_kind=spec.get("q_kind", "axisymmetric"))
-        rate = _number(_require(spec, "rate", where), f"{where}.rate")
+        rate = toml_number(_require(spec, "rate", where), f"{where}.rate")
         if rate == 0.0:
             raise ConfigError(f"{where}.rate = 0: the driving rate must be non-zero")
         kw = {"t_max": t_max}
@@ -90,9 +90,9 @@ def parse_stage(spec: dict, i: int) -> st.Stage:
         if preset == "undrained":
             kw["branch"] = spec.get("branch", "characteristic")
         if preset == "proportional":
-            return st.proportional(_number(_require(spec, "k", where), f"{where}.k"), rate, until, **kw)
+            return st.proportional(toml_number(_require(spec, "k", where), f"{where}.k"), rate, until, **kw)
         if preset == "true_triaxial":
-            return st.true_triaxial(_number(_require(spec, "b", where), f"{where}.b"), rate, until, **kw)
+            return st.true_triaxial(toml_number(_require(spec, "b", where), f"{where}.b"), rate, until, **kw)
         return getattr(st, preset)(rate, until, **kw)
     except ConfigError:
         raise
@@ -118,7 +118,7 @@ def parse_law(spec: dict):
             raise ConfigError(
                 f"law.params.{k}: unknown parameter for law {name!r} (parameters: {', '.join(sorted(known))})"
             )
-        params[k] = _number(v, f"law.params.{k}")
+        params[k] = toml_number(v, f"law.params.{k}")
     missing = [k for k in law.parameter_names() if k not in params]
     if missing:
         raise ConfigError(f"law.params: missing {', '.join(missing)} for law {name!r} (no defaults)")
@@ -144,22 +144,22 @@ def parse_initial(spec: dict, law=None, params=None) -> MaterialState:
     # TOML value is checked as the field it is
     p = sigma = e = v = None
     if "p" in spec:
-        p = _number(spec["p"], "initial.p")
+        p = toml_number(spec["p"], "initial.p")
         if p <= 0:
             raise ConfigError(f"initial.p = {p}: must be > 0 (kPa, compression positive)")
     if "sigma" in spec:
         sigma = spec["sigma"]
         if not (isinstance(sigma, list) and len(sigma) == 3):
             raise ConfigError(f"initial.sigma = {sigma!r}: expected three principal stresses [s1, s2, s3]")
-        sigma = [_number(s, f"initial.sigma[{j}]") for j, s in enumerate(sigma)]
+        sigma = [toml_number(s, f"initial.sigma[{j}]") for j, s in enumerate(sigma)]
         if min(sigma) <= 0:
             raise ConfigError(f"initial.sigma = {sigma}: every principal stress must be > 0 (kPa)")
     if "e" in spec:
-        e = _number(spec["e"], "initial.e")
+        e = toml_number(spec["e"], "initial.e")
         if e <= 0:
             raise ConfigError(f"initial.e = {e}: the void ratio must be > 0")
     if "v" in spec:
-        v = _number(spec["v"], "initial.v")
+        v = toml_number(spec["v"], "initial.v")
         if v <= 1:
             raise ConfigError(f"initial.v = {v}: the specific volume must be > 1")
     try:
@@ -178,7 +178,7 @@ def _with_intergranular(state, value, law, params):
         h = np.zeros(3)
     elif isinstance(value, list) and len(value) == 3:
         try:
-            h = law.mobilised(params, [_number(d, f"initial.intergranular[{j}]") for j, d in enumerate(value)])
+            h = law.mobilised(params, [toml_number(d, f"initial.intergranular[{j}]") for j, d in enumerate(value)])
         except ValueError as exc:
             raise ConfigError(str(exc)) from exc
     else:
@@ -196,15 +196,15 @@ def _consolidated_state(spec, law, params):
         raise ConfigError("initial: give one of OCR or p_c")
     if "p" not in spec:
         raise ConfigError("initial: OCR / p_c need the isotropic initial pressure p")
-    p = _number(spec["p"], "initial.p")
+    p = toml_number(spec["p"], "initial.p")
     if p <= 0:
         raise ConfigError(f"initial.p = {p}: must be > 0 (kPa, compression positive)")
     if "OCR" in spec:
-        ocr = _number(spec["OCR"], "initial.OCR")
+        ocr = toml_number(spec["OCR"], "initial.OCR")
         if ocr < 1:
             raise ConfigError(f"initial.OCR = {ocr}: must be >= 1")
         return law.initial_state(params, p=p, OCR=ocr)
-    p_c = _number(spec["p_c"], "initial.p_c")
+    p_c = toml_number(spec["p_c"], "initial.p_c")
     if p_c < p:
         raise ConfigError(f"initial.p_c = {p_c}: must be >= p = {p} (the state must lie inside the yield surface)")
     return law.initial_state(params, p=p, p_c=p_c)

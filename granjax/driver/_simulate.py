@@ -60,9 +60,9 @@ import numpy as np
 from .._private import is_jvp_of_custom_vjp
 from .._status import Status
 from .._jit import leaf_jit, per_instance
-from ..laws._base import AbstractLaw, check_law
+from ..laws import AbstractLaw, check_law
 from ._mixed import increments as increments, response as response
-from ._phase import _BIFURCATED, characteristic_rows, run_rows, scan_outputs, stop_residual
+from ._phase import _BIFURCATED, RowSet, characteristic_rows, run_rows, scan_outputs, stop_residual
 from ._stage import Program
 from .._state import MaterialState as MaterialState, _is_traced, check_initial_values, initial_state as initial_state
 from ._adjoint import auto_adjoint, jacobian_of
@@ -80,10 +80,10 @@ def _run_stage(law, params, stage, k, y, t, alive, u_ref, options):
     go = alive & ~already
     if watch:
         return _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k, options)
-    label = "through" if stage.bifurcation is not None else 0
     # The first phase is always output (a zero-length one for a skipped stage).
-    pieces, status, y_last, t_last = run_rows(
-        law, params, stage, stage.S, stage.E, y, t, t, u_ref, go, False, False, label, k, options, valid0=alive)
+    rows = RowSet(S=stage.S, E=stage.E, t_stage0=t, u_ref=u_ref, go=go, valid=alive, index=k,
+                  through=stage.bifurcation is not None)
+    pieces, status, y_last, t_last = run_rows(law, params, stage, rows, y, t, options)
     status = jnp.where(alive, jnp.where(already, Status.ALREADY_MET.code, status), Status.SKIPPED.code).astype(jnp.int32)
     return pieces, status, y_last, t_last
 
@@ -103,7 +103,10 @@ def stage_groups(stages):
     return [(k, run) for _, k, run in groups]
 
 
-def _simulate(law: AbstractLaw, params, program: Program, state0: MaterialState, options: Options):
+def integrate(law: AbstractLaw, params, program: Program, state0: MaterialState, options: Options) -> Trajectory:
+    """The driver's traced function: ``program`` integrated from ``state0``, every check
+    left to :func:`prepare` (which :func:`simulate`, the sweeps and the exported programs
+    call on concrete inputs first). Pure and traceable: jit it, vmap it, export it."""
     law.check_params(params)
     program = program.structural()
     sigma0 = jnp.asarray(state0.sigma, dtype=float)
@@ -149,8 +152,9 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
     def rowset(carry, j):
         S, E, y, t, go, status, valid0 = carry
         first = j == 0
-        pcs, st, y_last, t_last = run_rows(
-            law, params, stage, S, E, y, t, t_stage0, u_ref, go, first, True, j, k, options, valid0=valid0)
+        rows = RowSet(S=S, E=E, t_stage0=t_stage0, u_ref=u_ref, go=go, valid=valid0, index=k, label=j,
+                      watch_bifurcation=first, bifurcation=True)
+        pcs, st, y_last, t_last = run_rows(law, params, stage, rows, y, t, options)
         status = jnp.where(first, jnp.where(alive, jnp.where(already, Status.ALREADY_MET.code, st), Status.SKIPPED.code),
                            jnp.where(go, st, status)).astype(jnp.int32)
         bif = first & alive & (status == _BIFURCATED)
@@ -165,7 +169,7 @@ def _characteristic_stage(law, params, stage, y, t, u_ref, alive, already, go, k
 
 #: the driver counting its traces (``eqx.debug.get_num_traces``: the tests assert what
 #: compiles once).
-_simulate_counted = eqx.debug.assert_max_traces(_simulate, max_traces=None)
+_simulate_counted = eqx.debug.assert_max_traces(integrate, max_traces=None)
 _simulate_jit = leaf_jit(_simulate_counted, static_numbers=(0,), frozen=(0, 2, 4))  # the law's numbers: configuration; law, program, options kept per object
 #: the ``"auto"`` rule's forward-mode Jacobian, one compiled program per structure and
 #: perturbed inputs (their places are static leaves of the arguments)
@@ -229,6 +233,16 @@ def _check_rows(program: Program) -> bool:
     return True
 
 
+def prepare(law, params, program, state0, options: Options | None = None) -> tuple:
+    """The driver's one entry: the checks of :func:`validate` and the arguments of
+    :func:`integrate`, ``(law, params, program, state0, options)``, with the default
+    options and the program's structure alone (:meth:`Program.structural`: names and
+    stop quantities leave the jit key; numbers are inputs of the compiled program)."""
+    options = Options() if options is None else options
+    validate(law, params, program, state0)
+    return law, params, Program.structural(program), state0, options
+
+
 def simulate(law, params, program, state0, options: Options | None = None) -> Trajectory:
     """Integrate ``program`` from ``state0`` with ``law`` and ``params``.
 
@@ -240,11 +254,7 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     the same shapes does not recompile. Failures are per-stage ``status`` codes; call
     :func:`check` to raise them.
     """
-    options = Options() if options is None else options
-    validate(law, params, program, state0)
-    # numbers are inputs of the compiled program (leaf_jit); names and stop quantities
-    # leave the jit key (Program.structural)
-    args = (law, params, Program.structural(program), state0)
+    *args, options = prepare(law, params, program, state0, options)
     if options.adjoint != "auto":
         return _simulate_jit(*args, options)
     inputs = (law, params, program, state0, options)

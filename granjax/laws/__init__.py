@@ -54,3 +54,32 @@ from ._stiffness import (
     PowerStiffness as PowerStiffness,
     state_parameter as state_parameter,
 )
+
+# granjax's own packages use these through this package (not re-exported by granjax)
+from ._base import check_law as check_law
+from ._hypoplastic import EC0 as EC0, HS as HS, N_B as N_B, PHI_C as PHI_C
+from ._parameters import (
+    CAMCLAY_M as CAMCLAY_M,
+    CSL_GAMMA as CSL_GAMMA,
+    CSL_LAM as CSL_LAM,
+    E_REF as E_REF,
+    K_C as K_C,
+    K_E as K_E,
+    K_P as K_P,
+    LAM_C as LAM_C,
+    M_D as M_D,
+    N_C as N_C,
+    N_EXP as N_EXP,
+    ROWE_M as ROWE_M,
+    describe as describe,
+    same_meaning as same_meaning,
+)
+from ._registry import resolve_reference as resolve_reference
+from ._response import (
+    Reduction as Reduction,
+    newton as newton,
+    reduce_rows as reduce_rows,
+    solve3 as solve3,
+    zone_scale as zone_scale,
+)
+from ._stiffness import critical_specific_volume as critical_specific_volume

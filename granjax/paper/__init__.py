@@ -4,3 +4,6 @@ Hvorslev-Roscoe comparison, and the figures (``granjax paper``).
 """
 
 from ._hvorslev import hvorslev_roscoe as hvorslev_roscoe, incremental_plane as incremental_plane
+
+# granjax's own packages use these through this package (not re-exported by granjax)
+from ._claims import paper as paper

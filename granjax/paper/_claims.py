@@ -19,15 +19,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..driver import _stage as st
-from .._runtime._cache import release_if_near_map_limit
-from ..laws._camclay import CamClay, camclay_oedometric_eta_limit
+from .._runtime import release_if_near_map_limit
+from ..laws import CamClay, camclay_oedometric_eta_limit
 from .._conventions import M_triaxial, rowe_M_from_phi
-from ..driver._simulate import Options, check, initial_state, response, simulate
-from ..laws._evesque import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic
+from ..driver import Options, check, initial_state, response, simulate
+from ..laws import EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe, undrained_slope_anisotropic
 from ._hvorslev import drained_end, hvorslev_roscoe
-from ..laws._nu import StateRowe
+from ..laws import StateRowe
 from .._io import write_json
-from ..laws._stiffness import PowerStiffness
+from ..laws import PowerStiffness
 
 
 #: What a row says of the paper's claim, apart from whether granjax's own check passed
@@ -115,8 +115,8 @@ def oedometric_K0(law, params, ratio=100.0):
 
 def remarks(rows, P):
     """The paper's remarks 1-5 on the oedometric K0 and the anisotropic response."""
-    from ..laws._evesque import EvesqueInducedAnisotropy
-    from ..laws._nu import BrokenRowe, PowerNu
+    from ..laws import EvesqueInducedAnisotropy
+    from ..laws import BrokenRowe, PowerNu
 
     law = EvesqueIsotropic()
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .._plot import pyplot
-from ..laws._stiffness import critical_specific_volume
+from ..laws import critical_specific_volume
 
 
 def fig2_undrained(plt, d):

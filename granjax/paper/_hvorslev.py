@@ -28,7 +28,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..laws._stiffness import critical_specific_volume
+from ..laws import critical_specific_volume
 
 #: Two independent stress and strain increments: ``(d1, d3) -> (d1, d3, d3)``.
 _AXISYMMETRIC = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])
@@ -180,7 +180,7 @@ def hvorslev_roscoe(law, params, s3=150.0, dense=(0.70, 0.80), loose=(0.90,), p_
     Returns ``(summary, curves)``: a JSON-ready dict and the trajectory columns by label.
     """
     from ..driver import _stage as st
-    from ..driver._simulate import check, initial_state, simulate
+    from ..driver import check, initial_state, simulate
 
     cs = _cs_point(params, s3)
     p_cs, q_cs, v_cs = cs
@@ -251,7 +251,7 @@ def hvorslev_roscoe(law, params, s3=150.0, dense=(0.70, 0.80), loose=(0.90,), p_
 def drained_end(law, params, s3=150.0, e0=0.90, eps1=1.0):
     """Where a drained test at ``s3`` from ``e0`` is at ``eps1``: ``psi``, ``eta`` there."""
     from ..driver import _stage as st
-    from ..driver._simulate import check, initial_state, simulate
+    from ..driver import check, initial_state, simulate
 
     prog = st.program(st.drained_triaxial(1e-3, f"eps1 >= {eps1}"))
     c = check(simulate(law, params, prog, initial_state(p=s3, e=e0)), prog).columns()

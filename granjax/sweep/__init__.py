@@ -22,3 +22,6 @@ from ._sweep import (
     evaluate_sweep as evaluate_sweep,
     local_sensitivities as local_sensitivities,
 )
+
+# granjax's own packages use these through this package (not re-exported by granjax)
+from ._job import summary as summary

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 
 from .._status import Status
-from ..driver._program_toml import _number, parse_program, read_toml
+from ..driver import toml_number, parse_program, read_toml
 from ._designs import DESIGNS, Variable, make_design
 from .._status import ConfigError
 from ._sobol import complete_rows, restrict, sobol_indices
@@ -48,10 +48,10 @@ def parse_variables(spec) -> tuple[Variable, ...]:
         missing = [k for k in keys if k not in v]
         if missing:
             raise ConfigError(f"{where}: missing {', '.join(missing)} for dist {dist!r}")
-        nominal = _number(v["nominal"], f"{where}.nominal") if "nominal" in v else None
+        nominal = toml_number(v["nominal"], f"{where}.nominal") if "nominal" in v else None
         try:
-            out.append(Variable(name, dist, _number(v[keys[0]], f"{where}.{keys[0]}"),
-                                _number(v[keys[1]], f"{where}.{keys[1]}"), nominal))
+            out.append(Variable(name, dist, toml_number(v[keys[0]], f"{where}.{keys[0]}"),
+                                toml_number(v[keys[1]], f"{where}.{keys[1]}"), nominal))
         except ValueError as exc:
             raise ConfigError(str(exc)) from exc
     return tuple(out)

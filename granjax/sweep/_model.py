@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from .._state import as_leaves
 from .._status import Status
-from ..driver._simulate import Options, _simulate, initial_state, validate
+from ..driver import Options, initial_state, integrate, prepare
 from ._quantities import Run, parse_quantity
 
 
@@ -91,14 +91,14 @@ class Sweep(eqx.Module):
 
     def trajectory(self, x):
         params, state0, program = self.build(x)
-        return _simulate(self.law, params, program, state0, self.options)
+        return integrate(self.law, params, program, state0, self.options)
 
     def evaluate(self, x):
         """``(quantities (k,), status)`` of design row ``x``: ``status`` is 0 when every
         stage met its stop condition, else the first failing stage's code
         (``granjax.Status``)."""
         params, state0, program = self.build(x)
-        traj = _simulate(self.law, params, program, state0, self.options)
+        traj = integrate(self.law, params, program, state0, self.options)
         run = Run(self.law, params, program, state0)
         qs = jnp.stack([q(traj, run) for q in self.quantities])
         bad = traj.status != Status.OK.code
@@ -108,7 +108,7 @@ class Sweep(eqx.Module):
     def check(self, x):
         """Concrete checks of one design row (named errors before anything is traced)."""
         params, state0, program = self.build(jnp.asarray(x, dtype=float))
-        validate(self.law, params, program, state0)
+        prepare(self.law, params, program, state0, self.options)
 
 
 def make_sweep(law, params, program, initial, names, quantities, options=None) -> Sweep:

@@ -44,8 +44,8 @@ from typing import Any, Callable
 import equinox as eqx
 import jax.numpy as jnp
 
-from ..driver._simulate import response
-from ..laws._registry import resolve_reference
+from ..driver import response
+from ..laws import resolve_reference
 
 
 class Run(eqx.Module):

@@ -31,7 +31,7 @@ import numpy as np
 
 from .._jit import filter_jit
 from .._status import Status
-from ..driver._options import FIRST_PASS_STEPS, with_max_steps
+from ..driver import FIRST_PASS_STEPS, with_max_steps
 from ._designs import Design
 from ._model import Sweep
 
