@@ -55,7 +55,7 @@ def test_cache_folder_is_keyed_by_versions_and_can_be_turned_off(monkeypatch, tm
 
 
 def test_a_fit_groups_trajectories_from_an_exported_program(tmp_path):
-    """The report's and the scores' batched trajectories (granjax.calibration._fit) come from
+    """The report's and the scores' batched trajectories (granjax.calibration._evaluate) come from
     an exported program where the command line enabled exports: the same numbers, and a
     second call of that structure traces nothing."""
     from granjax._runtime import _export as _aot

@@ -250,7 +250,27 @@ def test_no_module_is_a_grab_bag_and_no_docstring_points_outside_the_package():
     for path in PKG.rglob("*.py"):
         text = path.read_text()
         assert "SPEC" not in text, f"{path}: a user has no SPEC file"
-        assert len(text.splitlines()) <= 520, f"{path}: {len(text.splitlines())} lines"
+        assert len(text.splitlines()) <= 420, f"{path}: {len(text.splitlines())} lines"
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef):
+                n = node.end_lineno - node.lineno + 1
+                assert n <= 120, f"{path}: {node.name} is {n} lines"
+
+
+def test_the_papers_claims_are_data():
+    """One :class:`Claim` per row of ``claims.json``, each with its own computation, its
+    tests and its verdict (no function builds the rows one after another)."""
+    from granjax.paper._table import CLAIMS, VERDICTS, Claim
+
+    ids = [c.id for c in CLAIMS]
+    assert len(ids) == len(set(ids)) >= 28 and all(isinstance(c, Claim) for c in CLAIMS)
+    assert all(c.verdict in VERDICTS and c.backed_by and callable(c.compute) for c in CLAIMS)
+    assert len({c.compute for c in CLAIMS}) == len(CLAIMS)
+    assert sum(c.verdict == "corrected" for c in CLAIMS) == 5
+    for path in (PKG / "paper").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef):
+                assert node.end_lineno - node.lineno < 90, f"{path.name}: {node.name}"
 
 
 def test_every_public_name_is_exported_under_its_own_name():
@@ -286,7 +306,7 @@ def test_the_renamed_factories_warn_and_still_build():
 def test_write_report_runs_no_model(tmp_path, monkeypatch):
     """The report formats what the fit computed: with every driver entry point made to
     fail, it still writes the whole folder, and the scores it writes are the fit's."""
-    from granjax.calibration import _demo, _fit, _report, _residuals
+    from granjax.calibration import _demo, _evaluate, _fit, _report, _residuals
 
     cfg = _demo.demo_recipe(out=tmp_path / "demo")
     law = cfg.law
@@ -297,7 +317,8 @@ def test_write_report_runs_no_model(tmp_path, monkeypatch):
         raise AssertionError("the report ran a model")
 
     for mod, name in ((_residuals, "simulate_group_compiled"), (_residuals, "group_model_values_compiled"),
-                      (_fit, "simulate_groups_compiled"), (_fit, "group_model_values_compiled"), (_fit, "scores"),
+                      (_fit, "simulate_groups_compiled"), (_evaluate, "simulate_groups_compiled"),
+                      (_evaluate, "group_model_values_compiled"), (_evaluate, "scores"), (_evaluate, "simulate"),
                       (gj.driver._simulate, "simulate"), (_residuals, "simulate")):
         monkeypatch.setattr(mod, name, no_model)
     assert not any(hasattr(_report, n) for n in ("scores", "simulate_group_compiled", "prepare_tests"))

@@ -188,7 +188,7 @@ def test_overconsolidated_undrained_paths_turn_left_wet_right_dry():
     its dry (dense) side, and ends on the critical state line. OCR 6 used to step over its
     yield point onto sigma3 = 0 (LEFT_DOMAIN): the domain event was listed before the
     switch, and diffrax takes the first listed of the events of one step."""
-    from granjax.paper._claims import camclay_undrained_turns
+    from granjax.paper._runs import camclay_undrained_turns
 
     P = MCC.default_params()
     turns = camclay_undrained_turns(MCC, OCC, P, ocrs=(1.5, 6.0))
@@ -201,7 +201,7 @@ def test_overconsolidated_undrained_paths_turn_left_wet_right_dry():
 @pytest.mark.parametrize("law", [MCC, OCC], ids=["mcc", "occ"])
 def test_elastic_oedometric_slope(law):
     """Inside the yield surface the oedometric path has dq/dp = 3 (1 - 2 nu_e) / (1 + nu_e)."""
-    from granjax.paper._claims import camclay_elastic_oedometric_slope
+    from granjax.paper._runs import camclay_elastic_oedometric_slope
 
     for nu_e in (0.0, 0.25, 0.4):
         P = dict(law.default_params(), nu_e=nu_e)

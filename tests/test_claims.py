@@ -187,7 +187,7 @@ def test_anisotropic_reduces_to_isotropic():
                                            (gj.PowerNu(), dict(beta_lo=0.7, beta_hi=1.3))])
 def test_remark1_any_nu_law_has_an_oedometric_asymptote(nu_law, extra):
     """Remark 1: not Rowe, yet an asymptotic K0 exists, at the fixed point of Eq. (9)."""
-    from granjax.paper._claims import oedometric_K0, oedometric_K0_fixed_point
+    from granjax.paper._runs import oedometric_K0, oedometric_K0_fixed_point
 
     law = gj.EvesqueIsotropic(nu_law=nu_law)
     P = dict(law.default_params(), **extra)
@@ -198,7 +198,7 @@ def test_remark1_any_nu_law_has_an_oedometric_asymptote(nu_law, extra):
 
 def test_remark2_hostun_deviation_keeps_K0():
     """Remark 2: leaving Rowe above s3/s1 = 0.6 changes the dilatancy at the origin, not K0."""
-    from granjax.paper._claims import oedometric_K0
+    from granjax.paper._runs import oedometric_K0
 
     law = gj.EvesqueIsotropic(nu_law=gj.BrokenRowe())
     for beta in (0.4, 2.5):
@@ -219,7 +219,7 @@ def test_remark2_hostun_deviation_keeps_K0():
 def test_remark4_and_5_axisymmetric_tests_see_alpha_minus_nu_dprime():
     """Remark 4: with alpha - nu'' = 1 - nu, the undrained path has dp = 0 iff nu' = nu.
     Remark 5: axisymmetric tests see alpha - nu'' only, so alpha = 1 loses nothing."""
-    from granjax.paper._claims import alpha_one_difference
+    from granjax.paper._runs import alpha_one_difference
 
     law = gj.EvesqueAnisotropic(stiffness=gj.PowerStiffness())
     st = gj.undrained(1e-3, "eps1 >= 1")
@@ -240,7 +240,7 @@ def test_branch_dissipation_past_the_singular_point(undrained_dense):
     the work rate is q deps1 on both, and the characteristic branch, where q rises with p,
     takes more, for every sample here and every interval (not reproduced: granjax
     follows the paper's rule, and says so in claims.json)."""
-    from granjax.paper._claims import branch_dissipation
+    from granjax.paper._runs import branch_dissipation
 
     _, out = undrained_dense
     char, through = (out[b][1].columns() for b in ("characteristic", "through"))  # e0 = 0.70, p0 = 100

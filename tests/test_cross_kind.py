@@ -180,7 +180,7 @@ def test_the_cross_kind_parameters_predict_the_kfs_undrained_tests(kfs):
     (R²(q) <= -0.24); the isotropic law with the same parameters keeps p constant."""
     import tomllib
 
-    from granjax.calibration._fit import scores
+    from granjax.calibration._evaluate import scores
     from granjax.calibration._labdata import read_kfs_dir
 
     root = CALIBRATION_DIR.parent

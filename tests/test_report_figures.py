@@ -9,7 +9,7 @@ from granjax._plot import pyplot
 from granjax.calibration._figures import PANELS_PER_ROW, critical_state_figure
 from granjax.calibration._figures import tests_figure as kind_figure
 from granjax.calibration._labdata import LabTest
-from granjax.calibration._report import critical_state, critical_void_ratio
+from granjax.calibration._critical import critical_state, critical_void_ratio
 
 LAW = gj.EvesqueIsotropic()
 PARAMS = dict(LAW.default_params(), M=2.3)

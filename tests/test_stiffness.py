@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax.paper._claims import oedometric_K0
+from granjax.paper._runs import oedometric_K0
 from granjax.laws._stiffness import signed_power
 
 TIGHT = gj.Options(rtol=1e-12, atol=1e-12)

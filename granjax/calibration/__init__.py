@@ -3,17 +3,10 @@ residuals, optimisers, standard errors, scores), the calibration job (recipes, t
 embedded demo) and the report (``fit.json``, figures, ``report.html``).
 """
 
-from ._fit import (
-    Evaluation as Evaluation,
-    FitResult as FitResult,
-    evaluate_fit as evaluate_fit,
-    fit as fit,
-    prediction as prediction,
-    prepare_tests as prepare_tests,
-    residuals as residuals,
-    scores as scores,
-    simulate_test as simulate_test,
-)
+from ._evaluate import Evaluation as Evaluation, scores as scores, simulate_test as simulate_test
+from ._fit import FitResult as FitResult, evaluate_fit as evaluate_fit, fit as fit, prediction as prediction
+from ._programs import prepare_tests as prepare_tests
+from ._residuals import residuals as residuals
 from ._labdata import (
     DataWarning as DataWarning,
     LabTest as LabTest,

@@ -19,57 +19,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._jit import filter_jit
-from .._state import MaterialState, as_leaves
-from .._status import Status, StopReason
+from .._state import as_leaves
+from .._status import StopReason
 from ..driver import FIRST_PASS_STEPS, with_max_steps
-from ..driver import simulate
-from ._labdata import LabTest
 from ._optimise import adam, levenberg_marquardt
 from ._settings import FitSettings, settings_from
 from ._uncertainty import laplace
-from ._programs import FIT_OPTIONS, SCORE_POINTS, initial_sigma, prepare_tests, program_for
+from ._programs import FIT_OPTIONS, SCORE_POINTS, prepare_tests
 from ._residuals import (
     _loss_and_grad,
     _residuals_and_jacobian,
-    group_model_values_compiled,
     simulate_groups_compiled,
     jacobian_unflatten,
     jit_key,
-    model_at_points,
     residuals,
 )
 from ._space import Space, fit_bounds
+from ._evaluate import Evaluation, evaluate, not_fitted
 from .._runtime import Background
 from .._runtime import call_exported, prepare_exported
-
-
-@dataclass
-class Evaluation:
-    """What a report shows of one law with its parameters, computed once, by
-    :func:`evaluate` (:func:`fit` and :func:`prediction` call it).
-
-    Attributes:
-        fitted: the tests the parameters were fitted to (or, for a prediction, scored
-            as the fitted role).
-        predicted: the tests predicted, never fitted.
-        scores: ``{test id: {quantity: {"R2", "RMSE"}, "status": [stage status names]}}``
-            at the scoring points (``SCORE_POINTS`` measured control values per test).
-        curves: ``{test id: {column: array}}``, the model along each test's path.
-        sampled: ``[(group, {quantity: values})]``, the model at the fit's own sampled
-            points (the groups of :attr:`FitResult.groups`: the residuals' plot).
-    """
-
-    fitted: tuple
-    predicted: tuple
-    scores: dict
-    curves: dict
-    sampled: list
-
-    def scores_of(self, role: str) -> dict:
-        """The scores of the ``"fitted"`` or the ``"predicted"`` tests."""
-        tests = self.fitted if role == "fitted" else self.predicted
-        return {t.id: self.scores[t.id] for t in tests}
 
 
 @dataclass
@@ -187,20 +155,7 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
     """
     t0 = time.perf_counter()
     settings = settings_from(settings, changes)
-    method, starts, max_iter = settings.method, settings.starts, settings.max_iter
-    base = dict(law.default_params())
-    base.update(start or {})
-    free = tuple(settings.free or law.default_free() or base)
-    unknown = [k for k in free if k not in base]
-    if unknown:
-        raise ValueError(f"fit: free parameter(s) {unknown} not parameters of law {law.name!r} "
-                         f"({', '.join(law.parameter_names())})")
-    space = Space(free, fit_bounds(law, settings.bounds))
-    for k in free:
-        b = space.bounds[k]
-        if b is not None and not (b[0] < float(base[k]) < b[1]):
-            raise ValueError(f"fit: start {k} = {base[k]} outside its bounds {b}")
-    law.check_param_values(base)
+    base, free, space = _start_point(law, settings, start)
     options = options or FIT_OPTIONS
     groups = prepare_tests(tests, settings.n_points, settings.test_weights, settings.quantity_weights,
                            kind_weights=settings.kind_weights)
@@ -240,33 +195,15 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
     # (the fitted groups' own trajectories come with the Jacobian at the optimum: only
     # the scoring groups that are not a fitted group's tests are simulated apart)
     prefetch = Background(simulate_groups_compiled, law, base,
-                          _not_fitted(prepare_tests(list(tests) + list(predict), SCORE_POINTS), groups),
+                          not_fitted(prepare_tests(list(tests) + list(predict), SCORE_POINTS), groups),
                           options) if evaluate_tests else None
-    rng = np.random.default_rng(settings.seed)
-    results = []
-    for s in range(starts):
-        th = theta0 if s == 0 else theta0 + jnp.asarray(rng.normal(0.0, 0.5, theta0.shape))
-        if log:
-            log(f"  start {s + 1}/{starts}: " + ", ".join(f"{k}={float(v):.4g}" for k, v in space.to_phys(th).items()))
-        hook = None
-        if on_iter is not None:
-            def hook(t, loss, hist, s=s):
-                on_iter(s, dict(base, **{k: float(v) for k, v in space.to_phys(t).items()}), loss, list(hist))
-        if method == "lm":
-            th, loss, hist, n_eval, reason = levenberg_marquardt(r_and_J, th, max_iter=max_iter, log=log,
-                                                                 on_iter=hook)
-        else:
-            # jax.grad of the loss: forward mode inside for a fit's few parameters
-            grad_options = dataclasses.replace(options, adjoint="auto")
 
-            def lg(t):
-                return _loss_and_grad(law, base_leaves, space, key_groups, grad_options, t)
+    grad_options = dataclasses.replace(options, adjoint="auto")  # forward mode inside, for a fit's few parameters
 
-            th, loss, hist, n_eval, _ = adam(lg, th, steps=max_iter * 5, log=log, on_iter=hook)
-            th, loss, hist2, n2, reason = levenberg_marquardt(r_and_J, th, max_iter=10, log=log, on_iter=hook)
-            hist, n_eval = hist + hist2, n_eval + n2
-        results.append(dict(theta=th, loss=loss, history=hist, n_eval=n_eval, stop_reason=reason,
-                            params={k: float(v) for k, v in space.to_phys(th).items()}))
+    def loss_and_grad(t):  # jax.grad of the loss (Adam)
+        return _loss_and_grad(law, base_leaves, space, key_groups, grad_options, t)
+
+    results = _search(r_and_J, loss_and_grad, space, theta0, base, settings, log, on_iter)
     best = min(results, key=lambda d: d["loss"] if np.isfinite(d["loss"]) else np.inf)
     params = dict(base, **best["params"])
     # standard errors in physical parameters, by the chain rule from the same Jacobian:
@@ -283,31 +220,84 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
         prefetch.wait()  # before the evaluation, which then compiles nothing
     evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs) if evaluate_tests else None
     uncertainty = None
-    if settings.uncertainty == "laplace" and evaluate_tests:
-        if log:
-            log(f"uncertainty: the Laplace level, {settings.samples} samples over "
-                f"{len(tests) + len(predict)} test(s)")
-        uncertainty = laplace(law, params, space, best["theta"], r_opt, J_theta, groups, tests, predict, options,
-                              samples=settings.samples, seed=settings.seed)
-    elif settings.uncertainty == "nuts" and evaluate_tests:
-        from ._nuts import nuts
-
-        if log:
-            log(f"uncertainty: NUTS, {settings.chains} chains of {settings.warmup} warm-up steps and "
-                f"{settings.draws // settings.chains} draws, {settings.samples} of them over "
-                f"{len(tests) + len(predict)} test(s)")
-        uncertainty = nuts(law, params, space, best["theta"], r_opt, J_theta, groups, tests, predict, options,
-                           samples=settings.samples, seed=settings.seed, chains=settings.chains,
-                           warmup=settings.warmup, draws=settings.draws)
+    if evaluate_tests:
+        uncertainty = _uncertainty(settings, log, law, params, space, best["theta"], r_opt, J_theta, groups, tests,
+                                   predict, options)
     return FitResult(law=law, params=params, free=free, theta=best["theta"], loss=ssr,
                      se={name: float(se[i]) for i, name in enumerate(free)}, correlation=corr,
                      starts=[{k_: v for k_, v in d.items() if k_ != "theta"} for d in results],
                      history=best["history"], groups=groups, seconds=time.perf_counter() - t0,
-                     n_residuals=m, method=method, stop_reason=best["stop_reason"], diagnostics=diagnostics,
-                     evaluation=evaluation, uncertainty=uncertainty)
+                     n_residuals=m, method=settings.method, stop_reason=best["stop_reason"],
+                     diagnostics=diagnostics, evaluation=evaluation, uncertainty=uncertainty)
 
 
-# --- scores and predictions -----------------------------------------------------------------
+def _start_point(law, settings, start):
+    """The full parameter set a fit starts from (the law's defaults under ``start``), the
+    free names and their :class:`Space`; errors name a free name the law lacks or a
+    start outside its bounds."""
+    base = dict(law.default_params())
+    base.update(start or {})
+    free = tuple(settings.free or law.default_free() or base)
+    unknown = [k for k in free if k not in base]
+    if unknown:
+        raise ValueError(f"fit: free parameter(s) {unknown} not parameters of law {law.name!r} "
+                         f"({', '.join(law.parameter_names())})")
+    space = Space(free, fit_bounds(law, settings.bounds))
+    for k in free:
+        b = space.bounds[k]
+        if b is not None and not (b[0] < float(base[k]) < b[1]):
+            raise ValueError(f"fit: start {k} = {base[k]} outside its bounds {b}")
+    law.check_param_values(base)
+    return base, free, space
+
+
+def _search(r_and_J, loss_and_grad, space, theta0, base, settings, log, on_iter):
+    """The optimiser from each start (the first at ``theta0``, the others perturbed by
+    ``N(0, 0.5)`` in the unbounded coordinates, seeded): one result dict per start."""
+    rng = np.random.default_rng(settings.seed)
+    results = []
+    for s in range(settings.starts):
+        th = theta0 if s == 0 else theta0 + jnp.asarray(rng.normal(0.0, 0.5, theta0.shape))
+        if log:
+            log(f"  start {s + 1}/{settings.starts}: "
+                + ", ".join(f"{k}={float(v):.4g}" for k, v in space.to_phys(th).items()))
+        hook = None
+        if on_iter is not None:
+            def hook(t, loss, hist, s=s):
+                on_iter(s, dict(base, **{k: float(v) for k, v in space.to_phys(t).items()}), loss, list(hist))
+        if settings.method == "lm":
+            th, loss, hist, n_eval, reason = levenberg_marquardt(r_and_J, th, max_iter=settings.max_iter, log=log,
+                                                                 on_iter=hook)
+        else:
+            th, loss, hist, n_eval, _ = adam(loss_and_grad, th, steps=settings.max_iter * 5, log=log, on_iter=hook)
+            th, loss, hist2, n2, reason = levenberg_marquardt(r_and_J, th, max_iter=10, log=log, on_iter=hook)
+            hist, n_eval = hist + hist2, n_eval + n2
+        results.append(dict(theta=th, loss=loss, history=hist, n_eval=n_eval, stop_reason=reason,
+                            params={k: float(v) for k, v in space.to_phys(th).items()}))
+    return results
+
+
+def _uncertainty(settings, log, law, params, space, theta, r_opt, J_theta, groups, tests, predict, options):
+    """The uncertainty at the level ``settings.uncertainty`` asks for (None without one)."""
+    n_tests = len(tests) + len(predict)
+    if settings.uncertainty == "laplace":
+        if log:
+            log(f"uncertainty: the Laplace level, {settings.samples} samples over {n_tests} test(s)")
+        return laplace(law, params, space, theta, r_opt, J_theta, groups, tests, predict, options,
+                       samples=settings.samples, seed=settings.seed)
+    if settings.uncertainty == "nuts":
+        from ._nuts import nuts
+
+        if log:
+            log(f"uncertainty: NUTS, {settings.chains} chains of {settings.warmup} warm-up steps and "
+                f"{settings.draws // settings.chains} draws, {settings.samples} of them over {n_tests} test(s)")
+        return nuts(law, params, space, theta, r_opt, J_theta, groups, tests, predict, options,
+                    samples=settings.samples, seed=settings.seed, chains=settings.chains,
+                    warmup=settings.warmup, draws=settings.draws)
+    return None
+
+
+# --- predictions -------------------------------------------------------------------------
 def prediction(law, params, tests, settings: FitSettings | None = None, *, predict=(), options=None,
                **changes) -> FitResult:
     """``law`` with ``params`` on ``tests``, nothing fitted, as a :class:`FitResult` with no
@@ -325,108 +315,6 @@ def prediction(law, params, tests, settings: FitSettings | None = None, *, predi
                      correlation=np.zeros((0, 0)), starts=[], history=[], groups=groups,
                      seconds=time.perf_counter() - t0, n_residuals=int(r.size), method="none (prediction)",
                      stop_reason=StopReason.PREDICTION, evaluation=evaluate(law, params, tests, predict, groups))
-
-
-def simulate_test(law, params, test: LabTest, options=None):
-    """Simulate one test along its measured path; returns the trajectory."""
-    prog, _ = program_for(test)
-    sigma0 = initial_sigma(test)
-    state0 = MaterialState(sigma=sigma0, eps=jnp.zeros(3), v=jnp.asarray(1.0 + test.e0), x=None)
-    return simulate(law, params, prog, state0, options or FIT_OPTIONS)
-
-
-def _score(g, vals, status, i) -> dict:
-    """R² and RMSE of test ``i`` of group ``g`` (model ``vals``), and its stage status."""
-    d = {}
-    for q in g.data:
-        # indexed on the host (an eager jax index is a compilation per shape)
-        y = np.asarray(g.data[q])[i]
-        f = np.asarray(vals[q])[i]
-        ss_res = float(np.sum((f - y) ** 2))
-        ss_tot = float(np.sum((y - y.mean()) ** 2))
-        d[q] = {"R2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"),
-                "RMSE": float(np.sqrt(ss_res / len(y)))}
-    d["status"] = [Status(int(s)).name for s in np.asarray(status)[i]]  # per stage
-    return d
-
-
-def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
-    """R² and RMSE per test and compared quantity, at ``n_points`` measured control
-    values per test.
-
-    Returns:
-        ``{test id: {quantity: {"R2", "RMSE"}, "status": [stage status names]}}``.
-    """
-    options = options or FIT_OPTIONS
-    out = {}
-    for g in prepare_tests(tests, n_points):
-        vals, status = group_model_values_compiled(law, params, g, options)
-        for i, t in enumerate(g.tests):
-            out[t.id] = _score(g, vals, status, i)
-    return out
-
-
-#: the model at a group's sampled points, one compiled program per group structure (not
-#: a dozen eager operations, each a compilation the first time in a process)
-_model_at_points_jit = filter_jit(model_at_points)
-
-
-def _same_paths(a, b) -> bool:
-    """Whether two prepared groups hold the same tests in the same order (so the same
-    paths: a group's programs, initial states and stops are its tests')."""
-    return (a.kind, a.n_seg, a.direction) == (b.kind, b.n_seg, b.direction) and len(a.tests) == len(b.tests) and all(
-        s is t for s, t in zip(a.tests, b.tests))
-
-
-def _not_fitted(score_groups, groups):
-    """The scoring groups whose trajectories no fitted group already holds."""
-    return [g for g in score_groups if not any(_same_paths(g, f) for f in groups)]
-
-
-def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_runs=()) -> Evaluation:
-    """Everything a report shows of ``law`` with ``params``, each model run once.
-
-    Args:
-        law: the law.
-        params: its parameters.
-        fitted: the tests fitted (their role in the report).
-        predicted: the tests predicted, never fitted.
-        groups: the fit's own prepared groups (:attr:`FitResult.groups`), whose sampled
-            model values the residuals' plot shows.
-        options: the driver's options (default: :data:`FIT_OPTIONS`; :func:`fit` passes
-            its own).
-        fitted_runs: ``[(group, trajectories)]`` already computed (:func:`fit`'s
-            groups at the optimum, from its last Jacobian): a scoring group of the same
-            tests takes them instead of being simulated again.
-
-    Returns:
-        An :class:`Evaluation`. Each test is simulated once, in one batched run per
-        group of the scoring groups: its trajectory gives its scores, its curve and,
-        for a fitted test, its model values at the fit's own sampled points.
-    """
-    options = options or FIT_OPTIONS
-    fitted, predicted = tuple(fitted), tuple(predicted)
-    out_scores, curves, runs = {}, {}, {}
-    score_groups = prepare_tests(list(fitted) + list(predicted), SCORE_POINTS)
-    known = {id(g): tr for g in score_groups for f, tr in fitted_runs if _same_paths(g, f)}
-    simulated = iter(simulate_groups_compiled(law, params, [g for g in score_groups if id(g) not in known], options))
-    for g in score_groups:
-        tr = known[id(g)] if id(g) in known else next(simulated)
-        vals = _model_at_points_jit(tr, jit_key([g])[0])
-        tr = jax.tree_util.tree_map(np.asarray, tr)  # sliced per test on the host
-        for i, t in enumerate(g.tests):
-            one = jax.tree_util.tree_map(lambda a, i=i: a[i], tr)
-            out_scores[t.id] = _score(g, vals, tr.status, i)
-            curves[t.id] = one.columns()
-            runs[id(t)] = one
-    sampled = []
-    for g in groups:  # the same trajectories, at the fit's sampled points
-        if all(id(t) in runs for t in g.tests):
-            tr = jax.tree_util.tree_map(lambda *a: np.stack(a), *[runs[id(t)] for t in g.tests])
-            sampled.append((g, _model_at_points_jit(tr, jit_key([g])[0])))
-        else:  # a group of tests the evaluation does not hold
-            sampled.append((g, group_model_values_compiled(law, params, g, options)[0]))
-    return Evaluation(fitted=fitted, predicted=predicted, scores=out_scores, curves=curves, sampled=sampled)
 
 
 def evaluate_fit(result: FitResult, fitted=None, predicted=(), options=None) -> FitResult:
