@@ -22,12 +22,23 @@ import numpy as np
 
 
 def _best(fn, repeat=5):
-    times = []
+    return _alternating([fn], repeat)[0]
+
+
+def _alternating(fns, repeat):
+    """The best of ``repeat`` timed calls of each of ``fns``, taken in turns (ABCABC...):
+    a machine whose speed drifts within minutes drifts for every contender alike."""
+    times = [[] for _ in fns]
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            times[i].append(time.perf_counter() - t0)
+    return [min(t) for t in times]
+
+
+#: How many of a batch's lanes scipy runs, drawn at random (seeded), for the batch's ratios.
+SCIPY_LANES = 200
 
 
 def machine():
@@ -97,9 +108,9 @@ def main(argv=None):
     assert err < 1e-4, f"numpy reference disagrees with granjax: {err}"
     res["reference_max_rel_diff_q"] = err
     state = gj.initial_state(p=p0, e=e0)
-    t_gj = _best(lambda: jax.block_until_ready(gj.simulate(law, P, prog, state, opts).sigma), 10)
-    t_rk45 = _best(lambda: drained_path(P, p0, e0, method="RK45"), 5)
-    t_lsoda = _best(lambda: drained_path(P, p0, e0, method="LSODA"), 5)
+    t_gj, t_rk45, t_lsoda = _alternating([lambda: jax.block_until_ready(gj.simulate(law, P, prog, state, opts).sigma),
+                                          lambda: drained_path(P, p0, e0, method="RK45"),
+                                          lambda: drained_path(P, p0, e0, method="LSODA")], 10)
     res.update(single_path_s=t_gj, scipy_rk45_s=t_rk45, scipy_lsoda_s=t_lsoda, compile_s=compile_s,
                single_path_speedup_vs_scipy_rk45=t_rk45 / t_gj, single_path_speedup_vs_scipy_lsoda=t_lsoda / t_gj)
 
@@ -115,34 +126,40 @@ def main(argv=None):
         cols = gj.simulate(law, P, gprog, st0, opts).columns()
         a, b = check(cols, ref_fn("RK45"))
         assert abs(a - b) < 1e-4 * abs(b), f"numpy {name} reference disagrees with granjax: {a} vs {b}"
-        tg = _best(lambda: jax.block_until_ready(gj.simulate(law, P, gprog, st0, opts).sigma), 10)
-        tr_ = _best(lambda: ref_fn("RK45"), 5)
-        tl_ = _best(lambda: ref_fn("LSODA"), 5)
+        tg, tr_, tl_ = _alternating([lambda: jax.block_until_ready(gj.simulate(law, P, gprog, st0, opts).sigma),
+                                     lambda: ref_fn("RK45"), lambda: ref_fn("LSODA")], 10)
         res["paths"][name] = {"granjax_s": tg, "scipy_rk45_s": tr_, "scipy_lsoda_s": tl_,
-                              "speedup_vs_scipy_rk45": tr_ / tg, "reference_rel_diff": abs(a - b) / abs(b)}
+                              "speedup_vs_scipy_rk45": tr_ / tg, "speedup_vs_scipy_lsoda": tl_ / tg,
+                              "reference_rel_diff": abs(a - b) / abs(b)}
 
-    # --- batches: the sweep's chunked, vmapped evaluation ----------------------------------
+    # --- batches: the sweep's chunked, vmapped evaluation, against scipy on its own lanes ------
     sizes = (100, 1000, 10_000) if args.quick else (100, 1000, 10_000, 100_000)
+    bopts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101, max_steps=4096)
+    sweep = gj.make_sweep(law, P, prog, {"p": p0, "e": e0}, ["initial.e"], ["peak_eta"], bopts)
+    rng = np.random.default_rng(0)
     batch = {}
-    for max_steps in ((4096, 1024) if args.quick else (4096, 1024, 256)):
-        bopts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101, max_steps=max_steps)
-        sweep = gj.make_sweep(law, P, prog, {"p": p0, "e": e0}, ["initial.e"], ["peak_eta"], bopts)
-        per = {}
-        for n in sizes:
-            xs = np.linspace(0.65, 0.95, n)[:, None]
-            chunk = min(n, 2000)
-            gj.evaluate_sweep(sweep, xs[:chunk], chunk=chunk)  # compile this chunk shape
-            t0 = time.perf_counter()
-            q, status = gj.evaluate_sweep(sweep, xs, chunk=chunk)
-            t = time.perf_counter() - t0
-            assert np.all(status == 0), f"batch of {n}: {np.sum(status != 0)} failed runs"
-            per[str(n)] = {"total_s": t, "per_path_s": t / n, "chunk": chunk,
-                           "speedup_vs_scipy_rk45_loop": t_rk45 / (t / n)}
-        batch[f"max_steps_{max_steps}"] = per
+    for n in sizes:
+        xs = np.linspace(0.65, 0.95, n)[:, None]
+        chunk = min(n, 2000)
+        gj.evaluate_sweep(sweep, xs[:chunk], chunk=chunk)  # compile this chunk shape
+        lanes = rng.choice(n, size=min(SCIPY_LANES, n), replace=False)
+
+        def run_batch(xs=xs, chunk=chunk):
+            _, status = gj.evaluate_sweep(sweep, xs, chunk=chunk)
+            assert np.all(status == 0), f"batch of {len(xs)}: {np.sum(status != 0)} failed runs"
+
+        def scipy_lanes(method, lanes=lanes, xs=xs):
+            for i in lanes:
+                drained_path(P, p0, float(xs[i, 0]), method=method)
+
+        t, t_r, t_l = _alternating([run_batch, lambda: scipy_lanes("RK45"), lambda: scipy_lanes("LSODA")], 2)
+        per_r, per_l = t_r / len(lanes), t_l / len(lanes)
+        batch[str(n)] = {"total_s": t, "per_path_s": t / n, "chunk": chunk, "scipy_lanes": len(lanes),
+                         "scipy_rk45_per_lane_s": per_r, "scipy_lsoda_per_lane_s": per_l,
+                         "speedup_vs_scipy_rk45": per_r / (t / n), "speedup_vs_scipy_lsoda": per_l / (t / n)}
     res["batch"] = batch
-    res["batch_1e4_per_path_speedup_vs_scipy"] = batch["max_steps_4096"]["10000"]["speedup_vs_scipy_rk45_loop"]
-    res["batch_1e4_per_path_speedup_vs_scipy_max_steps_1024"] = (
-        batch["max_steps_1024"]["10000"]["speedup_vs_scipy_rk45_loop"])
+    res["batch_1e4_per_path_speedup_vs_scipy"] = batch["10000"]["speedup_vs_scipy_rk45"]
+    res["batch_1e4_per_path_speedup_vs_scipy_lsoda"] = batch["10000"]["speedup_vs_scipy_lsoda"]
 
     # --- gradients of a fitting loss ----------------------------------------------------
     names = ("M", "E_ref", "n", "Gamma", "lam", "k_p")
@@ -164,10 +181,7 @@ def main(argv=None):
     grv = jax.jit(jax.grad(lambda t_: loss(t_, ropts)))
     for f in (fwd, grd, jfw, grv):
         jax.block_until_ready(f(th))
-    t_f = _best(lambda: jax.block_until_ready(fwd(th)), 10)
-    t_g = _best(lambda: jax.block_until_ready(grd(th)), 10)
-    t_j = _best(lambda: jax.block_until_ready(jfw(th)), 10)
-    t_r = _best(lambda: jax.block_until_ready(grv(th)), 10)
+    t_f, t_g, t_j, t_r = _alternating([lambda f=f: jax.block_until_ready(f(th)) for f in (fwd, grd, jfw, grv)], 10)
     res.update(forward_s=t_f, grad_s=t_g, jacfwd_s=t_j, grad_over_forward=t_g / t_f, jacfwd_over_forward=t_j / t_f,
                grad_reverse_s=t_r, grad_reverse_over_forward=t_r / t_f)
 
@@ -200,9 +214,10 @@ def main(argv=None):
         ("  vs LSODA", "", f"{t_lsoda * 1e3:.1f} ms", f"{t_lsoda / t_gj:.1f}x"),
     ] + [(f"{k} path (after compile)", f"{v['granjax_s'] * 1e3:.2f} ms", f"RK45 {v['scipy_rk45_s'] * 1e3:.1f} ms",
           f"{v['speedup_vs_scipy_rk45']:.1f}x") for k, v in res["paths"].items()] + [
-        (f"batch {n} paths ({ms.replace('_', ' ')}), per path", f"{b['per_path_s'] * 1e6:.0f} us",
-         f"RK45 {t_rk45 * 1e3:.1f} ms", f"{b['speedup_vs_scipy_rk45_loop']:.1f}x")
-        for ms, per in batch.items() for n, b in per.items()] + [
+        (f"batch {n} paths, per path (scipy: {b['scipy_lanes']} of its lanes)", f"{b['per_path_s'] * 1e6:.0f} us",
+         f"RK45 {b['scipy_rk45_per_lane_s'] * 1e3:.1f} ms",
+         f"{b['speedup_vs_scipy_rk45']:.1f}x / LSODA {b['speedup_vs_scipy_lsoda']:.1f}x")
+        for n, b in batch.items()] + [
         ("grad peak memory, 1e4-step path (RSS over forward)",
          f"{res['memory'].get('grad_extra_MiB', float('nan')):.0f} MiB",
          f"fwd {res['memory'].get('forward_peak_MiB', float('nan')):.0f} MiB", ""),
@@ -252,7 +267,9 @@ def laws_benchmark(n_batch=1000):
 
     out = {}
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))
-    opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101)
+    # n_save = 100: a program structure no other part of the run compiles, so that
+    # compile_s is a compilation, not a cache hit
+    opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=100)
     for law, e0, es in ((gj.EvesqueIsotropic(), 0.72, (0.65, 0.95)), (gj.Hypoplastic(), 0.80, (0.70, 1.0))):
         P = law.default_params()
         state = gj.initial_state(p=100.0, e=e0)

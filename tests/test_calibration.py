@@ -10,6 +10,7 @@ import pytest
 
 import granjax as gj
 from granjax.calibration import _fit as cal
+from granjax.calibration._programs import program_for
 from granjax.calibration import _job as job
 from granjax.calibration import _recipe as recipe
 from granjax.calibration._residuals import residual_fn
@@ -197,7 +198,10 @@ def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights(monkeypatch)
         simulated.extend(groups_)
         return run_groups(law_, params_, groups_, options_)
 
+    from granjax.calibration import _evaluate
+
     monkeypatch.setattr(cal, "simulate_groups_compiled", recording)
+    monkeypatch.setattr(_evaluate, "simulate_groups_compiled", recording)
     res = cal.fit(law, tests, free=("M", "E_ref"), start=dict(TRUE, M=2.0, E_ref=20_000.0), n_points=20,
                   kind_weights={"undrained": 0.5}, log=None)
     assert {g.kind for g in res.groups} == {"drained", "undrained"}
@@ -208,7 +212,7 @@ def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights(monkeypatch)
     # the single-path driver's at the fitted parameters
     assert simulated == []
     for t in tests:
-        c = gj.check(gj.simulate(law, res.params, cal.program_for(t)[0], gj.initial_state(p=t.p0, e=t.e0),
+        c = gj.check(gj.simulate(law, res.params, program_for(t)[0], gj.initial_state(p=t.p0, e=t.e0),
                                  cal.FIT_OPTIONS)).columns()
         # (atol: an undrained test's epsv is zero to round-off, 1e-16, in two programs
         # that XLA compiles apart)
@@ -383,7 +387,7 @@ def test_kfs_hyperbolic_stiffness_fits_the_drained_tests(kfs):
                   evaluate_tests=False)
     assert res.stop_reason in ("ftol", "xtol", "gtol") and not res.diagnostics["on_bound"]
     assert res.params["a_E"] > 1.1 and res.params["k_E"] > 1.0  # a curved approach, denser is stiffer
-    sc = cal.scores(cfg.law, res.params, cfg.data, cfg.fit.n_points)
+    sc = gj.scores(cfg.law, res.params, cfg.data, cfg.fit.n_points)
     assert np.median([d["q"]["R2"] for d in sc.values()]) > 0.93
     assert np.median([d["epsv"]["R2"] for d in sc.values()]) > 0.8
     assert min(d["q"]["R2"] for d in sc.values()) > 0.85
