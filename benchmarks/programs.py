@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -40,6 +41,48 @@ def _kernels(text: str) -> int:
     """The optimised program's fusions: on XLA:CPU, each is one kernel call per pass
     through its computation (a loop body's, once per step)."""
     return sum(1 for line in text.splitlines() if " fusion(" in line)
+
+
+def _computations(text: str) -> dict:
+    """The optimised program's computations, ``{name: [lines]}``."""
+    comps, cur = {}, None
+    for line in text.splitlines():
+        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if m and not line.startswith(" "):
+            cur = m.group(1)
+            comps[cur] = []
+        elif cur is not None:
+            comps[cur].append(line)
+    return comps
+
+
+#: Runge-Kutta stages a Tsit5 step evaluates (FSAL: the first is the last step's last)
+STAGES_PER_STEP = 6
+
+
+def _loop_kernels(text: str) -> dict:
+    """Where a path's kernel calls come from: the fusions of the body of diffrax's step
+    loop (``step_loop``: once per step) and of the loop over a Runge-Kutta step's stages
+    inside it (``stage_loop``: once per stage), and what a step runs,
+    ``step_loop + 6 stage_loop`` (``per_step``; each body's own fusions, nested
+    loops' apart)."""
+    comps = _computations(text)
+    own = {name: sum(" fusion(" in line for line in lines) for name, lines in comps.items()}
+    out = {}
+    for lines in comps.values():
+        for line in lines:
+            if " while(" not in line:
+                continue
+            body = re.search(r"body=%?([\w.\-]+)", line).group(1)
+            op = re.search(r'op_name="([^"]*)"', line)
+            op = op.group(1) if op else ""
+            if op.endswith("outer-loop/while/body/while"):
+                out["stage_loop"] = own.get(body, 0)
+            elif op.endswith("outer-loop/while"):
+                out["step_loop"] = own.get(body, 0)
+    if "step_loop" in out:
+        out["per_step"] = out["step_loop"] + STAGES_PER_STEP * out.get("stage_loop", 0)
+    return out
 
 
 def _cost(compiled) -> dict:
@@ -95,7 +138,7 @@ def measure(which=PROGRAMS):
         text = compiled.as_text()
         row = {"program": name, "trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2,
                "jaxpr_lines": _count(str(traced.jaxpr)), "stablehlo_ops": _count(lowered.as_text()),
-               "hlo_ops": _count(text), "kernels": _kernels(text), **_cost(compiled)}
+               "hlo_ops": _count(text), "kernels": _kernels(text), "loop_kernels": _loop_kernels(text), **_cost(compiled)}
         out.append(row)
         print(json.dumps(row), flush=True)
     return out
