@@ -100,3 +100,37 @@ def test_gradient_of_nu_laws():
         F = _fd(lambda th: f(th)[None], theta)[0]
         np.testing.assert_allclose(g, F, rtol=1e-6)
         np.testing.assert_allclose(gf, F, rtol=1e-6)
+
+
+#: An oedometer loaded, unloaded and reloaded: the reloading stage starts in the unloading
+#: zone and changes to the loading zone inside the stage (at sig1 of about 135 kPa).
+RELOADED = gj.program(gj.oedometric(1.0, "sig1 >= 400"), gj.oedometric(-1.0, "sig1 <= 100"),
+                      gj.oedometric(1.0, "sig1 >= 800"))
+
+
+def _reloaded_eps1(M, options):
+    tr = gj.simulate(LAW, dict(BASE, M=M), RELOADED, gj.initial_state(p=50.0, e=0.75), options)
+    return tr.final("eps1")
+
+
+def test_the_reloaded_oedometer_changes_zone_inside_its_last_stage():
+    c = gj.check(gj.simulate(LAW, BASE, RELOADED, gj.initial_state(p=50.0, e=0.75))).columns()
+    last = c["zone"][c["stage"] == 2]
+    assert last[0] != last[-1] and set(np.unique(last)) == {0, 2}
+    assert np.unique(c["zone"][c["stage"] == 1]).tolist() == [2]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="a zone change inside a stage is crossed by the steps, not located by an "
+                   "event: the derivative of the discrete solution misses the jump term (about 18 % here)")
+def test_derivative_across_a_zone_change_inside_a_stage():
+    """Known limitation (docs/api.md): the zone in use changes inside the reloading stage
+    without an event there, so forward and reverse mode differentiate the steps with the
+    zone choices held, and miss the jump of the right-hand side at the change. Central
+    differences of the same tightly integrated path are consistent to 1e-4 across steps."""
+    tight = dict(rtol=1e-10, atol=1e-13, event_tol=1e-13, max_steps=20_000)
+    ad = float(jax.jacfwd(lambda M: _reloaded_eps1(M, gj.Options(adjoint="forward", **tight)))(2.0))
+    fd = [(float(_reloaded_eps1(2.0 + h, gj.Options(**tight))) - float(_reloaded_eps1(2.0 - h, gj.Options(**tight))))
+          / (2 * h) for h in (1e-3, 1e-4)]
+    assert fd[0] == pytest.approx(fd[1], rel=1e-3)
+    assert ad == pytest.approx(fd[1], rel=1e-3)
