@@ -193,6 +193,17 @@ def _is_concrete(tree):
     return not _is_traced(tree)
 
 
+#: whether an immutable input holds a tracer, kept per object while it holds none
+_module_is_traced = per_instance(_is_traced, keep=lambda traced: not traced)
+
+
+def _inputs_traced(law, params, program, state0, options) -> bool:
+    """Whether any input holds a tracer. A law, a program and options are immutable
+    objects, flattened (equinox's flattening is most of an eager call's Python time)
+    once each while they hold none; the params and the state are read afresh."""
+    return _is_traced((params, state0)) or any(_module_is_traced(m) for m in (law, program, options))
+
+
 def validate(law, params, program, state0):
     """Value checks on concrete inputs, with messages naming the field and the value.
 
@@ -258,7 +269,7 @@ def simulate(law, params, program, state0, options: Options | None = None) -> Tr
     if options.adjoint != "auto":
         return _simulate_jit(*args, options)
     inputs = (law, params, program, state0, options)
-    if not _is_traced(inputs) or _is_pushed_forward(inputs):
+    if not _inputs_traced(*inputs) or _is_pushed_forward(inputs):
         # nothing can differentiate this call; or jax.jvp / jax.jacfwd pushes it forward,
         # which the rule (a custom_vjp) cannot take, after running its forward pass
         return _simulate_jit(*args, _as_forward(options))
