@@ -66,7 +66,7 @@ def main(argv=None):
     per_chain = args.draws // 4
     jax.block_until_ready(_chains(logdensity, jnp.asarray(inv_mass), z0, 1, 10, 2)[0])
     t0 = time.perf_counter()
-    pos, steps, divergent, _, warm_steps = _chains(logdensity, jnp.asarray(inv_mass), z0, 0, 100, per_chain)
+    pos, steps, divergent, _, warm_steps, _ = _chains(logdensity, jnp.asarray(inv_mass), z0, 0, 100, per_chain)
     jax.block_until_ready(pos)
     t_nuts = time.perf_counter() - t0
     pos = np.asarray(pos)

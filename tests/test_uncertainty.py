@@ -228,8 +228,9 @@ def test_nuts_samples_a_gaussian_posterior_with_its_known_mean_and_covariance():
         return -0.5 * d @ P @ d
 
     z0 = jnp.asarray(m + rng.standard_normal((4, 3)) @ np.linalg.cholesky(C).T)
-    pos, steps, divergent, step_sizes, _ = _chains(logdensity, jnp.asarray(C * 1.3), z0, seed=0, warmup=100,
-                                                   draws=1000)
+    pos, steps, divergent, step_sizes, _, warm_done = _chains(logdensity, jnp.asarray(C * 1.3), z0, seed=0,
+                                                              warmup=100, draws=1000)
+    assert warm_done == 100 and pos.shape == (4, 1000, 3)
     pos = np.asarray(pos)
     assert int(np.sum(np.asarray(divergent))) == 0 and np.all(np.asarray(step_sizes) > 0)
     assert np.all(np.asarray(potential_scale_reduction(jnp.asarray(pos))) < 1.01)
@@ -239,6 +240,29 @@ def test_nuts_samples_a_gaussian_posterior_with_its_known_mean_and_covariance():
     se = np.sqrt(np.diag(C) / ess)
     assert np.all(np.abs(draws.mean(axis=0) - m) < 4 * se)
     assert np.allclose(np.cov(draws.T), C, rtol=0.15, atol=0.15 * np.sqrt(np.outer(np.diag(C), np.diag(C))))
+
+
+def test_nuts_runs_in_chunks_with_the_whole_runs_keys_and_stops_on_its_budget(monkeypatch):
+    """The chains run in chunks of compiled steps: other chunk lengths give the same draws
+    (the keys are the whole run's), and a time budget ends the warm-up at half of it and
+    the draws at all of it, after two chunks at least."""
+    import jax.numpy as jnp
+
+    from granjax.calibration import _nuts
+
+    def logdensity(z):
+        return -0.5 * jnp.sum(z * z * jnp.array([1.0, 4.0]))
+
+    z0 = jnp.asarray(np.random.default_rng(1).standard_normal((2, 2)))
+    a = _nuts._chains(logdensity, jnp.eye(2), z0, seed=3, warmup=23, draws=31)
+    monkeypatch.setattr(_nuts, "CHUNK", 7)
+    b = _nuts._chains(logdensity, jnp.eye(2), z0, seed=3, warmup=23, draws=31)
+    np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-14)
+    assert a[0].shape == (2, 31, 2) and a[5] == b[5] == 23 and a[4].shape == (2, 23)
+    lines = []
+    cut = _nuts._chains(logdensity, jnp.eye(2), z0, seed=3, warmup=500, draws=5000, seconds=1e-9, log=lines.append)
+    assert cut[5] == 7 and cut[0].shape == (2, 14, 2)  # one chunk of warm-up, two of draws
+    assert lines[0].startswith("  NUTS warm-up 7/500") and lines[-1].startswith("  NUTS draws 14/5000")
 
 
 @pytest.mark.slow

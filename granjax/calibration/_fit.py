@@ -290,10 +290,11 @@ def _uncertainty(settings, log, law, params, space, theta, r_opt, J_theta, group
 
         if log:
             log(f"uncertainty: NUTS, {settings.chains} chains of {settings.warmup} warm-up steps and "
-                f"{settings.draws // settings.chains} draws, {settings.samples} of them over {n_tests} test(s)")
+                f"{settings.draws // settings.chains} draws, {settings.samples} of them over {n_tests} test(s)"
+                + ("" if settings.seconds is None else f", within {settings.seconds:g} s"))
         return nuts(law, params, space, theta, r_opt, J_theta, groups, tests, predict, options,
                     samples=settings.samples, seed=settings.seed, chains=settings.chains,
-                    warmup=settings.warmup, draws=settings.draws)
+                    warmup=settings.warmup, draws=settings.draws, seconds=settings.seconds, log=log)
     return None
 
 

@@ -101,43 +101,98 @@ def mass_matrix_inverse(cov, counts):
     return out
 
 
-def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws):
-    """``(positions (chains, draws, dim), integration steps, divergent, step sizes, the
-    warm-up's integration steps)``: a gradient each integration step."""
+#: NUTS steps per compiled call: the chains run in chunks, so that a run reports its
+#: progress and stops where its time budget is spent (one program for each of the
+#: warm-up and the draws, whatever their lengths: a chunk's steps past the end are skipped).
+CHUNK = 10
+
+
+def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws, seconds=None, log=None):
+    """``(positions (chains, draws done, dim), integration steps, divergent, step sizes,
+    the warm-up's integration steps, warm-up steps done)``: a gradient each integration
+    step. The chains run in chunks of :data:`CHUNK` steps, with the keys the whole run
+    would use (the same draws as one uninterrupted scan). ``seconds``: a time budget; the
+    warm-up stops where it has used half of it (the step size then adapted so far), the
+    draws where all of it is used, after two chunks at least."""
     import blackjax
     from blackjax.adaptation.step_size import dual_averaging_adaptation
 
-    def one(key, z0):
-        da_init, da_update, da_final = dual_averaging_adaptation(TARGET_ACCEPTANCE)
+    da_init, da_update, da_final = dual_averaging_adaptation(TARGET_ACCEPTANCE)
 
-        def kernel(step_size):
-            return blackjax.nuts(logdensity, step_size, inverse_mass, max_num_doublings=8)
+    def kernel(step_size):
+        return blackjax.nuts(logdensity, step_size, inverse_mass, max_num_doublings=8)
 
-        def warm(carry, key):
+    def warm(carry, xs):
+        key, active = xs
+
+        def step(carry):
             state, da = carry
             state, info = kernel(jnp.exp(da.log_step_size)).step(key, state)
-            return (state, da_update(da, info.acceptance_rate)), info.num_integration_steps
+            return (state, da_update(da, info.acceptance_rate)), info.num_integration_steps.astype(jnp.int32)
 
-        k1, k2 = jax.random.split(key)
-        (state, da), warm_steps = jax.lax.scan(warm, (kernel(0.5).init(z0), da_init(0.5)),
-                                               jax.random.split(k1, warmup))
-        step_size = da_final(da)
+        # ``active`` is the same for every chain (the step's index): a branch under vmap
+        return jax.lax.cond(active, step, lambda c: (c, jnp.zeros((), dtype=jnp.int32)), carry)
 
-        def sample(state, key):
+    def sample(carry, xs):
+        key, active = xs
+        state, step_size = carry
+
+        def step(state):
             state, info = kernel(step_size).step(key, state)
-            return state, (state.position, info.num_integration_steps, info.is_divergent)
+            return state, (state.position, info.num_integration_steps.astype(jnp.int32),
+                           jnp.asarray(info.is_divergent, dtype=bool))
 
-        _, (pos, steps, divergent) = jax.lax.scan(sample, state, jax.random.split(k2, draws))
-        return pos, steps, divergent, step_size, warm_steps
+        def skip(state):
+            return state, (state.position, jnp.zeros((), dtype=jnp.int32), jnp.asarray(False))
 
-    keys = jax.random.split(jax.random.PRNGKey(seed), z_init.shape[0])
-    return jax.jit(jax.vmap(one))(keys, z_init)
+        state, out = jax.lax.cond(active, step, skip, state)
+        return (state, step_size), out
+
+    def init(z0):
+        return kernel(0.5).init(z0), da_init(0.5)
+
+    def chunk_of(body):
+        return jax.jit(jax.vmap(lambda carry, keys, active: jax.lax.scan(body, carry, (keys, active)),
+                                in_axes=(0, 0, None)))
+
+    chain_keys = jax.random.split(jax.random.PRNGKey(seed), z_init.shape[0])
+    halves = jax.vmap(jax.random.split)(chain_keys)
+    warm_keys = jax.vmap(lambda k: jax.random.split(k, warmup))(halves[:, 0])
+    draw_keys = jax.vmap(lambda k: jax.random.split(k, draws))(halves[:, 1])
+    t0 = time.perf_counter()
+
+    def run(body, carry, keys, n, limit, what, at_least):
+        """``body`` over ``n`` steps in chunks: the final carry, the chunks' outputs, the
+        steps done."""
+        run_chunk, outs, done = chunk_of(body), [], 0
+        while done < n:
+            if limit is not None and done >= at_least and time.perf_counter() - t0 >= limit:
+                break
+            idx = np.arange(done, done + CHUNK)
+            active = jnp.asarray(idx < n)
+            k = jnp.asarray(np.asarray(keys)[:, np.minimum(idx, n - 1)])
+            carry, out = run_chunk(carry, k, active)
+            outs.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[:, : max(0, min(CHUNK, n - done))], out))
+            done = min(done + CHUNK, n)
+            if log:
+                log(f"  NUTS {what} {done}/{n} ({time.perf_counter() - t0:.0f} s)")
+        return carry, outs, done
+
+    carry = jax.jit(jax.vmap(init))(jnp.asarray(z_init))
+    (state, da), warm_outs, warm_done = run(warm, carry, warm_keys, warmup,
+                                            None if seconds is None else 0.5 * seconds, "warm-up", CHUNK)
+    step_size = jax.vmap(da_final)(da)
+    (_, _), outs, _ = run(sample, (state, step_size), draw_keys, draws, seconds, "draws", 2 * CHUNK)
+    pos, steps, divergent = (np.concatenate([o[i] for o in outs], axis=1) for i in range(3))
+    warm_steps = np.concatenate(warm_outs, axis=1) if warm_outs else np.zeros((z_init.shape[0], 0), dtype=int)
+    return pos, steps, divergent, np.asarray(step_size), warm_steps, warm_done
 
 
 def nuts(law, base, space, theta, r, J_theta, groups, fitted, predicted, options, samples=200, seed=0,
-         chains=4, warmup=100, draws=1000):
+         chains=4, warmup=100, draws=1000, seconds=None, log=None):
     """The posterior of a fit at its optimum ``theta`` sampled by NUTS: ``chains`` chains
-    of ``warmup`` adaptation steps and ``draws // chains`` draws each; ``samples`` of the
+    of ``warmup`` adaptation steps and ``draws // chains`` draws each (fewer where the
+    time budget ``seconds`` runs out: :func:`_chains`); ``samples`` of the
     draws (evenly spaced over the pooled chains) run over the ``fitted`` and ``predicted``
     tests for the bands and coverage, with the noise levels' posterior means.
 
@@ -161,8 +216,8 @@ def nuts(law, base, space, theta, r, J_theta, groups, fitted, predicted, options
     spread = np.linalg.cholesky(inverse_mass + 1e-300 * np.eye(dim))
     z_init = z_opt[None, :] + 0.3 * rng.standard_normal((chains, dim)) @ spread.T
     per_chain = max(draws // chains, 2)
-    pos, steps, divergent, step_sizes, warm_steps = _chains(logdensity, jnp.asarray(inverse_mass),
-                                                            jnp.asarray(z_init), seed, warmup, per_chain)
+    pos, steps, divergent, step_sizes, warm_steps, warm_done = _chains(
+        logdensity, jnp.asarray(inverse_mass), jnp.asarray(z_init), seed, warmup, per_chain, seconds, log)
     pos = np.asarray(pos)
     ess = np.asarray(effective_sample_size(jnp.asarray(pos)))
     rhat = np.asarray(potential_scale_reduction(jnp.asarray(pos)))
@@ -173,7 +228,8 @@ def nuts(law, base, space, theta, r, J_theta, groups, fitted, predicted, options
     noise_mean = {b: float(np.mean(sigma[:, j])) for j, b in enumerate(keys)}
     laplace_phys = np.asarray(jax.vmap(space.to_phys_vector)(jnp.asarray(
         np.asarray(theta)[None, :] + rng.standard_normal((4000, k)) @ root.T)))
-    out = {"method": "nuts", "chains": chains, "draws": int(len(pooled)), "warmup": warmup,
+    out = {"method": "nuts", "chains": chains, "draws": int(len(pooled)), "warmup": warm_done,
+           "budget_s": seconds, "stopped_by_budget": bool(warm_done < warmup or pos.shape[1] < per_chain),
            "divergences": int(np.sum(np.asarray(divergent))), "step_sizes": np.asarray(step_sizes).tolist(),
            "integration_steps": float(np.mean(np.asarray(steps))),
            "gradients": int(np.sum(np.asarray(steps)) + np.sum(np.asarray(warm_steps))), "covariance_theta": cov.tolist(),

@@ -26,7 +26,8 @@ Config schema (TOML; see ``docs/calibration.md``)::
     cross_kind = false        # top level: run the cross-kind protocol (granjax calibrate --cross-kind)
     [uncertainty]
     method = "laplace"        # "none" (the default), "laplace" or "nuts": bands on every test, coverage
-    samples = 200             # (granjax calibrate --uncertainty laplace|nuts); nuts: chains, warmup, draws
+    samples = 200             # (granjax calibrate --uncertainty laplace|nuts); nuts: chains, warmup, draws,
+                              # seconds (a time budget)
 
 ``[law] params_from = "report/fit.json"`` takes start values from an earlier fit's report
 (explicit ``[law.params]`` win): a two-step calibration, e.g. ``calibration/kfs_induced.toml``.
@@ -250,11 +251,12 @@ def _fit_settings(fit_spec, weights, law, uncertainty=None) -> FitSettings:
     fields = {k: v for k, v in fit_spec.items() if k != "start"}
     fields.update({f"{table}_weights": entries for table, entries in weights.items()})
     uncertainty = {} if uncertainty is None else uncertainty
-    if not isinstance(uncertainty, dict) or set(uncertainty) - {"method", "samples", "chains", "warmup", "draws"}:
+    keys = ("samples", "chains", "warmup", "draws", "seconds")
+    if not isinstance(uncertainty, dict) or set(uncertainty) - {"method", *keys}:
         raise ConfigError(f"uncertainty = {uncertainty!r}: expected a table with method (and samples, chains, "
-                          "warmup, draws)")
+                          "warmup, draws, seconds)")
     fields.update({k: v for k, v in (("uncertainty", uncertainty.get("method")),
-                                     *((key, uncertainty.get(key)) for key in ("samples", "chains", "warmup", "draws")))
+                                     *((key, uncertainty.get(key)) for key in keys))
                    if v is not None})
     try:
         return FitSettings(**dict(fields, free=tuple(free)))
@@ -263,7 +265,7 @@ def _fit_settings(fit_spec, weights, law, uncertainty=None) -> FitSettings:
         table = next((t for t in WEIGHT_TABLES if msg.startswith(f"{t}_weights")), None)
         if table:
             where = f"weights.{table}{msg[len(table) + len('_weights'):]}"
-        elif msg.startswith(("uncertainty", "samples", "chains", "warmup", "draws")):
+        elif msg.startswith(("uncertainty", *keys)):
             where = "uncertainty." + ("method" + msg[len("uncertainty"):] if msg.startswith("unc") else msg)
         else:
             where = f"fit.{msg}"

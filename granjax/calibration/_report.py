@@ -95,7 +95,7 @@ def uncertainty_summary(u, predicted):
            "divergences": u.get("divergences")}
     if u["method"] == "nuts":
         out.update({k: u[k] for k in ("chains", "draws", "warmup", "step_sizes", "integration_steps",
-                                      "noise_posterior")})
+                                      "noise_posterior", "budget_s", "stopped_by_budget")})
         # where the Gaussian at the optimum and the sampled posterior part: the mean's shift
         # in the Gaussian's sd, and the ratio of the sds
         out["laplace_comparison"] = {

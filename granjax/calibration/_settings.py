@@ -66,6 +66,9 @@ class FitSettings:
         chains: NUTS's chains (one vmapped program).
         warmup: NUTS's adaptation steps per chain.
         draws: NUTS's draws after the warm-up, over all chains.
+        seconds: NUTS's time budget (None: none): the warm-up stops where it has used
+            half of it, the draws where all of it is used (after two chunks of draws at
+            least); the report says how many it took.
     """
 
     free: tuple[str, ...] | None = None
@@ -83,6 +86,7 @@ class FitSettings:
     chains: int = 4
     warmup: int = 100
     draws: int = 1000
+    seconds: float | None = None
 
     def __post_init__(self):
         put = object.__setattr__  # the checked, normalised values of a frozen object
@@ -113,6 +117,11 @@ class FitSettings:
         _positive_int("chains", self.chains, 2)
         _positive_int("warmup", self.warmup, 10)
         _positive_int("draws", self.draws, 2 * self.chains)
+        if self.seconds is not None:
+            ok = isinstance(self.seconds, (int, float)) and not isinstance(self.seconds, bool) and self.seconds > 0
+            if not ok or self.seconds != self.seconds or self.seconds == float("inf"):
+                raise ValueError(f"seconds = {self.seconds!r}: expected a positive number of seconds (or none)")
+            put(self, "seconds", float(self.seconds))
         for name in WEIGHT_KEYS:
             put(self, name, _weights(name, getattr(self, name)))
 
