@@ -47,6 +47,7 @@ RUNS = {
     "kfs_hypoplastic_joint": ("kfs_hypoplastic_joint.toml", [], "kfs-hypo-joint"),
     "kfs_cross_kind_laplace": ("kfs_cross_kind.toml", ["--uncertainty", "laplace", "--compare", "none"],
                                "kfs-cross-laplace"),
+    "kfs_cross_kind_nuts": ("kfs_cross_kind.toml", ["--uncertainty", "nuts"], "kfs-cross-nuts"),
 }
 
 
@@ -90,6 +91,9 @@ def extract(doc) -> dict:
                               "coverage_predicted": u["coverage_predicted"], "seconds": u["seconds"],
                               "divergences": u.get("divergences"),
                               "noise": {kind: {q: d["sigma"] for q, d in qs.items()} for kind, qs in u["noise"].items()}}
+        if u["method"] == "nuts":
+            out["uncertainty"].update({k: u[k] for k in ("chains", "draws", "warmup", "budget_s", "stopped_by_budget",
+                                                         "integration_steps") if k in u})
     return out
 
 
