@@ -310,3 +310,14 @@ def test_the_log_posteriors_gradient_is_its_finite_differences():
         h = 1e-5
         fd = (float(logd(z.at[i].add(h))) - float(logd(z.at[i].add(-h)))) / (2 * h)
         assert g[i] == pytest.approx(fd, rel=1e-4, abs=1e-4 * max(1.0, abs(fd))), (i, g[i], fd)
+
+
+def test_the_report_says_when_the_time_budget_ended_nuts():
+    from granjax.calibration import _html
+
+    u = {"method": "nuts", "draws": 400, "chains": 4, "warmup": 70, "integration_steps": 7.7, "divergences": 0,
+         "samples": 200, "failed_samples": 0, "band": "5-95 %", "budget_s": 1080.0, "parameters": {}, "noise": {},
+         "coverage": {}, "coverage_predicted": {}, "laplace_comparison": {}, "noise_posterior": {}}
+    ended = _html._uncertainty({"uncertainty": dict(u, stopped_by_budget=True)})[0]
+    assert "70 warm-up steps" in ended and "time budget of 1080 s ended the sampling" in ended
+    assert "time budget" not in _html._uncertainty({"uncertainty": dict(u, stopped_by_budget=False)})[0]

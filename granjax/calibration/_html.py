@@ -73,7 +73,7 @@ def _uncertainty(doc):
     how = (f"{u['draws']} draws of {u['chains']} NUTS chains ({u['warmup']} warm-up steps each, "
            f"{_num(u['integration_steps'], '{:.1f}')} integration steps a draw, {u['divergences']} divergences), "
            f"{u['samples']} of them run over the tests"
-           + (f"; the time budget of {u['budget_s']:g} s ended the run before the draws asked for"
+           + (f"; its time budget of {u['budget_s']:g} s ended the sampling before every step asked for"
               if u.get("stopped_by_budget") else "") if nuts else
            f"{u['samples']} samples of the Gaussian at the optimum in the fit's coordinates, mapped back "
            "through the bounds")
