@@ -134,3 +134,26 @@ def test_derivative_across_a_zone_change_inside_a_stage():
           / (2 * h) for h in (1e-3, 1e-4)]
     assert fd[0] == pytest.approx(fd[1], rel=1e-3)
     assert ad == pytest.approx(fd[1], rel=1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="reverse mode gives NaN on this loose, K0-started load-unload oedometer; "
+                   "forward mode is finite (the cause is not yet found: the right-hand side's VJP is finite along "
+                   "the path)")
+def test_reverse_mode_through_a_loose_oedometer_unloading():
+    """Known defect (docs/api.md): a loose sample (e0 = 1.009) started at K0 = 0.5 at
+    10 kPa, loaded oedometrically to 351.77 kPa and unloaded to 100 kPa, as a KFS
+    oedometer is: ``jax.grad`` in reverse mode gives NaN where forward mode and the
+    isotropic or dense starts give finite derivatives."""
+    law = LAW
+    s0 = gj.MaterialState(sigma=jnp.array([10.0, 5.0, 5.0]), eps=jnp.zeros(3), v=jnp.asarray(2.0093), x=None)
+    prog = gj.program(gj.oedometric(1.0, "sig1 >= 351.77"), gj.oedometric(-1.0, "sig1 <= 100"))
+
+    def final_t(M, adjoint):
+        return gj.simulate(law, dict(BASE, M=M), prog, s0, gj.Options(adjoint=adjoint)).final("t")
+
+    forward = float(jax.jacfwd(lambda M: final_t(M, "forward"))(2.0))
+    assert np.isfinite(forward)
+
+    reverse = float(jax.grad(lambda M: final_t(M, "reverse"))(2.0))
+    assert reverse == pytest.approx(forward, rel=1e-6)
