@@ -149,11 +149,11 @@ def test_reverse_mode_through_a_loose_oedometer_unloading():
     s0 = gj.MaterialState(sigma=jnp.array([10.0, 5.0, 5.0]), eps=jnp.zeros(3), v=jnp.asarray(2.0093), x=None)
     prog = gj.program(gj.oedometric(1.0, "sig1 >= 351.77"), gj.oedometric(-1.0, "sig1 <= 100"))
 
-    def final_t(M, adjoint):
-        return gj.simulate(law, dict(BASE, M=M), prog, s0, gj.Options(adjoint=adjoint)).final("t")
+    def final_eps1(M, adjoint):
+        return gj.simulate(law, dict(BASE, M=M), prog, s0, gj.Options(adjoint=adjoint)).final("eps1")
 
-    forward = float(jax.jacfwd(lambda M: final_t(M, "forward"))(2.0))
-    assert np.isfinite(forward)
-
-    reverse = float(jax.grad(lambda M: final_t(M, "reverse"))(2.0))
-    assert reverse == pytest.approx(forward, rel=1e-6)
+    forward = float(jax.jacfwd(lambda M: final_eps1(M, "forward"))(2.0))
+    assert np.isfinite(forward) and abs(forward) > 1e-5
+    # two modes of differentiating the same discrete solution: equal to round-off
+    reverse = float(jax.grad(lambda M: final_eps1(M, "reverse"))(2.0))
+    assert reverse == pytest.approx(forward, rel=1e-8)
