@@ -87,8 +87,9 @@ def _imports(path: Path):
         if isinstance(node, ast.ImportFrom) and node.level:
             base = package[: len(package) - node.level + 1]
             mod = ".".join(base + ([node.module] if node.module else []))
-            out.add(mod)
-            if not node.module:
+            if node.module:
+                out.add(mod)
+            else:  # ``from .. import driver``: the subpackage, not the package's surface
                 out.update(f"{mod}.{a.name}" for a in node.names)
         elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "granjax":
             out.add(node.module)
@@ -243,6 +244,14 @@ def test_a_package_is_used_through_its_init():
             parts = mod.split(".")
             if len(parts) >= 3 and parts[2].startswith("_") and _room(mod) != mine:
                 bad.append((str(path.relative_to(ROOT)), mod))
+        package = list(path.relative_to(ROOT).with_suffix("").parts[:-1])
+        for node in ast.walk(ast.parse(path.read_text())):  # from ..driver import _stage
+            if isinstance(node, ast.ImportFrom) and node.level and node.module:
+                mod = ".".join(package[: len(package) - node.level + 1] + [node.module])
+                private = [a.name for a in node.names if a.name.startswith("_")
+                           and (ROOT.joinpath(*mod.split(".")) / f"{a.name}.py").is_file()]
+                if _room(mod) != mine and private:
+                    bad.append((str(path.relative_to(ROOT)), f"{mod}: {private}"))
     assert not bad, bad
 
 

@@ -36,10 +36,8 @@ import jax
 import numpy as np
 
 from ._checks import mode as checks_mode
-from ..driver import integrate, prepare
+from ..driver import Options, Trajectory, integrate, prepare
 from .._state import as_leaves
-from ..driver import Options
-from ..driver import Trajectory
 
 
 @functools.lru_cache(maxsize=1)
@@ -225,7 +223,6 @@ def simulate_exported(law, params, program, state0, options: Options | None = No
     from ._cache import cache_dir
     from ..driver import simulate
 
-    options = Options() if options is None else options
     folder = cache_dir() if folder is None else Path(folder)
     if folder is None or not _own_classes_only(law):
         return simulate(law, params, program, state0, options)

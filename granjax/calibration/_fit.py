@@ -36,8 +36,7 @@ from ._residuals import (
 )
 from ._space import Space, fit_bounds
 from ._evaluate import Evaluation, evaluate, not_fitted
-from .._runtime import Background
-from .._runtime import call_exported, prepare_exported
+from .._runtime import Background, call_exported, prepare_exported
 
 
 @dataclass

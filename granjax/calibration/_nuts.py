@@ -157,8 +157,8 @@ def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws, seconds=None,
 
     chain_keys = jax.random.split(jax.random.PRNGKey(seed), z_init.shape[0])
     halves = jax.vmap(jax.random.split)(chain_keys)
-    warm_keys = jax.vmap(lambda k: jax.random.split(k, warmup))(halves[:, 0])
-    draw_keys = jax.vmap(lambda k: jax.random.split(k, draws))(halves[:, 1])
+    warm_keys = np.asarray(jax.vmap(lambda k: jax.random.split(k, warmup))(halves[:, 0]))
+    draw_keys = np.asarray(jax.vmap(lambda k: jax.random.split(k, draws))(halves[:, 1]))
     t0 = time.perf_counter()
 
     def run(body, carry, keys, n, limit, what, at_least):
@@ -170,7 +170,7 @@ def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws, seconds=None,
                 break
             idx = np.arange(done, done + CHUNK)
             active = jnp.asarray(idx < n)
-            k = jnp.asarray(np.asarray(keys)[:, np.minimum(idx, n - 1)])
+            k = jnp.asarray(keys[:, np.minimum(idx, n - 1)])
             carry, out = run_chunk(carry, k, active)
             outs.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[:, : max(0, min(CHUNK, n - done))], out))
             done = min(done + CHUNK, n)

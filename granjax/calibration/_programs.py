@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._state import MaterialState
-from ..driver import _stage as st
+from .. import driver as st
 from ..driver import Options
 from ._kinds import COMPARED, OEDOMETER_SEATING_STRESS, STRESS_LIKE
 from ._labdata import LabTest

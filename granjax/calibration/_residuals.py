@@ -10,10 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._jit import filter_jit, leaf_jit
-from .._runtime import Background
+from .._runtime import Background, call_exported, trajectory_structure, trajectory_unflatten
 from .._state import MaterialState, as_leaves
 from .._status import Status
-from .._runtime import call_exported, trajectory_structure, trajectory_unflatten
 from ..driver import simulate
 from ._programs import FIT_OPTIONS, Prepared, _with_stops
 from ._space import Space

@@ -31,9 +31,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._conventions import phi_from_rowe_M
-from ..laws import CSL_GAMMA, CSL_LAM, E_REF, K_C, K_E, K_P, LAM_C, M_D, N_C, N_EXP, ROWE_M, same_meaning
-from ..laws import HS, N_B, PHI_C
-from ..laws import critical_specific_volume
+from ..laws import (
+    CSL_GAMMA,
+    CSL_LAM,
+    E_REF,
+    HS,
+    K_C,
+    K_E,
+    K_P,
+    LAM_C,
+    M_D,
+    N_B,
+    N_C,
+    N_EXP,
+    PHI_C,
+    ROWE_M,
+    critical_specific_volume,
+    same_meaning,
+)
 from ._kinds import OEDOMETER_SEATING_STRESS
 from ._labtest import LabTest, principal_stresses, specific_volume
 

@@ -6,8 +6,13 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .._jit import leaf_jit
-from ..laws import Reduction as Reduction, newton as newton, reduce_rows as reduce_rows
-from ..laws import solve3 as solve3, zone_scale as zone_scale
+from ..laws import (
+    Reduction as Reduction,
+    newton as newton,
+    reduce_rows as reduce_rows,
+    solve3 as solve3,
+    zone_scale as zone_scale,
+)
 
 
 def increments(law, params, S, E, b, sigma, v, x, before_switch=False):

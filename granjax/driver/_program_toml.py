@@ -11,8 +11,7 @@ import numpy as np
 from . import _stage as st
 from ._simulate import MaterialState, Options, initial_state
 from .._status import ConfigError
-from ..laws import AbstractLaw
-from ..laws import make_law
+from ..laws import AbstractLaw, make_law
 
 _STAGE_KEYS = {
     "isotropic": {"rate", "until", "control", "t_max"},

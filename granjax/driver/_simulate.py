@@ -199,8 +199,9 @@ _module_is_traced = per_instance(_is_traced, keep=lambda traced: not traced)
 
 def _inputs_traced(law, params, program, state0, options) -> bool:
     """Whether any input holds a tracer. A law, a program and options are immutable
-    objects, flattened (equinox's flattening is most of an eager call's Python time)
-    once each while they hold none; the params and the state are read afresh."""
+    objects, flattened once each while they hold none (equinox's flattening of them
+    took a few microseconds at every eager call); the params and the state are read
+    afresh."""
     return _is_traced((params, state0)) or any(_module_is_traced(m) for m in (law, program, options))
 
 

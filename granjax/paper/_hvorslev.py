@@ -179,7 +179,7 @@ def hvorslev_roscoe(law, params, s3=150.0, dense=(0.70, 0.80), loose=(0.90,), p_
 
     Returns ``(summary, curves)``: a JSON-ready dict and the trajectory columns by label.
     """
-    from ..driver import _stage as st
+    from .. import driver as st
     from ..driver import check, initial_state, simulate
 
     cs = _cs_point(params, s3)
@@ -250,7 +250,7 @@ def hvorslev_roscoe(law, params, s3=150.0, dense=(0.70, 0.80), loose=(0.90,), p_
 
 def drained_end(law, params, s3=150.0, e0=0.90, eps1=1.0):
     """Where a drained test at ``s3`` from ``e0`` is at ``eps1``: ``psi``, ``eta`` there."""
-    from ..driver import _stage as st
+    from .. import driver as st
     from ..driver import check, initial_state, simulate
 
     prog = st.program(st.drained_triaxial(1e-3, f"eps1 >= {eps1}"))

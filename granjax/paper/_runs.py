@@ -11,7 +11,7 @@ import numpy as np
 
 from .._conventions import M_triaxial, rowe_M_from_phi
 from ..driver import Options, check, initial_state, response, simulate
-from ..driver import _stage as st
+from .. import driver as st
 from ..laws import CamClay, EvesqueAnisotropic, EvesqueIsotropic, oedometric_K0_rowe
 from ._hvorslev import hvorslev_roscoe
 

@@ -24,8 +24,8 @@ from ..laws import (
     oedometric_K0_rowe,
     undrained_slope_anisotropic,
 )
-from ..driver import _stage as st
-from ..driver import response
+from .. import driver as st
+from ..driver import check, response, simulate
 from ._hvorslev import drained_end
 from ._runs import (
     K0_PHIS,
@@ -301,8 +301,6 @@ def _occ_oedometric(r):
        "MCC undrained, normally consolidated: p/p0 = (M^2/(M^2+eta^2))^(1-kappa/lam)", "closed form", 1e-6,
        CAMCLAY_TEST + "test_mcc_undrained_normally_consolidated_closed_form")
 def _mcc_undrained(r):
-    from ..driver import check, simulate
-
     Pc = r.Pc
     c = check(simulate(r.mcc, Pc, st.program(st.undrained(1e-3, "eps1 >= 0.3")), r.mcc.initial_state(Pc, p=200.0))
               ).columns()
