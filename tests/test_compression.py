@@ -201,3 +201,24 @@ def test_gradients_of_an_undrained_path_match_finite_differences():
         fd = (float(p_end(*up)) - float(p_end(*dn))) / (2 * h)
         assert float(got[i]) == pytest.approx(fd, rel=2e-4)
     assert float(got[0]) > 0  # a more compressible skeleton loses less pressure
+
+
+def test_a_fit_holds_the_compression_parameters_no_drained_test_sees():
+    """Drained tests never enter the compression zone, so their residuals do not depend on
+    lam_c: the fit leaves it at its start exactly (the optimiser's scaling once let
+    round-off move it) and says so, with no standard error, while M is recovered."""
+    from granjax.calibration._report import parameter_flags
+
+    true = dict(P, M=2.3)
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.08"))
+    c = gj.check(gj.simulate(LAW, true, prog, gj.initial_state(p=100.0, e=0.75))).columns()
+    test = gj.LabTest(id="T1", kind="drained", p0=100.0, e0=0.75,
+                      data={k: np.asarray(c[k]) for k in ("eps1", "epsv", "q", "p")})
+    res = gj.fit(LAW, [test], free=("M", "lam_c"), start=dict(P, M=2.0, lam_c=0.04), n_points=20, log=None,
+                 evaluate_tests=False)
+    assert res.params["M"] == pytest.approx(2.3, rel=1e-6)
+    assert res.params["lam_c"] == pytest.approx(0.04, rel=1e-12)  # the start, through the bounded map and back
+    assert res.diagnostics["not_informed"] == ["lam_c"] and np.isnan(res.se["lam_c"]) and np.isfinite(res.se["M"])
+    flags = parameter_flags(res.diagnostics, "lam_c")  # fit.json's, the report's and the console's note
+    assert flags["not_informed"] and "not informed by the fitted tests" in flags["se_note"]
+    assert parameter_flags(res.diagnostics, "M") == {}

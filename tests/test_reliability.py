@@ -205,6 +205,26 @@ def test_levenberg_marquardt_damps_until_a_step_descends():
     assert reason == "no_improvement"
 
 
+def test_levenberg_marquardt_holds_a_parameter_no_residual_depends_on():
+    """A parameter whose Jacobian column is round-off (1e-14 of the other's) is held at its
+    start: the Marquardt scaling's floor on diag(J^T J) once let round-off move it (here to
+    0.32), and a fit's predictions then depended on round-off."""
+    import jax.numpy as jnp
+
+    from granjax.calibration._optimise import levenberg_marquardt, not_informed
+
+    def r_and_J(th):  # theta[1] enters at 1e-14: below round-off of the residuals' scale
+        J = jnp.array([[1.0, 1e-14], [2.0, 0.0]])
+        return jnp.array([th[0] - 2.0 + 1e-14 * th[1], 2.0 * th[0] - 4.0]), J
+
+    th, loss, hist, _, reason = levenberg_marquardt(r_and_J, jnp.array([0.0, 0.3]), max_iter=50)
+    assert float(th[0]) == pytest.approx(2.0, abs=1e-8) and loss < 1e-12
+    assert float(th[1]) == 0.3
+    assert not_informed(np.array([[1.0, 1e-14, 1e-7], [2.0, 0.0, 0.0]])).tolist() == [False, True, False]
+    assert not_informed(np.array([[1.0, np.nan]])).tolist() == [False, False]  # a NaN is not "negligible"
+    assert not_informed(np.zeros((2, 2))).tolist() == [True, True]
+
+
 def test_calibration_checkpoints_and_resumes(tmp_path):
     """Each accepted step is written to progress.json; --resume continues from it, and a
     checkpoint of another calibration is refused."""

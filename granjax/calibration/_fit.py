@@ -22,7 +22,7 @@ import numpy as np
 from .._state import as_leaves
 from .._status import StopReason
 from ..driver import FIRST_PASS_STEPS, with_max_steps
-from ._optimise import adam, levenberg_marquardt
+from ._optimise import adam, levenberg_marquardt, not_informed
 from ._settings import FitSettings, settings_from
 from ._uncertainty import laplace
 from ._programs import FIT_OPTIONS, SCORE_POINTS, prepare_tests
@@ -77,7 +77,10 @@ ON_BOUND = 1e-3
 
 
 def diagnose(space, theta, r, J_theta, J_phys):
-    """Convergence diagnostics at the optimum."""
+    """Convergence diagnostics at the optimum: the gradient, the condition of ``J^T J``,
+    the parameters on a bound and those the fitted tests do not inform (their column of
+    ``J_theta`` is round-off: :func:`~granjax.calibration._optimise.not_informed`; the
+    optimiser left them at their start)."""
     g = np.asarray(J_theta).T @ np.asarray(r)
     A = J_phys.T @ J_phys
     with np.errstate(all="ignore"):
@@ -96,16 +99,18 @@ def diagnose(space, theta, r, J_theta, J_phys):
     return {"grad_norm": float(np.max(np.abs(g))) if g.size else 0.0,
             "grad_norm_relative": float(np.max(np.abs(g)) / max(float(np.asarray(r) @ np.asarray(r)), 1e-300))
             if g.size else 0.0,
-            "cond_JtJ": cond, "on_bound": on_bound}
+            "cond_JtJ": cond, "on_bound": on_bound,
+            "not_informed": [k for k, held in zip(space.names, not_informed(J_theta)) if held]}
 
 
 def standard_errors(J, ssr, held):
     """Standard errors and correlations of the parameters from the Jacobian ``J`` of the
     residuals in physical parameters at the optimum (``ssr``: their sum of squares).
 
-    A parameter on a bound (``held``) has no meaningful standard error (NaN): its column
-    (where the bounded map saturates, ``dphi/dtheta -> 0``, it is not even finite) is left
-    out, and the others' errors are those with it held at its value."""
+    A parameter on a bound or not informed by the data (``held``) has no meaningful
+    standard error (NaN): its column (round-off, or where the bounded map saturates,
+    ``dphi/dtheta -> 0``, not even finite) is left out, and the others' errors are those
+    with it held at its value."""
     m, k = J.shape
     keep = np.array([not h for h in held], dtype=bool) & np.all(np.isfinite(J), axis=0)
     se, corr = np.full(k, np.nan), np.full((k, k), np.nan)
@@ -214,7 +219,8 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
     m = J.shape[0]
     ssr = float(np.sum(np.asarray(r_opt) ** 2))
     diagnostics = diagnose(space, best["theta"], r_opt, J_theta, J)
-    se, corr = standard_errors(J, ssr, [name in diagnostics["on_bound"] for name in free])
+    held = set(diagnostics["on_bound"]) | set(diagnostics["not_informed"])
+    se, corr = standard_errors(J, ssr, [name in held for name in free])
     if prefetch is not None:
         prefetch.wait()  # before the evaluation, which then compiles nothing
     evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs) if evaluate_tests else None

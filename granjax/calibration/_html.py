@@ -35,7 +35,7 @@ def _parameters(doc, main=True):
     rows = []
     for k, v in doc["parameters"].items():
         t = meaning.get(k, {})
-        flag = "on a bound: standard error meaningless" if v.get("on_bound") else ""
+        flag = v.get("se_note", "")
         s = start.get(k, {})
         rows.append([k, v["value"], v["se"]] + ([true.get(k)] if true else []) + [
             t.get("unit", ""), s.get("value"), s.get("from", ""), str(t.get("bounds", "")), flag, t.get("meaning", "")])
@@ -130,9 +130,10 @@ def _cross_kind(doc):
         out.append("<h3>The cross-kind protocol</h3><p>each law fitted on the kinds of each row, the rest "
                    "predicted (<code>granjax calibrate --cross-kind</code>).</p>")
         prow = [[r["protocol"], r["law"], r["role"], r["kind"], r["quantity"], r["median"], r["worst"], r["n"],
-                 r.get("converged")] for r in protocol]
+                 r.get("converged"), ", ".join(r.get("not_informed", ()))] for r in protocol]
         out.append(_table(["fitted on", "law", "tests", "kind", "quantity", "median R²", "worst R²", "n",
-                           "converged"], prow, negative_red=("median R²", "worst R²")))
+                           "converged", "not informed (held at the start)"], prow,
+                          negative_red=("median R²", "worst R²")))
     return out
 
 

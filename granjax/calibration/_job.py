@@ -83,7 +83,8 @@ def protocol_rows(label, results, tests, fitted_ids):
                                  "median": d["median"], "worst": d["worst"], "n": d["n"],
                                  "converged": bool(conv["converged"]), "stop_reason": conv["stop_reason"],
                                  "iterations": conv["iterations"],
-                                 "grad_norm_relative": conv.get("grad_norm_relative"), "loss": float(res.loss)})
+                                 "grad_norm_relative": conv.get("grad_norm_relative"), "loss": float(res.loss),
+                                 "not_informed": list(conv.get("not_informed", ()))})
     return rows
 
 
@@ -305,7 +306,8 @@ def _run(recipe, out, log, resume, figure_worker):
         log(f"stopped: {conv['stop_reason']} ({conv['message']}) after {conv['iterations']} step(s); "
             f"|J^T r| = {conv['grad_norm']:.2e}, cond(J^T J) = {conv['cond_JtJ']:.2e}")
         for k in res.free:
-            flag = "  (on a bound: standard error meaningless)" if k in conv["on_bound"] else ""
+            note = doc["parameters"][k].get("se_note")
+            flag = f"  ({note})" if note else ""
             log(f"  {k:<{w}} = {res.params[k]:12.6g} ± {res.se[k]:.2g}{flag}")
         for tid, d in doc["fit"].items():
             log(f"  {tid:>8}: " + ", ".join(f"R²({q}) = {v['R2']:.3f}" for q, v in d.items() if q != "status"))

@@ -13,6 +13,21 @@ from .._status import StopReason
 STOP_REASONS = {r.value: r.message for r in StopReason}
 
 
+#: A parameter whose residual-Jacobian column is below this fraction of the largest column
+#: is not informed by the fitted tests: round-off, not the data, would decide its steps.
+NOT_INFORMED = 1e-8
+
+
+def not_informed(J, rtol=NOT_INFORMED):
+    """The columns of ``J`` (a boolean per parameter) whose norm is at most ``rtol`` times
+    the largest finite column norm: the parameters no residual depends on beyond round-off.
+    A column holding a NaN is not negligible (its parameter is not held but reported)."""
+    c = np.linalg.norm(np.asarray(J, dtype=float), axis=0)
+    finite = c[np.isfinite(c)]
+    top = float(finite.max()) if finite.size else 0.0
+    return c <= rtol * top
+
+
 def _on_host(r_and_J):
     """``r_and_J`` returning NumPy arrays."""
     def f(theta):
@@ -28,7 +43,9 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
 
     Stops on the first of: relative loss change ``< ftol``, step ``< xtol (1 + |theta|)``,
     gradient ``|J^T r|_inf < gtol |r|^2`` (a stationary point, in the unbounded
-    coordinates), no damped step lowering the loss, ``max_iter``. Returns
+    coordinates), no damped step lowering the loss, ``max_iter``. A parameter no
+    residual depends on (:func:`not_informed`: its column is round-off against the
+    largest) takes no step: the scaling's floor would let round-off move it anywhere. Returns
     ``(theta, loss, history, n_eval, stop_reason)``. ``on_iter(theta, loss, history)``
     is called after every accepted step (the calibration job's checkpoint).
     """
@@ -50,14 +67,17 @@ def levenberg_marquardt(r_and_J, theta, max_iter=60, ftol=1e-7, xtol=1e-8, gtol=
         if float(np.max(np.abs(g))) < gtol * max(loss, 1e-300):
             reason = StopReason.GTOL
             break
-        D = np.diag(np.maximum(np.diag(A), 1e-12))
+        moved = ~not_informed(J)
+        A_m = A[np.ix_(moved, moved)]
+        D = np.diag(np.maximum(np.diag(A_m), 1e-12))
         improved = False
         # Raise the damping until a step lowers the loss or the step is negligible: only
         # then is there no descent left (a fixed number of tries from a small lambda stops
         # short, with the step still nearly Gauss-Newton's, as a Cam-clay fit on sand showed). A
         # non-finite step (a NaN in J) ends it too: no damping makes it finite.
         while True:
-            step = -np.linalg.solve(A + lam * D, g)
+            step = np.zeros_like(theta)
+            step[moved] = -np.linalg.solve(A_m + lam * D, g[moved])
             size = float(np.linalg.norm(step))
             if not np.isfinite(size) or size < xtol * (1.0 + float(np.linalg.norm(theta))):
                 break

@@ -45,17 +45,28 @@ def convergence(res):
                  "iterations": max(len(res.history) - 1, 0)}, **res.diagnostics)
 
 
+#: Why a free parameter has no standard error, by the diagnostic that lists it.
+SE_NOTES = {"on_bound": "on a bound: the standard error is meaningless",
+            "not_informed": "not informed by the fitted tests (its Jacobian column is round-off): "
+                            "left at its start, no standard error"}
+
+
+def parameter_flags(diagnostics, name):
+    """``fit.json``'s flags of free parameter ``name`` (``{"on_bound": True, ...,
+    "se_note": why}``, empty for a parameter with a standard error)."""
+    flags = [d for d in SE_NOTES if name in diagnostics.get(d, ())]
+    return dict({d: True for d in flags}, se_note="; ".join(SE_NOTES[d] for d in flags)) if flags else {}
+
+
 def fit_summary(res, settings=None):
     """The ``fit.json`` document of a :class:`~granjax.FitResult` (its evaluation's
     scores: ``fit`` for the fitted tests, ``validation`` for the predicted ones)."""
     ev = evaluation_of(res)
     free = list(res.free)
-    on_bound = set(res.diagnostics.get("on_bound", ()))
     doc = {
         "law": res.law.name,
-        "parameters": {k: dict({"value": res.params[k], "se": res.se[k]},
-                               **({"on_bound": True, "se_note": "on a bound: the standard error is meaningless"}
-                                  if k in on_bound else {})) for k in free},
+        "parameters": {k: dict({"value": res.params[k], "se": res.se[k]}, **parameter_flags(res.diagnostics, k))
+                       for k in free},
         "convergence": convergence(res),
         "fixed": {k: float(v) for k, v in res.params.items() if k not in free},
         "parameter_table": describe(res.law.parameter_table()),
