@@ -157,3 +157,35 @@ def test_reverse_mode_through_a_loose_oedometer_unloading():
     # two modes of differentiating the same discrete solution: equal to round-off
     reverse = float(jax.grad(lambda M: final_eps1(M, "reverse"))(2.0))
     assert reverse == pytest.approx(forward, rel=1e-8)
+
+
+@pytest.mark.parametrize("name", ["evesque", "evesque_compression", "evesque_anisotropic", "mcc"])
+def test_a_zone_responses_derivative_solves_the_chosen_zone_alone(name):
+    """The zone choice is a discrete decision, so a derivative of a zone law's response
+    solves only the chosen zone's system with tangents: XLA's flop count of a
+    four-parameter forward Jacobian stays within 8 primal evaluations (each zone's
+    solve differentiated took 10 to 19)."""
+    law = gj.make_law(name)
+    P = law.default_params()
+    stage = gj.drained_triaxial(1e-3, "eps1 >= 0.2")
+    sig, v = jnp.array([150.0, 100.0, 100.0]), 1.75
+    x0 = law.init_internal(P, sig, v)
+    red = law.row_reduction(P, stage.S, stage.E, sig, v, x0)
+    names = [k for k in P if k != "p_ref"][:4]
+
+    def deps(theta):
+        p = dict(P, **dict(zip(names, theta)))
+        return law.row_response(p, red, stage.b, sig, v, x0)[1]
+
+    def flops(f, x):
+        cost = jax.jit(f).lower(x).compile().cost_analysis()
+        return (cost[0] if isinstance(cost, (list, tuple)) else cost)["flops"]
+
+    theta = jnp.array([float(P[k]) for k in names])
+    assert flops(jax.jacfwd(deps), theta) <= 8 * flops(deps, theta)
+    # and the derivative is the response's: central differences
+    J = np.asarray(jax.jacfwd(deps)(theta))
+    for i in range(len(names)):
+        h = 1e-6 * abs(float(theta[i]))
+        fd = (np.asarray(deps(theta.at[i].add(h))) - np.asarray(deps(theta.at[i].add(-h)))) / (2 * h)
+        np.testing.assert_allclose(J[:, i], fd, rtol=1e-5, atol=1e-9 * np.abs(J).max())

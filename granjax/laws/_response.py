@@ -163,21 +163,20 @@ def _rows(a, index):
     return jnp.concatenate([a[i:i + 1] for i in index])
 
 
-def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=False):
-    """Solve every zone under the reduced rows, pick the admissible one.
-
-    ``before_switch`` (a boolean scalar): the phase watches the law's switch, so only
-    :meth:`~granjax.AbstractLaw.zones_before_switch` are allowed.
-
-    Returns ``(dsig, deps, zone, n_admissible, det)``: ``det`` is the scaled determinant
-    of the chosen zone's mixed system, times the zone's reference sign if ``red`` has
-    one (its sign change then marks a singular point of the zone in use, never a change
-    of zone).
-    """
+def _zones_in_force(law, params, sigma, v, x, before_switch):
+    """The law's zones at a state; only :meth:`~granjax.AbstractLaw.zones_before_switch`
+    where the phase watches a switch (``before_switch``, a boolean scalar)."""
     zones = law.zones(params, sigma, v, x)
     if law.max_switches:
         restricted = law.zones_before_switch(zones)
         zones = jax.tree_util.tree_map(lambda a, b_: jnp.where(before_switch, a, b_), restricted, zones)
+    return zones
+
+
+def _every_zone(law, params, red: Reduction, b, sigma, v, x, before_switch):
+    """Every zone solved, and the choice: ``(entry, reported zone, n_admissible, dsig,
+    deps, det)`` with one row of ``dsig``, ``deps``, ``det`` per entry of the law's zones."""
+    zones = _zones_in_force(law, params, sigma, v, x, before_switch)
     # Entries of one zone id share (A, B) (the Zones contract): solve each system once.
     ids = None if zones.ids is None else np.asarray(zones.ids)
     if ids is None:
@@ -200,9 +199,47 @@ def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=Fal
         n_adm = jnp.sum(admissible)
     else:
         n_adm = sum(jnp.any(admissible[ids == i]) for i in uniq).astype(int)
-    zone = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(jnp.min(crit, axis=-1)))
-    reported = zone if zones.ids is None else jnp.asarray(zones.ids)[zone]
-    return dsig[zone], deps[zone], reported, n_adm, det[zone]
+    entry = jnp.where(n_adm > 0, jnp.argmax(admissible), jnp.argmax(jnp.min(crit, axis=-1)))
+    reported = entry if zones.ids is None else jnp.asarray(zones.ids)[entry]
+    return entry, reported, n_adm, dsig, deps, det
+
+
+@eqx.filter_custom_jvp
+def _zone_response(law, params, red, b, sigma, v, x, before_switch):
+    entry, reported, n_adm, dsig, deps, det = _every_zone(law, params, red, b, sigma, v, x, before_switch)
+    return dsig[entry], deps[entry], reported, n_adm, det[entry]
+
+
+@_zone_response.def_jvp
+def _zone_response_jvp(primals, tangents):
+    """The chosen zone's solve differentiated alone: the choice is a discrete decision
+    (no derivative), so the other zones' solves carry no tangents."""
+    law, params, red, b, sigma, v, x, before_switch = primals
+    entry, reported, n_adm, _, _, _ = _every_zone(*primals)
+
+    def chosen(law, params, red, b, sigma, v, x):
+        zones = _zones_in_force(law, params, sigma, v, x, before_switch)
+        dsig, deps, det = solve_zone(red, zones.A[entry], zones.B[entry], b)
+        return dsig, deps, det if red.ref is None else det * red.ref[entry]
+
+    (dsig, deps, det), (t_dsig, t_deps, t_det) = eqx.filter_jvp(
+        chosen, (law, params, red, b, sigma, v, x), tuple(tangents[:7]))
+    return (dsig, deps, reported, n_adm, det), (t_dsig, t_deps, None, None, t_det)
+
+
+def zone_response(law, params, red: Reduction, b, sigma, v, x, before_switch=False):
+    """Solve every zone under the reduced rows, pick the admissible one.
+
+    ``before_switch`` (a boolean scalar): the phase watches the law's switch, so only
+    :meth:`~granjax.AbstractLaw.zones_before_switch` are allowed.
+
+    Returns ``(dsig, deps, zone, n_admissible, det)``: ``det`` is the scaled determinant
+    of the chosen zone's mixed system, times the zone's reference sign if ``red`` has
+    one (its sign change then marks a singular point of the zone in use, never a change
+    of zone). Derivatives are the chosen zone's: the choice itself has none, so a
+    derivative solves that zone's system alone (a custom JVP), not every zone's.
+    """
+    return _zone_response(law, params, red, b, sigma, v, x, jnp.asarray(before_switch))
 
 
 def _rate_residual(law, red: Reduction, prepared, b, w):
