@@ -91,25 +91,39 @@ def phase_response(law, params, phase: Phase, t, y):
     return law.row_response(params, phase.red, b, sigma, v, x, phase.watch_switch)
 
 
-def _rhs(law, params):
-    """The right-hand side of ``(y, lost)``: ``y``'s rates, and ``lost``'s rate, 1 where
-    no zone admits the increment (0 elsewhere)."""
-    def f(t, y_lost, phase):
-        y, _ = y_lost
+def _rhs(law, params, y_first):
+    """The right-hand side of ``(y, (lost, outside))``: ``y``'s rates; ``lost``'s rate, 1
+    where no zone admits the increment (0 elsewhere); ``outside``'s, 1 where the law cannot
+    be evaluated (:meth:`~granjax.AbstractLaw.evaluable`). There the rates are the phase's
+    first state ``y_first``'s, finite, and the step is rejected by its error
+    (:func:`_step_norm`): a NaN rate, which diffrax rejects too, would make a reverse-mode
+    derivative NaN through the rejected step's ``0 * NaN``."""
+    def f(t, y_marks, phase):
+        y, _ = y_marks
+        ok = law.evaluable(params, y[0], y[2], y[3])
+        y = jax.tree_util.tree_map(lambda a, a0: jnp.where(ok, a, a0), y, y_first)
         sigma, eps, v, x = y
         dsig, deps, zone, n_adm, _ = phase_response(law, params, phase, t, y)
         dv = -v * jnp.sum(deps)
         dx = law.internal_rate(params, sigma, v, x, dsig, deps, zone)
-        return (dsig, deps, dv, dx), jnp.where(n_adm == 0, 1.0, 0.0)
+        return (dsig, deps, dv, dx), (jnp.where(n_adm == 0, 1.0, 0.0), jnp.where(ok, 0.0, 1.0))
 
     return f
 
 
-def _physical_norm(error):
-    """diffrax's RMS norm over ``y`` alone: the ``lost`` marker never steers the steps."""
+#: The error norm of a step one of whose stages the law could not evaluate: far above
+#: 1, so that the step is rejected and the next one the smallest the controller allows
+#: (finite, so that a first step size chosen from it is finite too).
+REJECT = 1e30
+
+
+def _step_norm(error):
+    """diffrax's RMS norm over ``y`` alone (the markers never steer the steps), or
+    :data:`REJECT` where a stage of the step was outside the law (``outside``'s error is
+    then nonzero: every stage has a nonzero weight in Tsit5's error estimate)."""
     import optimistix as optx
 
-    return optx.rms_norm(error[0])
+    return jnp.where(error[1][1] != 0.0, REJECT, optx.rms_norm(error[0]))
 
 
 #: The end of every phase's diffeqsolve, in the phase's own time ``s = t - t0`` (which
@@ -160,7 +174,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         # is 1 wherever no zone is admissible: it is nonzero after a step one of whose
         # stages (the step's end among them, c6 = 1 in Tsit5) lost every zone. A phase
         # whose first state has no zone starts with the marker set (and stops there).
-        return (y[1] != 0.0) | empty
+        return (y[1][0] != 0.0) | empty
 
     def time_fn(t, y, args, **kw):
         return t - t1
@@ -183,7 +197,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     def in_phase_time(fn):  # diffrax passes the phase's time s (as ``t=``)
         return lambda t, y, args, **kw: fn(t + t0, y, args, **kw)
 
-    rhs = _rhs(law, params)
+    rhs = _rhs(law, params, y0)
     root = EventRegulaFalsi(rtol=options.event_tol, atol=options.event_tol)
     adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
     sol = dfx.diffeqsolve(
@@ -192,11 +206,11 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         0.0,
         T_END,
         None,
-        (y0, jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0)),
+        (y0, (jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0), jnp.zeros(()))),
         args=phase,
         saveat=dfx.SaveAt(t1=True, dense=True),
         stepsize_controller=dfx.PIDController(
-            rtol=options.rtol, atol=options.atol, norm=_physical_norm,
+            rtol=options.rtol, atol=options.atol, norm=_step_norm,
             jump_ts=None if stage.table_t is None else phase.t_stage0 - t0 + stage.table_t,
         ),
         event=dfx.Event(tuple(in_phase_time(fn) for fn in cond), root_finder=root),

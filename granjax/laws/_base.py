@@ -173,6 +173,19 @@ class AbstractLaw(eqx.Module):
 
     domain_message: ClassVar[str] = "a principal stress reached zero (the law needs sigma_i > 0)"
 
+    def evaluable(self, params, sigma, v, x):
+        """A boolean scalar: the law's rates and their derivatives are finite at this state.
+
+        A trial stage of a step can fall past the domain's edge (an overshoot of a stop
+        near zero stress). There the driver evaluates the law at the phase's first state
+        instead and rejects the step, as a NaN rate would make diffrax do, without
+        putting a NaN into a reverse-mode derivative (where ``0 * NaN`` is NaN).
+        Default: every principal stress positive (the formulas' own limit; the
+        :meth:`domain` event stops a path a margin before it).
+        """
+        del params, v, x
+        return jnp.min(sigma) > 0.0
+
     # --- state switches --------------------------------------------------------------
     #: How many switch crossings one stage may contain (0: the law has no switch).
     max_switches: ClassVar[int] = 0
