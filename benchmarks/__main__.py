@@ -280,7 +280,8 @@ def laws_benchmark(n_batch=1000):
     import jax.numpy as jnp
 
     import granjax as gj
-    from granjax.laws._response import newton, reduce_rows, zone_scale
+    from granjax.laws._rate_solve import newton
+    from granjax.laws._response import reduce_rows, zone_scale
 
     out = {}
     prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))

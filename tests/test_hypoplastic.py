@@ -292,7 +292,7 @@ def test_the_closed_form_rate_at_rest_and_without_a_solution():
     nonnegative root of the quadratic (a strain increment no stress increment of the law
     reaches) report no solution."""
     from granjax.laws import NormRate, reduce_rows
-    from granjax.laws._response import norm_rate_increments
+    from granjax.laws._rate_solve import norm_rate_increments
 
     sig, v = jnp.array([150.0, 100.0, 100.0]), 1.8
     stage = PRESETS["drained_extension"]

@@ -45,7 +45,7 @@ from ._nu import (
 )
 from ._parameters import Parameter as Parameter
 from ._rate import AbstractRateLaw as AbstractRateLaw
-from ._response import NormRate as NormRate, PiecewiseRate as PiecewiseRate
+from ._rate_solve import NormRate as NormRate, PiecewiseRate as PiecewiseRate
 from ._registry import make_law as make_law, register_law as register_law
 from ._stiffness import (
     AbstractStiffness as AbstractStiffness,
@@ -76,10 +76,9 @@ from ._parameters import (
     same_meaning as same_meaning,
 )
 from ._registry import resolve_reference as resolve_reference
+from ._rate_solve import newton as newton, newton_rate_response as newton_rate_response
 from ._response import (
     Reduction as Reduction,
-    newton as newton,
-    newton_rate_response as newton_rate_response,
     reduce_rows as reduce_rows,
     solve3 as solve3,
     zone_scale as zone_scale,

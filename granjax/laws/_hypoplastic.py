@@ -65,7 +65,7 @@ from .._conventions import mean_stress
 from .._state import array_module
 from ._parameters import INF, Parameter
 from ._rate import AbstractRateLaw, safe_norm
-from ._response import NormRate, PiecewiseRate
+from ._rate_solve import NormRate, PiecewiseRate
 
 _POS = dict(domain=(0.0, INF))
 PHI_C = Parameter("phi_c", 33.1, "critical friction angle", "deg", domain=(0.0, 90.0), bounds=(15.0, 50.0), free=True)

@@ -11,7 +11,7 @@ the law is rate independent), and the rate of its internal state. Hypoplasticity
 
 Its :meth:`~AbstractRateLaw.row_response` solves the three control rows ``S dsig + E deps
 = b`` together with ``dsig = H(deps)`` at every right-hand side
-(:func:`granjax.laws._response.rate_response`). Where the law names its rate's structure
+(:func:`granjax.laws._rate_solve.rate_response`). Where the law names its rate's structure
 (:meth:`AbstractRateLaw.rate_form`: ``L deps + N |deps|``, or linear on each side of a
 plane) the solve is in closed form: the rows are linear once ``|deps|`` (or the side) is
 known, and ``|deps|`` is the root of a quadratic. Otherwise it is Newton's method on the
@@ -32,9 +32,9 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from . import _response
+from . import _rate_solve
 from ._base import AbstractLaw, Zones
-from ._response import safe_norm as safe_norm  # a rate law's |deps| (defined beside the solves that use it)
+from ._rate_solve import safe_norm as safe_norm  # a rate law's |deps| (defined beside the solves that use it)
 from .._status import Status
 
 
@@ -98,14 +98,14 @@ class AbstractRateLaw(AbstractLaw):
         """The rows reduced with the scale of the law's linear part (no zones: no reference
         signs, ``reference`` ignored)."""
         del reference
-        return _response.rate_reduction(self, params, S, E, sigma, v, x)
+        return _rate_solve.rate_reduction(self, params, S, E, sigma, v, x)
 
     def row_response(self, params, red, b, sigma, v, x, before_switch=False):
         """The rate under the reduced rows, in closed form or by Newton's method
-        (:func:`~granjax.laws._response.rate_response`): zone 0, ``n_admissible`` 1 where
+        (:func:`~granjax.laws._rate_solve.rate_response`): zone 0, ``n_admissible`` 1 where
         a solution was found."""
         del before_switch
-        return _response.rate_response(self, params, red, b, sigma, v, x)
+        return _rate_solve.rate_response(self, params, red, b, sigma, v, x)
 
     #: A rate law's phase ends with this where Newton does not converge.
     no_response: ClassVar[Status] = Status.NOT_CONVERGED
