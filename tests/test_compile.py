@@ -420,3 +420,21 @@ def test_a_stage_scan_is_transformed_once_by_jvp_and_once_by_vmap():
     d = jax.jvp(lambda M: jnp.sum(q(M)), (2.0,), (1.0,))[1]
     fd = (jnp.sum(q(2.0 + h)) - jnp.sum(q(2.0 - h))) / (2 * h)
     np.testing.assert_allclose(float(d), float(fd), rtol=1e-5)
+
+
+#: The drained forward program's fusions (each is one kernel call per pass on XLA:CPU,
+#: most of them once per step or per Runge-Kutta stage): today's count and a small margin,
+#: so that a change adding kernels to every step fails here. The speed target is 100 or
+#: fewer (benchmarks/RESULTS.md says what stands in its way).
+DRAINED_KERNELS = 226
+
+
+def test_the_drained_program_stays_within_its_kernel_budget():
+    import jax
+
+    opts = gj.Options(rtol=1e-6, atol=1e-8, n_save=101)
+    prog = gj.program(gj.drained_triaxial(1e-3, "eps1 >= 0.2"))
+    f = jax.jit(lambda M: gj.simulate(LAW, dict(P, M=M), prog, S0, opts).q)
+    text = f.lower(2.0).compile().as_text()
+    kernels = sum(" fusion(" in line for line in text.splitlines())
+    assert 0 < kernels <= DRAINED_KERNELS, kernels

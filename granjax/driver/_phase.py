@@ -92,7 +92,7 @@ def phase_response(law, params, phase: Phase, t, y):
 
 
 def _rhs(law, params, y_first):
-    """The right-hand side of ``(y, (lost, outside))``: ``y``'s rates; ``lost``'s rate, 1
+    """The right-hand side of ``(y, [lost, outside])``: ``y``'s rates; ``lost``'s rate, 1
     where no zone admits the increment (0 elsewhere); ``outside``'s, 1 where the law cannot
     be evaluated (:meth:`~granjax.AbstractLaw.evaluable`). There the rates are the phase's
     first state ``y_first``'s, finite, and the step is rejected by its error
@@ -106,7 +106,7 @@ def _rhs(law, params, y_first):
         dsig, deps, zone, n_adm, _ = phase_response(law, params, phase, t, y)
         dv = -v * jnp.sum(deps)
         dx = law.internal_rate(params, sigma, v, x, dsig, deps, zone)
-        return (dsig, deps, dv, dx), (jnp.where(n_adm == 0, 1.0, 0.0), jnp.where(ok, 0.0, 1.0))
+        return (dsig, deps, dv, dx), jnp.stack([jnp.where(n_adm == 0, 1.0, 0.0), jnp.where(ok, 0.0, 1.0)])
 
     return f
 
@@ -206,7 +206,7 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
         0.0,
         T_END,
         None,
-        (y0, (jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0), jnp.zeros(()))),
+        (y0, jnp.stack([jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0), 0.0])),
         args=phase,
         saveat=dfx.SaveAt(t1=True, dense=True),
         stepsize_controller=dfx.PIDController(
