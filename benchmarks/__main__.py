@@ -37,6 +37,10 @@ def _alternating(fns, repeat):
     return [min(t) for t in times]
 
 
+#: Timed calls of each contender on one path (a few milliseconds each): best of this
+#: many, alternated, so that a busy minute of a shared machine moves no ratio.
+PATH_REPEATS = 40
+
 #: How many of a batch's lanes scipy runs, drawn at random (seeded), for the batch's ratios.
 SCIPY_LANES = 200
 
@@ -110,7 +114,7 @@ def main(argv=None):
     state = gj.initial_state(p=p0, e=e0)
     t_gj, t_rk45, t_lsoda = _alternating([lambda: jax.block_until_ready(gj.simulate(law, P, prog, state, opts).sigma),
                                           lambda: drained_path(P, p0, e0, method="RK45"),
-                                          lambda: drained_path(P, p0, e0, method="LSODA")], 10)
+                                          lambda: drained_path(P, p0, e0, method="LSODA")], PATH_REPEATS)
     res.update(single_path_s=t_gj, scipy_rk45_s=t_rk45, scipy_lsoda_s=t_lsoda, compile_s=compile_s,
                single_path_speedup_vs_scipy_rk45=t_rk45 / t_gj, single_path_speedup_vs_scipy_lsoda=t_lsoda / t_gj)
 
@@ -127,7 +131,7 @@ def main(argv=None):
         a, b = check(cols, ref_fn("RK45"))
         assert abs(a - b) < 1e-4 * abs(b), f"numpy {name} reference disagrees with granjax: {a} vs {b}"
         tg, tr_, tl_ = _alternating([lambda: jax.block_until_ready(gj.simulate(law, P, gprog, st0, opts).sigma),
-                                     lambda: ref_fn("RK45"), lambda: ref_fn("LSODA")], 10)
+                                     lambda: ref_fn("RK45"), lambda: ref_fn("LSODA")], PATH_REPEATS)
         res["paths"][name] = {"granjax_s": tg, "scipy_rk45_s": tr_, "scipy_lsoda_s": tl_,
                               "speedup_vs_scipy_rk45": tr_ / tg, "speedup_vs_scipy_lsoda": tl_ / tg,
                               "reference_rel_diff": abs(a - b) / abs(b)}
@@ -320,7 +324,7 @@ def laws_benchmark(n_batch=1000):
         out[law.name] = {"compile_s": compile_s, "batch_per_path_s": per,
                          "batch_size": n_batch, "grad_s": t_g, "forward_s": t_f, "grad_over_forward": t_g / t_f,
                          "grad_params": list(names)}
-    for (law, _, _), t in zip(laws, _alternating(singles, 10)):
+    for (law, _, _), t in zip(laws, _alternating(singles, PATH_REPEATS)):
         out[law.name]["single_path_s"] = t
     # Newton iterations per right-hand side along the hypoplastic path
     law = gj.Hypoplastic()

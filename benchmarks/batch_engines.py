@@ -71,7 +71,7 @@ def _setup():
         return phase, y
 
     def lane_rhs(t, y, phase, M):
-        return _rhs(law, dict(P, M=M), y)(t, (y, jnp.zeros(2)), phase)[0]
+        return _rhs(law, dict(P, M=M))(t, (y, jnp.zeros(1)), phase)[0]
 
     return law, P, prog, s0, opts, lane_start, lane_rhs, FIRST_PASS_STEPS
 

@@ -426,7 +426,7 @@ def test_a_stage_scan_is_transformed_once_by_jvp_and_once_by_vmap():
 #: most of them once per step or per Runge-Kutta stage): today's count and a small margin,
 #: so that a change adding kernels to every step fails here. The speed target is 100 or
 #: fewer (benchmarks/RESULTS.md says what stands in its way).
-DRAINED_KERNELS = 226
+DRAINED_KERNELS = 224
 
 
 def test_the_drained_program_stays_within_its_kernel_budget():

@@ -141,9 +141,9 @@ def test_reverse_mode_through_a_loose_oedometer_unloading():
     """A loose sample (e0 = 1.009) started at K0 = 0.5 at 10 kPa, loaded oedometrically to
     351.77 kPa and unloaded to 100 kPa, as a KFS oedometer is. A trial stage of the
     unloading overshoots its stop onto a negative stress; the law's NaN rates there made
-    diffrax reject the step, and made ``jax.grad`` NaN through it (``0 * NaN``). The law
-    is now evaluated at the phase's first state there and the step rejected by its error
-    norm: reverse mode equals forward mode."""
+    diffrax reject the step, and made reverse mode NaN through it (``0 * NaN``). Under
+    reverse mode the law is evaluated at the phase's first state there and the step
+    rejected by its error norm: reverse mode equals forward mode."""
     law = LAW
     s0 = gj.MaterialState(sigma=jnp.array([10.0, 5.0, 5.0]), eps=jnp.zeros(3), v=jnp.asarray(2.0093), x=None)
     prog = gj.program(gj.oedometric(1.0, "sig1 >= 351.77"), gj.oedometric(-1.0, "sig1 <= 100"))

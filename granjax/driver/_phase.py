@@ -91,22 +91,29 @@ def phase_response(law, params, phase: Phase, t, y):
     return law.row_response(params, phase.red, b, sigma, v, x, phase.watch_switch)
 
 
-def _rhs(law, params, y_first):
-    """The right-hand side of ``(y, [lost, outside])``: ``y``'s rates; ``lost``'s rate, 1
-    where no zone admits the increment (0 elsewhere); ``outside``'s, 1 where the law cannot
-    be evaluated (:meth:`~granjax.AbstractLaw.evaluable`). There the rates are the phase's
-    first state ``y_first``'s, finite, and the step is rejected by its error
-    (:func:`_step_norm`): a NaN rate, which diffrax rejects too, would make a reverse-mode
-    derivative NaN through the rejected step's ``0 * NaN``."""
+def _rhs(law, params, y_first=None):
+    """The right-hand side of ``(y, marks)``: ``y``'s rates, and the rates of the markers
+    ``marks = [lost]`` or ``[lost, outside]``: ``lost``'s, 1 where no zone admits the
+    increment (0 elsewhere).
+
+    ``y_first`` (the phase's first state, given where reverse mode may differentiate the
+    solve) adds ``outside``, whose rate is 1 where the law cannot be evaluated
+    (:meth:`~granjax.AbstractLaw.evaluable`): there the rates are ``y_first``'s, finite,
+    and the step is rejected by its error norm (:func:`_step_norm`). Without it, the
+    law's NaN rates there reject the step (diffrax rejects a NaN error estimate) at no
+    cost to the other steps; in reverse mode that NaN would reach the derivative, through
+    the rejected step's ``0 * NaN``."""
     def f(t, y_marks, phase):
         y, _ = y_marks
-        ok = law.evaluable(params, y[0], y[2], y[3])
-        y = jax.tree_util.tree_map(lambda a, a0: jnp.where(ok, a, a0), y, y_first)
+        if y_first is not None:
+            ok = law.evaluable(params, y[0], y[2], y[3])
+            y = jax.tree_util.tree_map(lambda a, a0: jnp.where(ok, a, a0), y, y_first)
         sigma, eps, v, x = y
         dsig, deps, zone, n_adm, _ = phase_response(law, params, phase, t, y)
         dv = -v * jnp.sum(deps)
         dx = law.internal_rate(params, sigma, v, x, dsig, deps, zone)
-        return (dsig, deps, dv, dx), jnp.stack([jnp.where(n_adm == 0, 1.0, 0.0), jnp.where(ok, 0.0, 1.0)])
+        marks = [jnp.where(n_adm == 0, 1.0, 0.0)] + ([] if y_first is None else [jnp.where(ok, 0.0, 1.0)])
+        return (dsig, deps, dv, dx), jnp.stack(marks)
 
     return f
 
@@ -119,11 +126,15 @@ REJECT = 1e30
 
 def _step_norm(error):
     """diffrax's RMS norm over ``y`` alone (the markers never steer the steps), or
-    :data:`REJECT` where a stage of the step was outside the law (``outside``'s error is
-    then nonzero: every stage has a nonzero weight in Tsit5's error estimate)."""
+    :data:`REJECT` where a stage of the step was outside the law (the ``outside``
+    marker's error is then nonzero: every stage has a nonzero weight in Tsit5's error
+    estimate)."""
     import optimistix as optx
 
-    return jnp.where(error[1][1] != 0.0, REJECT, optx.rms_norm(error[0]))
+    rms = optx.rms_norm(error[0])
+    if error[1].shape[0] == 1:  # no outside marker
+        return rms
+    return jnp.where(error[1][1] != 0.0, REJECT, rms)
 
 
 #: The end of every phase's diffeqsolve, in the phase's own time ``s = t - t0`` (which
@@ -197,16 +208,21 @@ def solve_phase(law, params, phase: Phase, y0, t0, t1, bifurcation, options):
     def in_phase_time(fn):  # diffrax passes the phase's time s (as ``t=``)
         return lambda t, y, args, **kw: fn(t + t0, y, args, **kw)
 
-    rhs = _rhs(law, params, y0)
+    forward = options.adjoint == "forward"
+    # reverse mode differentiates rejected steps too: only where it can is the law kept
+    # inside its domain by a stand-in state (a static choice: forward-mode and
+    # undifferentiated programs, sweeps among them, pay nothing for it)
+    rhs = _rhs(law, params, None if forward else y0)
     root = EventRegulaFalsi(rtol=options.event_tol, atol=options.event_tol)
-    adjoint = dfx.ForwardMode() if options.adjoint == "forward" else dfx.RecursiveCheckpointAdjoint()
+    adjoint = dfx.ForwardMode() if forward else dfx.RecursiveCheckpointAdjoint()
+    marks0 = [jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0)] + [0.0] * (not forward)
     sol = dfx.diffeqsolve(
         dfx.ODETerm(in_phase_time(rhs)),
         dfx.Tsit5(),
         0.0,
         T_END,
         None,
-        (y0, jnp.stack([jnp.where(phase_response(law, params, phase, t0, y0)[3] == 0, 1.0, 0.0), 0.0])),
+        (y0, jnp.stack(marks0)),
         args=phase,
         saveat=dfx.SaveAt(t1=True, dense=True),
         stepsize_controller=dfx.PIDController(

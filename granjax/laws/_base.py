@@ -177,9 +177,10 @@ class AbstractLaw(eqx.Module):
         """A boolean scalar: the law's rates and their derivatives are finite at this state.
 
         A trial stage of a step can fall past the domain's edge (an overshoot of a stop
-        near zero stress). There the driver evaluates the law at the phase's first state
-        instead and rejects the step, as a NaN rate would make diffrax do, without
-        putting a NaN into a reverse-mode derivative (where ``0 * NaN`` is NaN).
+        near zero stress). Where reverse mode can differentiate the solve, the driver
+        then evaluates the law at the phase's first state instead and rejects the step,
+        as a NaN rate makes diffrax do, without putting a NaN into the derivative (where
+        ``0 * NaN`` is NaN).
         Default: every principal stress positive (the formulas' own limit; the
         :meth:`domain` event stops a path a margin before it).
         """
