@@ -37,8 +37,9 @@ def _alternating(fns, repeat):
     return [min(t) for t in times]
 
 
-#: Timed calls of each contender on one path (a few milliseconds each): best of this
-#: many, alternated, so that a busy minute of a shared machine moves no ratio.
+#: Timed calls of each contender on one path or its derivative (a few milliseconds
+#: each): best of this many, alternated, so that a busy minute of a shared machine moves
+#: no ratio.
 PATH_REPEATS = 40
 
 #: How many of a batch's lanes scipy runs, drawn at random (seeded), for the batch's ratios.
@@ -185,7 +186,8 @@ def main(argv=None):
     grv = jax.jit(jax.grad(lambda t_: loss(t_, ropts)))
     for f in (fwd, grd, jfw, grv):
         jax.block_until_ready(f(th))
-    t_f, t_g, t_j, t_r = _alternating([lambda f=f: jax.block_until_ready(f(th)) for f in (fwd, grd, jfw, grv)], 10)
+    t_f, t_g, t_j, t_r = _alternating([lambda f=f: jax.block_until_ready(f(th)) for f in (fwd, grd, jfw, grv)],
+                                      PATH_REPEATS)
     res.update(forward_s=t_f, grad_s=t_g, jacfwd_s=t_j, grad_over_forward=t_g / t_f, jacfwd_over_forward=t_j / t_f,
                grad_reverse_s=t_r, grad_reverse_over_forward=t_r / t_f)
 
@@ -320,7 +322,8 @@ def laws_benchmark(n_batch=1000):
         th = jnp.array([float(P[k]) for k in names])
         fwd, grd = jax.jit(loss), jax.jit(jax.grad(loss))
         jax.block_until_ready(fwd(th)), jax.block_until_ready(grd(th))
-        t_f, t_g = _alternating([lambda: jax.block_until_ready(fwd(th)), lambda: jax.block_until_ready(grd(th))], 5)
+        t_f, t_g = _alternating([lambda: jax.block_until_ready(fwd(th)), lambda: jax.block_until_ready(grd(th))],
+                                PATH_REPEATS)
         out[law.name] = {"compile_s": compile_s, "batch_per_path_s": per,
                          "batch_size": n_batch, "grad_s": t_g, "forward_s": t_f, "grad_over_forward": t_g / t_f,
                          "grad_params": list(names)}
