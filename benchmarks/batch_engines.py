@@ -20,6 +20,17 @@ The three other ways run the one phase of this path, to its fixed end (a constan
 rate reaches ``eps1 = 0.2`` at ``t = 200``). They watch no event, so they bound from
 above what such an engine could gain; they are not a driver. The right-hand side is the
 driver's own (``granjax.driver._phase``), vmapped over the lanes.
+
+``--lane-events`` measures the shared step with what a driver needs, on a design that
+spreads the lanes: ``shared_steps_lane_events`` steps the chunk as one system with one
+step size, each lane stopping at its own event (its stop residual root-found on its
+interpolant of the step that crossed it, then its rates held at zero), its saved points
+interpolated after the loop (:func:`_shared_steps_lane_events`). It runs against the
+driver's ``vmap`` on lanes that differ in M alone, and on lanes spread in M, e0 and
+their stop strain (:data:`SPREAD`); it also counts the steps a sample of the spread
+lanes takes each by itself. Under ``vmap`` a chunk's loop runs as many iterations as its
+slowest lane needs; with one step size for all, as the envelope of every lane's step
+sizes needs, which is more where the lanes differ.
 """
 
 from __future__ import annotations
@@ -29,6 +40,9 @@ import json
 import time
 
 T_END = 200.0  # eps1 = 0.2 at deps1/dt = 1e-3
+#: the time limit of a lane with an event of its own (every stop is before it)
+T_LIMIT = 2 * T_END
+EVENT_TOL = 1e-12  # the driver's default Options.event_tol
 N_SAVE = 101
 
 
@@ -173,6 +187,221 @@ def _lane_steps(lane_start, lane_rhs, Ms, budget):
     return sigma[..., 0] - sigma[..., 2], iterations
 
 
+#: how the lanes of :func:`run_lane_events` spread: M, the initial void ratio and the
+#: stop strain, each drawn uniformly from its range
+SPREAD = {"M": (1.5, 2.5), "e0": (0.65, 0.95), "eps1_stop": (0.05, 0.2)}
+
+
+def _spread_lanes(lanes, seed=0):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    return {k: rng.uniform(lo, hi, lanes) for k, (lo, hi) in SPREAD.items()}
+
+
+def _lane_event_setup():
+    """A lane of :func:`run_lane_events`: its phase (its stop strain in its stage), its
+    initial state, the driver's right-hand side and the stop condition's residual."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    import granjax as gj
+    from granjax.driver._phase import _rhs, make_phase, stop_residual
+
+    law, P, prog, _, opts, _, _, budget = _setup()
+    driver_stage = prog.structural().stages[0]
+    stage = gj.drained_triaxial(1e-3, "eps1 >= 0.2")
+
+    def lane_start(M, e0, stop):
+        params = dict(P, M=M)
+        s0 = gj.initial_state(p=100.0, e=e0)
+        sigma0, v0 = jnp.asarray(s0.sigma, float), jnp.asarray(s0.v, float)
+        y = (sigma0, jnp.zeros(3), v0, law.init_internal(params, sigma0, v0))
+        st = eqx.tree_at(lambda s: s.until.value, driver_stage, stop)
+        phase = make_phase(law, params, st, stage.S, stage.E, y, 0.0, sigma0[2], jnp.asarray(False), False,
+                           reference=False)
+        return phase, y
+
+    def lane_rhs(t, y, phase, M):
+        return _rhs(law, dict(P, M=M))(t, (y, jnp.zeros(1)), phase)[0]
+
+    def lane_stop(t, y, phase):
+        return stop_residual(phase.stage, y, t, phase.u_ref)
+
+    def driver(M, e0, stop):
+        program = eqx.tree_at(lambda p: p.stages[0].until.value, prog, stop)
+        return gj.simulate(law, dict(P, M=M), program, gj.initial_state(p=100.0, e=e0), opts).q
+
+    return lane_start, lane_rhs, lane_stop, driver, budget
+
+
+def _shared_steps_lane_events(lane_start, lane_rhs, lane_stop, lanes, budget, root_iterations=60):
+    """The chunk as one system stepped by diffrax's ``Tsit5.step`` and
+    ``PIDController.adapt_step_size`` with one step size (the worst live lane's error
+    steers it), each lane stopping at its own event: after an accepted step in which a
+    lane's stop residual changed sign, regula falsi (Illinois) on that lane's interpolant
+    of the step finds its event time; the lane's state is set there and its rates are
+    zero from then on (frozen). The loop ends when no lane is live. Each lane's saved
+    points are interpolated after the loop from the shared steps' coefficients, on its own
+    ``[0, t_event]``, as the driver does."""
+    import diffrax as dfx
+    import jax
+    import jax.numpy as jnp
+
+    n = lanes["M"].shape[0]
+    phases, y0 = jax.vmap(lane_start)(lanes["M"], lanes["e0"], lanes["eps1_stop"])
+    M = lanes["M"]
+    solver = dfx.Tsit5()
+
+    def mask(live, tree):
+        return jax.tree_util.tree_map(lambda a: a * live.reshape((n,) + (1,) * (a.ndim - 1)), tree)
+
+    def rhs(t, y, live):
+        return mask(live, jax.vmap(lane_rhs, in_axes=(None, 0, 0, 0))(t, y, phases, M))
+
+    def worst_lane_rms(err):
+        leaves = jax.tree_util.tree_leaves(err)
+        sq = sum(jnp.sum(a.reshape(n, -1) ** 2, axis=1) for a in leaves)
+        size = sum(a.reshape(n, -1).shape[1] for a in leaves)
+        return jnp.sqrt(jnp.max(sq / size))
+
+    term = dfx.ODETerm(rhs)
+    control = dfx.PIDController(rtol=1e-6, atol=1e-8, norm=worst_lane_rms)
+    live0 = jnp.ones(n)
+    stop_all = jax.vmap(lane_stop, in_axes=(None, 0, 0))
+    ss0 = solver.init(term, 0.0, T_LIMIT, y0, live0)
+    t_next, cs0 = control.init(term, 0.0, T_LIMIT, y0, None, live0, solver.func, 5)
+    dense_struct = jax.eval_shape(lambda: solver.step(term, 0.0, t_next, y0, live0, ss0, False)[2])
+    dense_buf = jax.tree_util.tree_map(lambda s: jnp.zeros((budget,) + s.shape, s.dtype), dense_struct)
+    ends = jnp.full((budget + 1,), jnp.inf).at[0].set(0.0)
+
+    def lane_of(dense, i, lead=0):
+        """Lane ``i``'s coefficients (Tsit5's ``k`` holds the stages first, then the lanes;
+        ``lead``: the leading axes before them, the steps' of a buffer)."""
+        take = lambda a, axis: jnp.take(a, i, axis=lead + axis)  # noqa: E731
+        return {key: jax.tree_util.tree_map(lambda a, key=key: take(a, 1 if key == "k" else 0), value)
+                for key, value in dense.items()}
+
+    def lane_interp(t0, t1, dense, i, s):
+        return solver.interpolation_cls(t0=t0, t1=t1, **lane_of(dense, i)).evaluate(s)
+
+    def locate(t0, t1, dense, g0, g1, crossed):
+        """Each crossed lane's event time in ``[t0, t1]`` (Illinois regula falsi)."""
+        idx = jnp.arange(n)
+
+        def f(s):
+            ys = jax.vmap(lambda i, si: lane_interp(t0, t1, dense, i, si))(idx, s)
+            return jax.vmap(lane_stop)(s, ys, phases), ys
+
+        def body(c):
+            lo, hi, flo, fhi, side, k = c
+            s = jnp.clip(lo - flo * (hi - lo) / jnp.where(fhi != flo, fhi - flo, 1.0), lo, hi)
+            fs, _ = f(s)
+            left = jnp.sign(fs) == jnp.sign(fhi)  # the root lies in [lo, s]
+            flo_new = jnp.where(left & (side == 1), 0.5 * flo, flo)
+            fhi_new = jnp.where(~left & (side == -1), 0.5 * fhi, fhi)
+            lo, flo = jnp.where(left, lo, s), jnp.where(left, flo_new, fs)
+            hi, fhi = jnp.where(left, s, hi), jnp.where(left, fs, fhi_new)
+            return lo, hi, flo, fhi, jnp.where(left, 1, -1), k + 1
+
+        def going(c):
+            lo, hi, flo, fhi, _, k = c
+            # the driver's event tolerance: the bracket, or the step of the secant
+            wide = crossed & (hi - lo > EVENT_TOL * jnp.maximum(1.0, jnp.abs(hi))) & (flo != 0) & (fhi != 0)
+            return jnp.any(wide) & (k < root_iterations)
+
+        lo, hi, flo, fhi, _, _ = jax.lax.while_loop(
+            going, body, (jnp.full(n, t0), jnp.full(n, t1), g0, g1, jnp.zeros(n, int), 0))
+        s = jnp.where(flo == 0, lo, jnp.clip(lo - flo * (hi - lo) / jnp.where(fhi != flo, fhi - flo, 1.0), lo, hi))
+        return s, f(s)[1]
+
+    def body(c):
+        t0, t1, y, ss, cs, live, g0, t_end, buf, ends, n_acc, it = c
+        y1, y_err, dense, ss1, _ = solver.step(term, t0, t1, y, live, ss, False)
+        keep, t0_next, t1_next, _, cs1, _ = control.adapt_step_size(t0, t1, y, y1, live, y_err, 5, cs)
+        g1 = stop_all(t1, y1, phases)
+        crossed = keep & (live > 0) & (jnp.sign(g1) != jnp.sign(g0))
+        s_ev, y_ev = jax.lax.cond(jnp.any(crossed), lambda: locate(t0, t1, dense, g0, g1, crossed),
+                                  lambda: (jnp.full(n, t1), y1))
+        pick = lambda a, b: jnp.where(crossed.reshape((n,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+        y_new = jax.tree_util.tree_map(pick, y_ev, y1)
+        live_new = jnp.where(crossed, 0.0, live)
+        flag, k1 = ss1
+        ss_new = (flag, mask(live_new, k1))
+        # written in place whatever the step's fate: a rejected step's slot is the next
+        # step's (a conditional write would copy the whole buffer)
+        slot = jnp.minimum(n_acc, budget - 1)
+        buf = jax.tree_util.tree_map(lambda b, d: b.at[slot].set(d), buf, dense)
+        ends = ends.at[slot + 1].set(jnp.where(keep, t1, jnp.inf))
+        take = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(keep, u, v), a, b)  # noqa: E731
+        return (jnp.where(keep, t0_next, t0), jnp.minimum(t1_next, T_LIMIT), take(y_new, y), take(ss_new, ss), cs1,
+                jnp.where(keep, live_new, live), jnp.where(keep, g1, g0), jnp.where(crossed, s_ev, t_end), buf, ends,
+                n_acc + keep, it + 1)
+
+    g0 = stop_all(0.0, y0, phases)
+    init = (jnp.asarray(0.0), t_next, y0, ss0, cs0, live0, g0, jnp.full(n, jnp.inf), dense_buf, ends,
+            jnp.asarray(0), jnp.asarray(0))
+    out = jax.lax.while_loop(lambda c: jnp.any(c[5] > 0) & (c[10] < budget) & (c[0] < T_LIMIT), body, init)
+    dense_buf, ends, n_acc = out[8], out[9], out[10]
+    t_end = jnp.where(jnp.isfinite(out[7]), out[7], out[0])  # a lane without its event: where the loop ended
+
+    def saved(i, te):
+        grid = te * jnp.linspace(0.0, 1.0, N_SAVE)
+        k = jnp.clip(jnp.searchsorted(ends[1:], grid, side="left"), 0, n_acc - 1)
+        steps = lane_of(dense_buf, i, lead=1)  # this lane's coefficients of every step
+
+        def one(kk, s):
+            coeffs = jax.tree_util.tree_map(lambda b: b[kk], steps)
+            return solver.interpolation_cls(t0=ends[kk], t1=ends[kk + 1], **coeffs).evaluate(s)
+
+        return jax.vmap(one)(k, grid)
+
+    sigma = jax.vmap(saved)(jnp.arange(n), t_end)[0]  # (lanes, saved, 3)
+    return sigma[..., 0] - sigma[..., 2], n_acc
+
+
+def run_lane_events(lanes=2000, repeats=7, seed=0, alone=100):
+    """The driver's ``vmap`` against :func:`_shared_steps_lane_events` on two designs:
+    lanes that differ in M alone (all at e0 = 0.72 to eps1 = 0.2), and lanes spread in
+    M, e0 and their stop strain (:data:`SPREAD`), which stop at their own times. Also
+    the steps each of ``alone`` spread lanes takes by itself (the shared engine on one
+    lane): a chunk's loop runs as many iterations as its slowest lane needs under
+    ``vmap``, and as the envelope of every lane's step sizes needs with a shared step."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import granjax as gj
+
+    gj.configure_runtime(compilation_cache=False, exports=False)
+    lane_start, lane_rhs, lane_stop, driver, budget = _lane_event_setup()
+    spread = {k: jnp.asarray(v) for k, v in _spread_lanes(lanes, seed).items()}
+    designs = {"M_only": {"M": jnp.linspace(*SPREAD["M"], lanes), "e0": jnp.full(lanes, 0.72),
+                          "eps1_stop": jnp.full(lanes, 0.2)},
+               "spread": spread}
+    engine = lambda xs: _shared_steps_lane_events(lane_start, lane_rhs, lane_stop, xs, budget)  # noqa: E731
+    ways = {"driver_vmap": jax.jit(lambda xs: jax.vmap(driver)(xs["M"], xs["e0"], xs["eps1_stop"])).lower(spread).compile(),
+            "shared_steps_lane_events": jax.jit(engine).lower(spread).compile()}
+    from benchmarks.__main__ import machine
+
+    out = {"lanes": lanes, "ranges": SPREAD, "machine": machine()}
+    for name, xs in designs.items():
+        q_ref = np.asarray(ways["driver_vmap"](xs))
+        seconds = _best_alternating({w: (lambda f=f: f(xs)) for w, f in ways.items()}, repeats)
+        q, steps = ways["shared_steps_lane_events"](xs)
+        out[name] = {"driver_vmap_per_lane_us": seconds["driver_vmap"] / lanes * 1e6,
+                     "shared_per_lane_us": seconds["shared_steps_lane_events"] / lanes * 1e6,
+                     "shared_speedup_vs_driver_vmap": seconds["driver_vmap"] / seconds["shared_steps_lane_events"],
+                     "shared_steps": int(steps),
+                     "max_rel_diff_q": float(np.max(np.abs(np.asarray(q) - q_ref)) / np.max(np.abs(q_ref)))}
+    one = jax.jit(engine).lower({k: v[:1] for k, v in spread.items()}).compile()
+    pick = np.linspace(0, lanes - 1, min(alone, lanes)).astype(int)
+    by_itself = np.array([int(one({k: v[i:i + 1] for k, v in spread.items()})[1]) for i in pick])
+    out["spread"].update(steps_alone_mean=float(by_itself.mean()), steps_alone_max=int(by_itself.max()),
+                         steps_alone_lanes=int(pick.size))
+    return out
+
+
 def run(lanes=2000, repeats=7):
     import jax
     import jax.numpy as jnp
@@ -209,8 +438,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks.batch_engines")
     ap.add_argument("--lanes", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--lane-events", dest="lane_events", action="store_true",
+                    help="lanes spread in M, e0 and stop strain, each stopping at its own event")
     args = ap.parse_args(argv)
-    print(json.dumps(run(args.lanes, args.repeats)))
+    print(json.dumps((run_lane_events if args.lane_events else run)(args.lanes, args.repeats)))
 
 
 if __name__ == "__main__":
