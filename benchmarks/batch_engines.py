@@ -31,6 +31,11 @@ their stop strain (:data:`SPREAD`); it also counts the steps a sample of the spr
 lanes takes each by itself. Under ``vmap`` a chunk's loop runs as many iterations as its
 slowest lane needs; with one step size for all, as the envelope of every lane's step
 sizes needs, which is more where the lanes differ.
+
+``--refill`` runs :func:`_lane_refill`: lanes that keep their own step sizes and, when
+one finishes its row, take the next row of the design, so that a design costs its rows'
+total steps instead of each chunk's slowest row's; against the driver's ``vmap`` over
+the same rows in chunks of the same size.
 """
 
 from __future__ import annotations
@@ -360,6 +365,148 @@ def _shared_steps_lane_events(lane_start, lane_rhs, lane_stop, lanes, budget, ro
     return sigma[..., 0] - sigma[..., 2], n_acc
 
 
+def _lane_refill(lane_start, lane_rhs, lane_stop, rows, slots, budget, root_iterations=60, refill_share=0.125):
+    """``slots`` lanes work through the design ``rows`` (a dict of equal-length arrays):
+    each lane takes its own steps (diffrax's ``Tsit5.step`` and
+    ``PIDController.adapt_step_size``, vmapped), finds its stop event on its interpolant
+    of the step that crossed it (Illinois regula falsi), writes that row's saved points
+    from its own steps' coefficients, and takes the next row not yet started. The loop
+    ends when every row is done, so a chunk costs its rows' total steps, not its slowest
+    row's times the lanes. A lane that stopped waits until ``refill_share`` of the lanes
+    have (event times, saved points and fresh starts are computed for every lane at
+    once, so they are batched). Returns q ``(rows, N_SAVE)`` and the loop's iterations."""
+    import diffrax as dfx
+    import jax
+    import jax.numpy as jnp
+
+    n_rows = rows["M"].shape[0]
+    solver = dfx.Tsit5()
+    control = dfx.PIDController(rtol=1e-6, atol=1e-8)
+    term = dfx.ODETerm(lambda t, y, a: lane_rhs(t, y, a[0], a[1]))
+
+    def start(r):
+        """A lane's start on row ``r`` (clipped: a lane past the last row keeps the last)."""
+        r = jnp.minimum(r, n_rows - 1)
+        M, e0, stop = rows["M"][r], rows["e0"][r], rows["eps1_stop"][r]
+        phase, y = lane_start(M, e0, stop)
+        a = (phase, M)
+        ss = solver.init(term, 0.0, T_LIMIT, y, a)
+        dt, cs = control.init(term, 0.0, T_LIMIT, y, None, a, solver.func, 5)
+        return a, y, ss, cs, dt, lane_stop(0.0, y, phase)
+
+    def lane_step(t0, t1, y, a, ss, cs):
+        y1, y_err, dense, ss1, _ = solver.step(term, t0, t1, y, a, ss, False)
+        keep, t0_next, t1_next, _, cs1, _ = control.adapt_step_size(t0, t1, y, y1, a, y_err, 5, cs)
+        return y1, dense, ss1, keep, t0_next, jnp.minimum(t1_next, T_LIMIT), cs1, lane_stop(t1, y1, a[0])
+
+    def interp(t0, t1, dense, s):
+        return solver.interpolation_cls(t0=t0, t1=t1, **dense).evaluate(s)
+
+    def root(t0, t1, dense, a, g0, g1):
+        """One lane's event time in ``[t0, t1]`` and its state there."""
+        f = lambda s: lane_stop(s, interp(t0, t1, dense, s), a[0])  # noqa: E731
+        secant = lambda lo, hi, flo, fhi: jnp.clip(lo - flo * (hi - lo) / jnp.where(fhi != flo, fhi - flo, 1.0),  # noqa: E731
+                                                   lo, hi)
+
+        def body(c):
+            lo, hi, flo, fhi, side, k = c
+            s = secant(lo, hi, flo, fhi)
+            fs = f(s)
+            left = jnp.sign(fs) == jnp.sign(fhi)
+            flo2 = jnp.where(left & (side == 1), 0.5 * flo, flo)
+            fhi2 = jnp.where(~left & (side == -1), 0.5 * fhi, fhi)
+            return (jnp.where(left, lo, s), jnp.where(left, s, hi), jnp.where(left, flo2, fs),
+                    jnp.where(left, fs, fhi2), jnp.where(left, 1, -1), k + 1)
+
+        def going(c):
+            lo, hi, flo, fhi, _, k = c
+            return (hi - lo > EVENT_TOL * jnp.maximum(1.0, jnp.abs(hi))) & (flo != 0) & (fhi != 0) & (
+                k < root_iterations)
+
+        lo, hi, flo, fhi, _, _ = jax.lax.while_loop(going, body, (t0, t1, g0, g1, 0, 0))
+        return jnp.where(flo == 0, lo, secant(lo, hi, flo, fhi))
+
+    def saved(buf, ends, n_acc, t_end):
+        grid = t_end * jnp.linspace(0.0, 1.0, N_SAVE)
+        k = jnp.clip(jnp.searchsorted(ends[1:], grid, side="left"), 0, jnp.maximum(n_acc - 1, 0))
+        sig = jax.vmap(lambda kk, s: interp(ends[kk], ends[kk + 1], jax.tree_util.tree_map(lambda b: b[kk], buf),
+                                             s)[0])(k, grid)
+        return sig[:, 0] - sig[:, 2]
+
+    a, y, ss, cs, dt, g = jax.vmap(start)(jnp.arange(slots))
+    dense_struct = jax.eval_shape(lambda: jax.vmap(lane_step)(jnp.zeros(slots), dt, y, a, ss, cs)[1])
+    buf = jax.tree_util.tree_map(lambda d: jnp.zeros((d.shape[0], budget) + d.shape[1:], d.dtype), dense_struct)
+    ends = jnp.full((slots, budget + 1), jnp.inf).at[:, 0].set(0.0)
+    q_out = jnp.full((n_rows + 1, N_SAVE), jnp.nan)  # the last row: where idle lanes write
+    row = jnp.arange(slots)
+    lanes = jnp.arange(slots)
+    live = row < n_rows
+
+    def where_lane(mask, new, old):
+        return jax.tree_util.tree_map(lambda u, v: jnp.where(mask.reshape((slots,) + (1,) * (u.ndim - 1)), u, v),
+                                      new, old)
+
+    def body(c):
+        t0, t1, y, a, ss, cs, g0, buf, ends, n_acc, row, live, wait, next_row, q_out, it = c
+        y1, dense, ss1, keep, t0n, t1n, cs1, g1 = jax.vmap(lane_step)(t0, t1, y, a, ss, cs)
+        keep = keep & live
+        slot = jnp.minimum(n_acc, budget - 1)
+        buf = jax.tree_util.tree_map(lambda b, d: b.at[lanes, slot].set(d), buf, dense)
+        ends = ends.at[lanes, slot + 1].set(jnp.where(keep, t1, jnp.inf))
+        n_acc = n_acc + keep
+        crossed = keep & (jnp.sign(g1) != jnp.sign(g0))
+        ran_out = keep & ~crossed & (n_acc >= budget)
+        # a lane that crossed keeps its crossing step's two residuals and waits: the
+        # waiting lanes finish together (``refill_share`` of the lanes at a time)
+        g_pair = jnp.where(crossed[:, None], jnp.stack([g0, g1], 1), jnp.stack([g0, g0], 1))
+        wait = jnp.where(crossed, 1, jnp.where(ran_out, 2, wait))
+        live = live & ~crossed & ~ran_out
+        y, ss, g0 = where_lane(keep, y1, y), where_lane(keep, ss1, ss), jnp.where(keep, g1, g0)
+        t0, t1, cs = jnp.where(keep, t0n, t0), jnp.where(live, t1n, t1), where_lane(live, cs1, cs)
+        return (t0, t1, y, a, ss, cs, g0, buf, ends, n_acc, row, live, wait, next_row, q_out, it + 1), g_pair
+
+    def finish(state, pairs):
+        """The waiting lanes' rows: their event times and saved points; then each such
+        lane takes the next row."""
+        t0, t1, y, a, ss, cs, g0, buf, ends, n_acc, row, live, wait, next_row, q_out, it = state
+        done = wait > 0
+        crossed = wait == 1
+        last = jnp.maximum(n_acc - 1, 0)  # the crossing step's slot
+        t_ev = jax.vmap(root)(jnp.where(crossed, ends[lanes, last], 0.0), jnp.where(crossed, ends[lanes, last + 1], 1.0),
+                              jax.tree_util.tree_map(lambda b: b[lanes, last], buf), a,
+                              jnp.where(crossed, pairs[:, 0], -1.0), jnp.where(crossed, pairs[:, 1], 1.0))
+        qs = jax.vmap(saved)(buf, ends, n_acc, jnp.where(crossed, t_ev, t0))
+        q_out = q_out.at[jnp.where(done, row, n_rows)].set(jnp.where((wait == 2)[:, None], jnp.nan, qs))
+        rank = jnp.cumsum(done) - 1
+        new_row = jnp.where(done, next_row + rank, row)
+        fresh = done & (new_row < n_rows)
+        a2, y2, ss2, cs2, dt2, g2 = jax.vmap(start)(new_row)
+        a, y, ss, cs = (where_lane(fresh, a2, a), where_lane(fresh, y2, y), where_lane(fresh, ss2, ss),
+                        where_lane(fresh, cs2, cs))
+        t0, t1, g0 = jnp.where(fresh, 0.0, t0), jnp.where(fresh, dt2, t1), jnp.where(fresh, g2, g0)
+        n_acc = jnp.where(fresh, 0, n_acc)
+        ends = jnp.where(fresh[:, None], jnp.full_like(ends, jnp.inf).at[:, 0].set(0.0), ends)
+        live = live | fresh
+        return (t0, t1, y, a, ss, cs, g0, buf, ends, n_acc, new_row, live, jnp.zeros_like(wait),
+                next_row + jnp.sum(done), q_out, it)
+
+    def outer(c):
+        state, pairs = c
+        state, new_pairs = body(state)
+        wait = state[12]
+        pairs = jnp.where((new_pairs[:, 0] != new_pairs[:, 1])[:, None], new_pairs, pairs)
+        n_wait = jnp.sum(wait > 0)
+        go = (n_wait >= max(1, int(slots * refill_share))) | (~jnp.any(state[11]) & (n_wait > 0))
+        state = jax.lax.cond(go, finish, lambda st, pr: st, state, pairs)
+        return state, pairs
+
+    init = (jnp.zeros(slots), dt, y, a, ss, cs, g, buf, ends, jnp.zeros(slots, int), row, live,
+            jnp.zeros(slots, int), jnp.asarray(slots), q_out, jnp.asarray(0))
+    (out, _) = jax.lax.while_loop(lambda c: (jnp.any(c[0][11]) | jnp.any(c[0][12] > 0)) & (c[0][-1] < 100 * budget),
+                                  outer, (init, jnp.zeros((slots, 2))))
+    return out[14][:n_rows], out[-1]
+
+
 def run_lane_events(lanes=2000, repeats=7, seed=0, alone=100):
     """The driver's ``vmap`` against :func:`_shared_steps_lane_events` on two designs:
     lanes that differ in M alone (all at e0 = 0.72 to eps1 = 0.2), and lanes spread in
@@ -402,6 +549,39 @@ def run_lane_events(lanes=2000, repeats=7, seed=0, alone=100):
     return out
 
 
+def run_refill(slots=1000, rows=4000, repeats=4, share=0.25, seed=0):
+    """:func:`_lane_refill` with ``slots`` lanes on ``rows`` spread rows (:data:`SPREAD`)
+    against the driver's ``vmap`` over the same rows in chunks of ``slots``."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import granjax as gj
+
+    gj.configure_runtime(compilation_cache=False, exports=False)
+    lane_start, lane_rhs, lane_stop, driver, budget = _lane_event_setup()
+    xs = {k: jnp.asarray(v) for k, v in _spread_lanes(rows, seed).items()}
+    refill = jax.jit(lambda x: _lane_refill(lane_start, lane_rhs, lane_stop, x, slots, budget,
+                                            refill_share=share)).lower(xs).compile()
+    chunk = jax.jit(lambda x: jax.vmap(driver)(x["M"], x["e0"], x["eps1_stop"])).lower(
+        {k: v[:slots] for k, v in xs.items()}).compile()
+
+    def driver_rows():
+        return [chunk({k: v[i:i + slots] for k, v in xs.items()}) for i in range(0, rows, slots)]
+
+    q, iterations = refill(xs)
+    q_ref = np.concatenate([np.asarray(a) for a in driver_rows()])
+    seconds = _best_alternating({"driver_vmap": driver_rows, "lane_refill": lambda: refill(xs)}, repeats)
+    from benchmarks.__main__ import machine
+
+    return {"slots": slots, "rows": rows, "refill_share": share, "ranges": SPREAD, "machine": machine(),
+            "driver_vmap_per_row_us": seconds["driver_vmap"] / rows * 1e6,
+            "lane_refill_per_row_us": seconds["lane_refill"] / rows * 1e6,
+            "refill_speedup_vs_driver_vmap": seconds["driver_vmap"] / seconds["lane_refill"],
+            "refill_iterations": int(iterations),
+            "max_rel_diff_q": float(np.max(np.abs(np.asarray(q) - q_ref)) / np.max(np.abs(q_ref)))}
+
+
 def run(lanes=2000, repeats=7):
     import jax
     import jax.numpy as jnp
@@ -440,7 +620,12 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--lane-events", dest="lane_events", action="store_true",
                     help="lanes spread in M, e0 and stop strain, each stopping at its own event")
+    ap.add_argument("--refill", action="store_true",
+                    help="lanes that take the next row when they finish (--lanes: the lanes; four times as many rows)")
     args = ap.parse_args(argv)
+    if args.refill:
+        print(json.dumps(run_refill(args.lanes, 4 * args.lanes, args.repeats)))
+        return
     print(json.dumps((run_lane_events if args.lane_events else run)(args.lanes, args.repeats)))
 
 
