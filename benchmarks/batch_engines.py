@@ -240,6 +240,36 @@ def _lane_event_setup():
     return lane_start, lane_rhs, lane_stop, driver, budget
 
 
+def _event_times(f, lo, hi, f_lo, f_hi, active, iterations=60):
+    """Illinois regula falsi on every lane at once: the root of ``f`` (lanes' times to
+    their residuals) in each active lane's bracket ``[lo, hi]``, where ``f_lo`` and
+    ``f_hi`` differ in sign, to the driver's event tolerance; an inactive lane returns
+    ``hi``."""
+    import jax
+    import jax.numpy as jnp
+
+    def secant(lo, hi, flo, fhi):
+        return jnp.clip(lo - flo * (hi - lo) / jnp.where(fhi != flo, fhi - flo, 1.0), lo, hi)
+
+    def body(c):
+        lo, hi, flo, fhi, side, k = c
+        s = secant(lo, hi, flo, fhi)
+        fs = f(s)
+        left = jnp.sign(fs) == jnp.sign(fhi)  # the root lies in [lo, s]
+        flo_kept = jnp.where(left & (side == 1), 0.5 * flo, flo)
+        fhi_kept = jnp.where(~left & (side == -1), 0.5 * fhi, fhi)
+        return (jnp.where(left, lo, s), jnp.where(left, s, hi), jnp.where(left, flo_kept, fs),
+                jnp.where(left, fs, fhi_kept), jnp.where(left, 1, -1), k + 1)
+
+    def going(c):
+        lo, hi, flo, fhi, _, k = c
+        wide = active & (hi - lo > EVENT_TOL * jnp.maximum(1.0, jnp.abs(hi))) & (flo != 0) & (fhi != 0)
+        return jnp.any(wide) & (k < iterations)
+
+    lo, hi, flo, fhi, _, _ = jax.lax.while_loop(going, body, (lo, hi, f_lo, f_hi, jnp.zeros(lo.shape, int), 0))
+    return jnp.where(active, jnp.where(flo == 0, lo, secant(lo, hi, flo, fhi)), hi)
+
+
 def _shared_steps_lane_events(lane_start, lane_rhs, lane_stop, lanes, budget, root_iterations=60):
     """The chunk as one system stepped by diffrax's ``Tsit5.step`` and
     ``PIDController.adapt_step_size`` with one step size (the worst live lane's error
@@ -291,34 +321,12 @@ def _shared_steps_lane_events(lane_start, lane_rhs, lane_stop, lanes, budget, ro
         return solver.interpolation_cls(t0=t0, t1=t1, **lane_of(dense, i)).evaluate(s)
 
     def locate(t0, t1, dense, g0, g1, crossed):
-        """Each crossed lane's event time in ``[t0, t1]`` (Illinois regula falsi)."""
+        """Each crossed lane's event time in ``[t0, t1]``, and its state there."""
         idx = jnp.arange(n)
-
-        def f(s):
-            ys = jax.vmap(lambda i, si: lane_interp(t0, t1, dense, i, si))(idx, s)
-            return jax.vmap(lane_stop)(s, ys, phases), ys
-
-        def body(c):
-            lo, hi, flo, fhi, side, k = c
-            s = jnp.clip(lo - flo * (hi - lo) / jnp.where(fhi != flo, fhi - flo, 1.0), lo, hi)
-            fs, _ = f(s)
-            left = jnp.sign(fs) == jnp.sign(fhi)  # the root lies in [lo, s]
-            flo_new = jnp.where(left & (side == 1), 0.5 * flo, flo)
-            fhi_new = jnp.where(~left & (side == -1), 0.5 * fhi, fhi)
-            lo, flo = jnp.where(left, lo, s), jnp.where(left, flo_new, fs)
-            hi, fhi = jnp.where(left, s, hi), jnp.where(left, fs, fhi_new)
-            return lo, hi, flo, fhi, jnp.where(left, 1, -1), k + 1
-
-        def going(c):
-            lo, hi, flo, fhi, _, k = c
-            # the driver's event tolerance: the bracket, or the step of the secant
-            wide = crossed & (hi - lo > EVENT_TOL * jnp.maximum(1.0, jnp.abs(hi))) & (flo != 0) & (fhi != 0)
-            return jnp.any(wide) & (k < root_iterations)
-
-        lo, hi, flo, fhi, _, _ = jax.lax.while_loop(
-            going, body, (jnp.full(n, t0), jnp.full(n, t1), g0, g1, jnp.zeros(n, int), 0))
-        s = jnp.where(flo == 0, lo, jnp.clip(lo - flo * (hi - lo) / jnp.where(fhi != flo, fhi - flo, 1.0), lo, hi))
-        return s, f(s)[1]
+        states = lambda s: jax.vmap(lambda i, si: lane_interp(t0, t1, dense, i, si))(idx, s)  # noqa: E731
+        s = _event_times(lambda s: jax.vmap(lane_stop)(s, states(s), phases), jnp.full(n, t0), jnp.full(n, t1), g0,
+                         g1, crossed, root_iterations)
+        return s, states(s)
 
     def body(c):
         t0, t1, y, ss, cs, live, g0, t_end, buf, ends, n_acc, it = c
@@ -402,30 +410,6 @@ def _lane_refill(lane_start, lane_rhs, lane_stop, rows, slots, budget, root_iter
     def interp(t0, t1, dense, s):
         return solver.interpolation_cls(t0=t0, t1=t1, **dense).evaluate(s)
 
-    def root(t0, t1, dense, a, g0, g1):
-        """One lane's event time in ``[t0, t1]`` and its state there."""
-        f = lambda s: lane_stop(s, interp(t0, t1, dense, s), a[0])  # noqa: E731
-        secant = lambda lo, hi, flo, fhi: jnp.clip(lo - flo * (hi - lo) / jnp.where(fhi != flo, fhi - flo, 1.0),  # noqa: E731
-                                                   lo, hi)
-
-        def body(c):
-            lo, hi, flo, fhi, side, k = c
-            s = secant(lo, hi, flo, fhi)
-            fs = f(s)
-            left = jnp.sign(fs) == jnp.sign(fhi)
-            flo2 = jnp.where(left & (side == 1), 0.5 * flo, flo)
-            fhi2 = jnp.where(~left & (side == -1), 0.5 * fhi, fhi)
-            return (jnp.where(left, lo, s), jnp.where(left, s, hi), jnp.where(left, flo2, fs),
-                    jnp.where(left, fs, fhi2), jnp.where(left, 1, -1), k + 1)
-
-        def going(c):
-            lo, hi, flo, fhi, _, k = c
-            return (hi - lo > EVENT_TOL * jnp.maximum(1.0, jnp.abs(hi))) & (flo != 0) & (fhi != 0) & (
-                k < root_iterations)
-
-        lo, hi, flo, fhi, _, _ = jax.lax.while_loop(going, body, (t0, t1, g0, g1, 0, 0))
-        return jnp.where(flo == 0, lo, secant(lo, hi, flo, fhi))
-
     def saved(buf, ends, n_acc, t_end):
         grid = t_end * jnp.linspace(0.0, 1.0, N_SAVE)
         k = jnp.clip(jnp.searchsorted(ends[1:], grid, side="left"), 0, jnp.maximum(n_acc - 1, 0))
@@ -472,9 +456,11 @@ def _lane_refill(lane_start, lane_rhs, lane_stop, rows, slots, budget, root_iter
         done = wait > 0
         crossed = wait == 1
         last = jnp.maximum(n_acc - 1, 0)  # the crossing step's slot
-        t_ev = jax.vmap(root)(jnp.where(crossed, ends[lanes, last], 0.0), jnp.where(crossed, ends[lanes, last + 1], 1.0),
-                              jax.tree_util.tree_map(lambda b: b[lanes, last], buf), a,
-                              jnp.where(crossed, pairs[:, 0], -1.0), jnp.where(crossed, pairs[:, 1], 1.0))
+        lo, hi = ends[lanes, last], ends[lanes, last + 1]
+        step = jax.tree_util.tree_map(lambda b: b[lanes, last], buf)
+        at = jax.vmap(lambda t0_, t1_, d, s_, a_: lane_stop(s_, interp(t0_, t1_, d, s_), a_[0]))  # noqa: E731
+        t_ev = _event_times(lambda s_: at(lo, hi, step, s_, a), lo, jnp.where(crossed, hi, lo + 1.0), pairs[:, 0],
+                            pairs[:, 1], crossed, root_iterations)
         qs = jax.vmap(saved)(buf, ends, n_acc, jnp.where(crossed, t_ev, t0))
         q_out = q_out.at[jnp.where(done, row, n_rows)].set(jnp.where((wait == 2)[:, None], jnp.nan, qs))
         rank = jnp.cumsum(done) - 1
