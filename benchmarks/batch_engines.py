@@ -65,6 +65,27 @@ def _best_alternating(calls, repeats):
     return best
 
 
+def _worst_lane_rms(err, lanes_last=False):
+    """The largest over the lanes of each lane's RMS error (a chunk stepped as one system:
+    the worst lane steers the step); the lanes on each leaf's first axis, or its last."""
+    import jax
+    import jax.numpy as jnp
+
+    leaves = [jnp.moveaxis(a, -1, 0) if lanes_last else a for a in jax.tree_util.tree_leaves(err)]
+    sq = sum(jnp.sum(a.reshape(a.shape[0], -1) ** 2, axis=1) for a in leaves)
+    size = sum(a.reshape(a.shape[0], -1).shape[1] for a in leaves)
+    return jnp.sqrt(jnp.max(sq / size))
+
+
+def _lanes_where(mask, new, old):
+    """``new`` where a lane's ``mask`` holds, else ``old`` (trees with the lanes first)."""
+    import jax
+    import jax.numpy as jnp
+
+    return jax.tree_util.tree_map(lambda u, v: jnp.where(mask.reshape(mask.shape + (1,) * (u.ndim - 1)), u, v),
+                                  new, old)
+
+
 def _setup():
     import jax.numpy as jnp
 
@@ -106,18 +127,12 @@ def _shared_steps(lane_start, lane_rhs, Ms, minor):
     if minor:
         y0 = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, 0, -1), y0)
     rhs = jax.vmap(lane_rhs, in_axes=(None, axis, 0, 0), out_axes=axis)
-    lane_axis_of_vectors = 0 if minor else -1
-
-    def worst_lane_rms(err):
-        leaves = jax.tree_util.tree_leaves(err)
-        sq = sum(jnp.sum(a ** 2, axis=lane_axis_of_vectors) if a.ndim == 2 else a ** 2 for a in leaves)
-        n = sum(a.shape[lane_axis_of_vectors] if a.ndim == 2 else 1 for a in leaves)
-        return jnp.sqrt(jnp.max(sq / n))
 
     sol = dfx.diffeqsolve(
         dfx.ODETerm(lambda t, y, args: rhs(t, y, phases, Ms)), dfx.Tsit5(), 0.0, T_END, None, y0,
         saveat=dfx.SaveAt(ts=jnp.linspace(0.0, T_END, N_SAVE)),
-        stepsize_controller=dfx.PIDController(rtol=1e-6, atol=1e-8, norm=worst_lane_rms),
+        stepsize_controller=dfx.PIDController(rtol=1e-6, atol=1e-8,
+                                              norm=lambda e: _worst_lane_rms(e, lanes_last=minor)),
         max_steps=4096, throw=False, adjoint=dfx.ForwardMode())
     sigma = sol.ys[0]  # (saved, 3, lanes) or (saved, lanes, 3)
     q = sigma[:, 0] - sigma[:, 2] if minor else sigma[..., 0] - sigma[..., 2]
@@ -294,14 +309,8 @@ def _shared_steps_lane_events(lane_start, lane_rhs, lane_stop, lanes, budget, ro
     def rhs(t, y, live):
         return mask(live, jax.vmap(lane_rhs, in_axes=(None, 0, 0, 0))(t, y, phases, M))
 
-    def worst_lane_rms(err):
-        leaves = jax.tree_util.tree_leaves(err)
-        sq = sum(jnp.sum(a.reshape(n, -1) ** 2, axis=1) for a in leaves)
-        size = sum(a.reshape(n, -1).shape[1] for a in leaves)
-        return jnp.sqrt(jnp.max(sq / size))
-
     term = dfx.ODETerm(rhs)
-    control = dfx.PIDController(rtol=1e-6, atol=1e-8, norm=worst_lane_rms)
+    control = dfx.PIDController(rtol=1e-6, atol=1e-8, norm=_worst_lane_rms)
     live0 = jnp.ones(n)
     stop_all = jax.vmap(lane_stop, in_axes=(None, 0, 0))
     ss0 = solver.init(term, 0.0, T_LIMIT, y0, live0)
@@ -336,8 +345,7 @@ def _shared_steps_lane_events(lane_start, lane_rhs, lane_stop, lanes, budget, ro
         crossed = keep & (live > 0) & (jnp.sign(g1) != jnp.sign(g0))
         s_ev, y_ev = jax.lax.cond(jnp.any(crossed), lambda: locate(t0, t1, dense, g0, g1, crossed),
                                   lambda: (jnp.full(n, t1), y1))
-        pick = lambda a, b: jnp.where(crossed.reshape((n,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-        y_new = jax.tree_util.tree_map(pick, y_ev, y1)
+        y_new = _lanes_where(crossed, y_ev, y1)
         live_new = jnp.where(crossed, 0.0, live)
         flag, k1 = ss1
         ss_new = (flag, mask(live_new, k1))
@@ -426,10 +434,6 @@ def _lane_refill(lane_start, lane_rhs, lane_stop, rows, slots, budget, root_iter
     lanes = jnp.arange(slots)
     live = row < n_rows
 
-    def where_lane(mask, new, old):
-        return jax.tree_util.tree_map(lambda u, v: jnp.where(mask.reshape((slots,) + (1,) * (u.ndim - 1)), u, v),
-                                      new, old)
-
     def body(c):
         t0, t1, y, a, ss, cs, g0, buf, ends, n_acc, row, live, wait, next_row, q_out, it = c
         y1, dense, ss1, keep, t0n, t1n, cs1, g1 = jax.vmap(lane_step)(t0, t1, y, a, ss, cs)
@@ -445,8 +449,8 @@ def _lane_refill(lane_start, lane_rhs, lane_stop, rows, slots, budget, root_iter
         g_pair = jnp.where(crossed[:, None], jnp.stack([g0, g1], 1), jnp.stack([g0, g0], 1))
         wait = jnp.where(crossed, 1, jnp.where(ran_out, 2, wait))
         live = live & ~crossed & ~ran_out
-        y, ss, g0 = where_lane(keep, y1, y), where_lane(keep, ss1, ss), jnp.where(keep, g1, g0)
-        t0, t1, cs = jnp.where(keep, t0n, t0), jnp.where(live, t1n, t1), where_lane(live, cs1, cs)
+        y, ss, g0 = _lanes_where(keep, y1, y), _lanes_where(keep, ss1, ss), jnp.where(keep, g1, g0)
+        t0, t1, cs = jnp.where(keep, t0n, t0), jnp.where(live, t1n, t1), _lanes_where(live, cs1, cs)
         return (t0, t1, y, a, ss, cs, g0, buf, ends, n_acc, row, live, wait, next_row, q_out, it + 1), g_pair
 
     def finish(state, pairs):
@@ -467,8 +471,8 @@ def _lane_refill(lane_start, lane_rhs, lane_stop, rows, slots, budget, root_iter
         new_row = jnp.where(done, next_row + rank, row)
         fresh = done & (new_row < n_rows)
         a2, y2, ss2, cs2, dt2, g2 = jax.vmap(start)(new_row)
-        a, y, ss, cs = (where_lane(fresh, a2, a), where_lane(fresh, y2, y), where_lane(fresh, ss2, ss),
-                        where_lane(fresh, cs2, cs))
+        a, y, ss, cs = (_lanes_where(fresh, a2, a), _lanes_where(fresh, y2, y), _lanes_where(fresh, ss2, ss),
+                        _lanes_where(fresh, cs2, cs))
         t0, t1, g0 = jnp.where(fresh, 0.0, t0), jnp.where(fresh, dt2, t1), jnp.where(fresh, g2, g0)
         n_acc = jnp.where(fresh, 0, n_acc)
         ends = jnp.where(fresh[:, None], jnp.full_like(ends, jnp.inf).at[:, 0].set(0.0), ends)
