@@ -29,18 +29,19 @@ def _fresh(code: str, env_drop=("XLA_FLAGS", "EQX_ON_ERROR")) -> dict:
 
 def test_import_granjax_leaves_xla_flags_equinox_and_jax_cache_classes_alone():
     got = _fresh(
-        "import os, json\n"
+        "import gc, os, json\n"
         "from equinox import _errors\n"
         "from jax._src import lru_cache\n"
         "before = (os.environ.get('XLA_FLAGS'), _errors.EQX_ON_ERROR, lru_cache.LRUCache._evict_if_needed)\n"
         "import granjax, jax\n"
         "after = (os.environ.get('XLA_FLAGS'), _errors.EQX_ON_ERROR, lru_cache.LRUCache._evict_if_needed)\n"
-        "print(json.dumps({'flags': [before[0], after[0]], 'mode': [before[1], after[1]],\n"
+        "print(json.dumps({'flags': [before[0], after[0]], 'mode': [before[1], after[1]], 'gc': gc.get_threshold(),\n"
         "                  'evict_same': before[2] is after[2], 'cache_dir': jax.config.values['jax_compilation_cache_dir'],\n"
         "                  'x64': jax.config.values['jax_enable_x64']}))")
     assert got["flags"] == [None, None]
     assert got["mode"][0] == got["mode"][1] == "raise"
     assert got["evict_same"] and not got["cache_dir"]
+    assert got["gc"][0] == 700  # Python's default collector
     assert got["x64"]  # the one documented exception
 
 
@@ -60,21 +61,42 @@ def test_configure_runtime_is_the_one_opt_in(tmp_path):
     got = _fresh(
         "import json, os\n"
         f"os.environ['GRANJAX_CACHE_DIR'] = {str(tmp_path)!r}\n"
-        "import granjax, jax\n"
+        "import gc, granjax, jax\n"
         "from equinox import _errors\n"
         "applied = granjax.configure_runtime()\n"
         "print(json.dumps({'flags': os.environ.get('XLA_FLAGS'), 'mode': _errors.EQX_ON_ERROR,\n"
+        "                  'gc': gc.get_threshold(),\n"
         "                  'cache': jax.config.values['jax_compilation_cache_dir'],\n"
         "                  'max_size': jax.config.values['jax_compilation_cache_max_size'],\n"
         "                  'applied': {k: (str(v) if v is not None else None) for k, v in applied.items()}}))")
     assert got["mode"] == "nan" and got["cache"].startswith(str(tmp_path))
     assert got["max_size"] == -1  # no JAX limit: its eviction would scan the folder on every write
     assert got["applied"]["nan_checks"] == "True"
+    assert got["applied"]["fewer_collections"] == "True" and got["gc"][0] == 100_000
     import jaxlib
 
     if jaxlib.__version__.startswith("0.10."):  # the versions the flags were measured on
         assert "xla_cpu_use_fusion_emitters=false" in got["flags"]
         assert "xla_cpu_experimental_ynn_fusion_type=-reduce" in got["flags"]
+
+
+def test_the_collector_threshold_is_raised_only_from_pythons_default():
+    import gc
+
+    from granjax._runtime._gc import FIRST_GENERATION, prefer_fewer_collections
+
+    saved = gc.get_threshold()
+    try:
+        gc.set_threshold(700, 10, 10)
+        assert prefer_fewer_collections() and gc.get_threshold() == (FIRST_GENERATION, 10, 10)
+        gc.set_threshold(5_000, 10, 10)  # the user's own choice
+        assert not prefer_fewer_collections() and gc.get_threshold() == (5_000, 10, 10)
+        gc.set_threshold(700, 10, 10)
+        gc.disable()
+        assert not prefer_fewer_collections() and gc.get_threshold()[0] == 700
+    finally:
+        gc.enable()
+        gc.set_threshold(*saved)
 
 
 def _imports(path: Path):
