@@ -298,6 +298,38 @@ def test_eager_residuals_at_new_parameter_values_trace_nothing_again():
 
 
 
+def test_a_prediction_simulates_each_group_once():
+    """A law predicted, not fitted (a report's comparison): its loss and its evaluation
+    come from one run of each group, so it compiles no more driver programs than the
+    evaluation alone (its loss once ran the fitted tests again, in a program of its own)."""
+    import jax
+
+    from granjax.calibration._demo import demo_recipe
+    from granjax.calibration._evaluate import evaluate
+
+    def law():  # a new law function each time: new programs, compiled in the test
+        return gj.EvesqueIsotropic(nu_law=gj.CallableNu(fn=lambda p, s: s[0] / (2.0 * (1.0 + p["M"]) * s[2])))
+
+    compiled = []
+
+    def listen(event, duration, fun_name=None, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration" and fun_name in ("jit(flat)", "jit(simulate_group)"):
+            compiled.append(fun_name)  # a vmapped driver call, a group's simulation
+
+    cfg = demo_recipe()
+    drained, undrained = cfg.data[:2], cfg.validate[:1]
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        evaluate(law(), P, drained, undrained)
+        alone = len(compiled)
+        res = gj.prediction(law(), P, drained, predict=undrained)
+        predicted = len(compiled) - alone
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert alone == 2 and predicted == alone  # the drained group and the undrained one
+    r = gj.residuals(gj.EvesqueIsotropic(), P, res.groups)
+    assert res.loss == pytest.approx(float(r @ r), rel=1e-9)
+
 
 _UNCONFIGURED_USER = """
 import sys, jax, jax.numpy as jnp, numpy as np

@@ -32,7 +32,7 @@ from ._residuals import (
     simulate_groups_compiled,
     jacobian_unflatten,
     jit_key,
-    residuals,
+    residuals_of_runs_compiled,
 )
 from ._space import Space, fit_bounds
 from ._evaluate import Evaluation, evaluate, not_fitted
@@ -316,11 +316,16 @@ def prediction(law, params, tests, settings: FitSettings | None = None, *, predi
     law.check_param_values(params)
     groups = prepare_tests(tests, settings.n_points, settings.test_weights, settings.quantity_weights,
                            kind_weights=settings.kind_weights)
-    r = residuals(law, params, groups, options or FIT_OPTIONS)
+    options = options or FIT_OPTIONS
+    # each group runs once, in the evaluation's own program: the loss is computed from the
+    # same trajectories that the evaluation scores
+    runs = simulate_groups_compiled(law, params, groups, options)
+    r = np.asarray(residuals_of_runs_compiled(groups, runs))
+    evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs=list(zip(groups, runs)))
     return FitResult(law=law, params=params, free=(), theta=jnp.zeros(0), loss=float(r @ r), se={},
                      correlation=np.zeros((0, 0)), starts=[], history=[], groups=groups,
                      seconds=time.perf_counter() - t0, n_residuals=int(r.size), method="none (prediction)",
-                     stop_reason=StopReason.PREDICTION, evaluation=evaluate(law, params, tests, predict, groups))
+                     stop_reason=StopReason.PREDICTION, evaluation=evaluation)
 
 
 def evaluate_fit(result: FitResult, fitted=None, predicted=(), options=None) -> FitResult:

@@ -187,15 +187,31 @@ def _residuals_and_ran_out(law, params, groups, options):
 
 def _residuals_ran_out_and_runs(law, params, groups, options):
     """:func:`_residuals_and_ran_out`, and each group's trajectories."""
-    parts, runs, ran_out = [], [], jnp.asarray(False)
-    for g in groups:
-        tr = simulate_group(law, params, g, options)
-        vals = model_at_points(tr, g)
+    runs = tuple(simulate_group(law, params, g, options) for g in groups)
+    ran_out = jnp.asarray(False)
+    for tr in runs:
         ran_out = ran_out | jnp.any(tr.status == Status.MAX_STEPS.code)
+    return residuals_of_runs(groups, runs), ran_out, runs
+
+
+def residuals_of_runs(groups, runs):
+    """The weighted residual vector of ``groups`` (:func:`residuals`) from their
+    trajectories ``runs``, one batch per group, already computed."""
+    parts = []
+    for g, tr in zip(groups, runs):
+        vals = model_at_points(tr, g)
         for q in residual_order(g):
             parts.append(((vals[q] - g.data[q]) * g.weight[q][:, None]).ravel())
-        runs.append(tr)
-    return jnp.concatenate(parts), ran_out, tuple(runs)
+    return jnp.concatenate(parts)
+
+
+_residuals_of_runs_jit = filter_jit(residuals_of_runs)
+
+
+def residuals_of_runs_compiled(groups, runs):
+    """:func:`residuals_of_runs` as one compiled program (the groups' tests, objects,
+    do not key it)."""
+    return _residuals_of_runs_jit(jit_key(groups), runs)
 
 
 @filter_jit
