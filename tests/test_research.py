@@ -14,6 +14,7 @@ import pytest
 
 import granjax as gj
 from granjax._cli import main
+from _derivatives import central_differences, value_and_jacfwd
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -328,11 +329,10 @@ def test_induced_anisotropy_undrained_gradients_match_finite_differences():
         return jnp.where(tr.ok(), out, jnp.nan)
 
     th = jnp.array([0.7, 0.001, 3.0, float(P["M"])])
-    J = np.asarray(jax.jit(jax.jacfwd(f))(th))
-    fj = jax.jit(f)
+    f_and_J = value_and_jacfwd(f)
+    J = np.asarray(f_and_J(th)[1])
     h = 1e-6 * np.maximum(np.abs(np.asarray(th)), 1.0) * np.array([1.0, 1e-2, 1.0, 1.0])
-    fd = np.stack([(np.asarray(fj(th.at[i].add(h[i]))) - np.asarray(fj(th.at[i].add(-h[i])))) / (2 * h[i])
-                   for i in range(4)], axis=1)
+    fd = central_differences(lambda x: f_and_J(x)[0], th, h)
     assert np.all(np.isfinite(J)) and np.all(np.abs(fd).max(axis=0) > 0)
     np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
 
@@ -372,7 +372,7 @@ def test_induced_anisotropy_improves_the_kfs_undrained_fit(kfs):
     def r(th):
         return gj.residuals(law, dict(base, **space.to_phys(th)), groups, o)
 
-    r_and_J = jax.jit(lambda th: (r(th), jax.jacfwd(r)(th)))
+    r_and_J = value_and_jacfwd(r)  # one program: the residuals ride along with their Jacobian
     r_iso, _ = r_and_J(space.to_theta(dict(delta_inf=0.0, xi0=0.01, k_delta=1.0)))
     th, loss, hist, _, _ = levenberg_marquardt(r_and_J, space.to_theta(ex.START), max_iter=2)
     assert len(hist) == 3 and hist[-1] < hist[0]
