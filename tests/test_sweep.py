@@ -119,6 +119,37 @@ def test_chunked_equals_unchunked(design, full):
     assert np.array_equal(s, full[1])
 
 
+def test_the_tornado_and_local_sensitivities_reuse_the_sweeps_programs():
+    """After the sweep, the tornado's rows (fewer than a chunk) run in the sweep's own
+    chunk shape, padded, so no program is compiled for them; the quantities at the centre
+    ride along with the local Jacobian's program; both are the sweep's own values."""
+    import jax
+
+    compiled = []
+
+    def listen(event, duration, fun_name=None, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiled.append(fun_name)
+
+    sweep, d = _sweep(), ds.latin_hypercube(VARS, 10, seed=5)
+    q, _ = sw.evaluate_sweep(sweep, d.x, chunk=8)  # a chunk of 8 and one padded
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        t = sw.tornado(sweep, d, chunk=8)  # 7 rows
+        in_tornado = list(compiled)
+        loc = sw.local_sensitivities(sweep, t["x0"])
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert "jit(<lambda>)" not in in_tornado, in_tornado  # the sweep's chunk program ran them
+    assert "jit(evaluate)" not in compiled, compiled  # no program of the quantities alone
+    x_low = t["x0"].copy()
+    x_low[0] = VARS[0].range[0]
+    q_low, _ = sw.evaluate_sweep(sweep, np.stack([x_low] * 8), chunk=8)
+    np.testing.assert_allclose(t["low"][0], q_low[0], rtol=1e-12)
+    np.testing.assert_allclose(loc["q0"], t["nominal"], rtol=1e-9)
+    assert np.all(np.isfinite(loc["jacobian"])) and np.all(np.isfinite(q))
+
+
 def test_resumed_equals_uninterrupted(design, tmp_path, monkeypatch):
     sweep = _sweep()
     ref = sw.evaluate_sweep(sweep, design.x, chunk=2)

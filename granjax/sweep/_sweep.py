@@ -156,8 +156,8 @@ def local_sensitivities(sweep: Sweep, x0):
     and the normalised elasticities ``(x_j / q_i) d q_i / d x_j``."""
     fwd = eqx.tree_at(lambda s: s.options, sweep, dataclasses.replace(sweep.options, adjoint="forward"))
     x0 = jnp.asarray(x0, dtype=float)
-    q0, status = filter_jit(fwd.evaluate)(x0)
-    J = filter_jit(jax.jacfwd(lambda x: fwd.evaluate(x)[0]))(x0)
+    # one program: the quantities and their status ride along with the Jacobian
+    J, (q0, status) = filter_jit(jax.jacfwd(lambda x: (lambda out: (out[0], out))(fwd.evaluate(x)), has_aux=True))(x0)
     q0, J = np.asarray(q0), np.asarray(J)
     with np.errstate(divide="ignore", invalid="ignore"):
         elasticity = J * np.asarray(x0)[None, :] / q0[:, None]
@@ -166,7 +166,11 @@ def local_sensitivities(sweep: Sweep, x0):
 
 def tornado(sweep: Sweep, design: Design, chunk=1024, devices=None):
     """Quantities at the nominal point and with each variable alone at its low and high
-    value (:attr:`~granjax.sweep._designs.Variable.range`): rows ``nominal, low_1, high_1, ...``."""
+    value (:attr:`~granjax.sweep._designs.Variable.range`): rows ``nominal, low_1, high_1, ...``.
+
+    The rows run in chunks of the design's own shape (``chunk`` rows, or the design's
+    size where it is smaller; the rows padded), so the sweep's compiled programs serve
+    them: a chunk's run costs less than compiling a program of a new shape."""
     x0 = np.array([v.center for v in design.variables])
     rows = [x0]
     for j, v in enumerate(design.variables):
@@ -174,7 +178,11 @@ def tornado(sweep: Sweep, design: Design, chunk=1024, devices=None):
             r = x0.copy()
             r[j] = val
             rows.append(r)
-    q, s = evaluate_sweep(sweep, np.stack(rows), chunk=chunk, devices=devices)
+    rows = np.stack(rows)
+    shape = max(1, min(int(chunk), len(design.x)))  # evaluate_sweep's chunk for the design
+    padded = _padded(rows, shape) if len(rows) < shape else rows
+    q, s = evaluate_sweep(sweep, padded, chunk=shape, devices=devices)
+    q, s = q[: len(rows)], s[: len(rows)]
     return {"x0": x0, "nominal": q[0], "low": q[1::2], "high": q[2::2], "status": s}
 
 
