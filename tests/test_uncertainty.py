@@ -265,6 +265,29 @@ def test_nuts_runs_in_chunks_with_the_whole_runs_keys_and_stops_on_its_budget(mo
     assert lines[0].startswith("  NUTS warm-up 7/500") and lines[-1].startswith("  NUTS draws 14/5000")
 
 
+def test_nuts_warm_up_and_draws_run_in_one_program():
+    """The warm-up and the draws are one compiled program (a leaf says which of them a
+    chunk runs): a run with a warm-up traces the log density as often as one without, and
+    its draws are those of the warm-up's step size."""
+    import jax.numpy as jnp
+
+    from granjax.calibration import _nuts
+
+    traces = [0]
+
+    def logdensity(z):
+        traces[0] += 1  # once per trace, never per step
+        return -0.5 * jnp.sum(z * z * jnp.array([1.0, 4.0]))
+
+    z0 = jnp.asarray(np.random.default_rng(2).standard_normal((2, 2)))
+    drawn = _nuts._chains(logdensity, jnp.eye(2), z0, seed=4, warmup=0, draws=12)
+    alone = traces[0]
+    both = _nuts._chains(logdensity, jnp.eye(2), z0, seed=4, warmup=12, draws=12)
+    assert traces[0] - alone == alone, (alone, traces[0] - alone)
+    assert both[5] == 12 and both[4].shape == (2, 12) and both[0].shape == (2, 12, 2)
+    assert np.all(np.isfinite(both[0])) and not np.array_equal(both[3], drawn[3])  # adapted
+
+
 @pytest.mark.slow
 def test_nuts_on_a_fit_recovers_parameters_and_noise_and_reports_its_diagnostics():
     """NUTS through the driver on a synthetic fit: R-hat near 1, the noise levels sampled

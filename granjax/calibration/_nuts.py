@@ -102,8 +102,8 @@ def mass_matrix_inverse(cov, counts):
 
 
 #: NUTS steps per compiled call: the chains run in chunks, so that a run reports its
-#: progress and stops where its time budget is spent (one program for each of the
-#: warm-up and the draws, whatever their lengths: a chunk's steps past the end are skipped).
+#: progress and stops where its time budget is spent (one program for the warm-up and
+#: the draws, whatever their lengths: a chunk's steps past the end are skipped).
 CHUNK = 10
 
 
@@ -122,38 +122,35 @@ def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws, seconds=None,
     def kernel(step_size):
         return blackjax.nuts(logdensity, step_size, inverse_mass, max_num_doublings=8)
 
-    def warm(carry, xs):
+    def chunk_step(carry, xs, warming):
+        """One NUTS step of a chain: the warm-up's (``warming``: the step size adapted by
+        dual averaging, which the step updates) or a draw's (the adapted size, held). One
+        body for both, so that the warm-up and the draws are one compiled program."""
         key, active = xs
+        state, da, held = carry
 
         def step(carry):
-            state, da = carry
-            state, info = kernel(jnp.exp(da.log_step_size)).step(key, state)
-            return (state, da_update(da, info.acceptance_rate)), info.num_integration_steps.astype(jnp.int32)
+            state, da, held = carry
+            state, info = kernel(jnp.where(warming, jnp.exp(da.log_step_size), held)).step(key, state)
+            da = jax.tree_util.tree_map(lambda new, old: jnp.where(warming, new, old),
+                                        da_update(da, info.acceptance_rate), da)
+            return (state, da, held), (state.position, info.num_integration_steps.astype(jnp.int32),
+                                       jnp.asarray(info.is_divergent, dtype=bool))
+
+        def skip(carry):
+            return carry, (carry[0].position, jnp.zeros((), dtype=jnp.int32), jnp.asarray(False))
 
         # ``active`` is the same for every chain (the step's index): a branch under vmap
-        return jax.lax.cond(active, step, lambda c: (c, jnp.zeros((), dtype=jnp.int32)), carry)
-
-    def sample(carry, xs):
-        key, active = xs
-        state, step_size = carry
-
-        def step(state):
-            state, info = kernel(step_size).step(key, state)
-            return state, (state.position, info.num_integration_steps.astype(jnp.int32),
-                           jnp.asarray(info.is_divergent, dtype=bool))
-
-        def skip(state):
-            return state, (state.position, jnp.zeros((), dtype=jnp.int32), jnp.asarray(False))
-
-        state, out = jax.lax.cond(active, step, skip, state)
-        return (state, step_size), out
+        return jax.lax.cond(active, step, skip, carry)
 
     def init(z0):
-        return kernel(0.5).init(z0), da_init(0.5)
+        return kernel(0.5).init(z0), da_init(0.5), jnp.asarray(0.5, dtype=float)  # the held step size
 
-    def chunk_of(body):
-        return jax.jit(jax.vmap(lambda carry, keys, active: jax.lax.scan(body, carry, (keys, active)),
-                                in_axes=(0, 0, None)))
+    # ``warming`` is a leaf: the warm-up's chunks and the draws' run the same program
+    run_chunk = jax.jit(jax.vmap(
+        lambda carry, keys, active, warming: jax.lax.scan(lambda c, xs: chunk_step(c, xs, warming),
+                                                          carry, (keys, active)),
+        in_axes=(0, 0, None, None)))
 
     chain_keys = jax.random.split(jax.random.PRNGKey(seed), z_init.shape[0])
     halves = jax.vmap(jax.random.split)(chain_keys)
@@ -161,17 +158,17 @@ def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws, seconds=None,
     draw_keys = np.asarray(jax.vmap(lambda k: jax.random.split(k, draws))(halves[:, 1]))
     t0 = time.perf_counter()
 
-    def run(body, carry, keys, n, limit, what, at_least):
-        """``body`` over ``n`` steps in chunks: the final carry, the chunks' outputs, the
-        steps done."""
-        run_chunk, outs, done = chunk_of(body), [], 0
+    def run(warming, carry, keys, n, limit, what, at_least):
+        """The warm-up's or the draws' ``n`` steps in chunks: the final carry, the chunks'
+        outputs, the steps done."""
+        outs, done, warming = [], 0, jnp.asarray(warming)
         while done < n:
             if limit is not None and done >= at_least and time.perf_counter() - t0 >= limit:
                 break
             idx = np.arange(done, done + CHUNK)
             active = jnp.asarray(idx < n)
             k = jnp.asarray(keys[:, np.minimum(idx, n - 1)])
-            carry, out = run_chunk(carry, k, active)
+            carry, out = run_chunk(carry, k, active, warming)
             outs.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[:, : max(0, min(CHUNK, n - done))], out))
             done = min(done + CHUNK, n)
             if log:
@@ -179,12 +176,13 @@ def _chains(logdensity, inverse_mass, z_init, seed, warmup, draws, seconds=None,
         return carry, outs, done
 
     carry = jax.jit(jax.vmap(init))(jnp.asarray(z_init))
-    (state, da), warm_outs, warm_done = run(warm, carry, warm_keys, warmup,
-                                            None if seconds is None else 0.5 * seconds, "warm-up", CHUNK)
-    step_size = jax.vmap(da_final)(da)
-    (_, _), outs, _ = run(sample, (state, step_size), draw_keys, draws, seconds, "draws", 2 * CHUNK)
+    (state, da, _), warm_outs, warm_done = run(True, carry, warm_keys, warmup,
+                                               None if seconds is None else 0.5 * seconds, "warm-up", CHUNK)
+    step_size = jnp.asarray(jax.vmap(da_final)(da), dtype=float)  # as the carry holds it (not weak)
+    _, outs, _ = run(False, (state, da, step_size), draw_keys, draws, seconds, "draws", 2 * CHUNK)
     pos, steps, divergent = (np.concatenate([o[i] for o in outs], axis=1) for i in range(3))
-    warm_steps = np.concatenate(warm_outs, axis=1) if warm_outs else np.zeros((z_init.shape[0], 0), dtype=int)
+    warm_steps = (np.concatenate([o[1] for o in warm_outs], axis=1) if warm_outs
+                  else np.zeros((z_init.shape[0], 0), dtype=int))
     return pos, steps, divergent, np.asarray(step_size), warm_steps, warm_done
 
 
