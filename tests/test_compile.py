@@ -297,7 +297,6 @@ def test_eager_residuals_at_new_parameter_values_trace_nothing_again():
     assert np.all(np.isfinite(r1)) and not np.array_equal(r0, r1) and not np.array_equal(r1, r2)
 
 
-
 def test_a_prediction_simulates_each_group_once():
     """A law predicted, not fitted (a report's comparison): its loss and its evaluation
     come from one run of each group, so it compiles no more driver programs than the

@@ -42,6 +42,12 @@ def _with_max_steps(sweep: Sweep, max_steps: int) -> Sweep:
     return eqx.tree_at(lambda s: s.options, sweep, with_max_steps(sweep.options, max_steps))
 
 
+def _chunk_rows(chunk, n):
+    """The rows of a chunk of a design of ``n`` rows: ``chunk``, or ``n`` where it is fewer
+    (a design smaller than a chunk runs in one program of its own size)."""
+    return max(1, min(int(chunk), max(n, 1)))
+
+
 def _padded(xc, chunk):
     """Rows ``xc`` padded to ``chunk`` with the last row (one compiled shape)."""
     n = len(xc)
@@ -74,7 +80,7 @@ def evaluate_sweep(sweep: Sweep, x, chunk=1024, devices=None, progress=False, st
     n_dev = jax.local_device_count() if devices is None else int(devices)
     if not 1 <= n_dev <= jax.local_device_count():
         raise ValueError(f"sweep: devices = {devices}; this process sees {jax.local_device_count()}")
-    chunk = max(1, min(int(chunk), max(len(x), 1)))
+    chunk = _chunk_rows(chunk, len(x))
     device_list = jax.local_devices()[:n_dev] if n_dev > 1 else [None]
     n_chunks = -(-len(x) // chunk)
     qs = np.full((len(x), len(sweep.quantities)), np.nan)
@@ -156,8 +162,11 @@ def local_sensitivities(sweep: Sweep, x0):
     and the normalised elasticities ``(x_j / q_i) d q_i / d x_j``."""
     fwd = eqx.tree_at(lambda s: s.options, sweep, dataclasses.replace(sweep.options, adjoint="forward"))
     x0 = jnp.asarray(x0, dtype=float)
-    # one program: the quantities and their status ride along with the Jacobian
-    J, (q0, status) = filter_jit(jax.jacfwd(lambda x: (lambda out: (out[0], out))(fwd.evaluate(x)), has_aux=True))(x0)
+    def quantities(x):  # the quantities and their status ride along with the Jacobian: one program
+        out = fwd.evaluate(x)
+        return out[0], out
+
+    J, (q0, status) = filter_jit(jax.jacfwd(quantities, has_aux=True))(x0)
     q0, J = np.asarray(q0), np.asarray(J)
     with np.errstate(divide="ignore", invalid="ignore"):
         elasticity = J * np.asarray(x0)[None, :] / q0[:, None]
@@ -179,7 +188,7 @@ def tornado(sweep: Sweep, design: Design, chunk=1024, devices=None):
             r[j] = val
             rows.append(r)
     rows = np.stack(rows)
-    shape = max(1, min(int(chunk), len(design.x)))  # evaluate_sweep's chunk for the design
+    shape = _chunk_rows(chunk, len(design.x))  # the design's own chunk in evaluate_sweep
     padded = _padded(rows, shape) if len(rows) < shape else rows
     q, s = evaluate_sweep(sweep, padded, chunk=shape, devices=devices)
     q, s = q[: len(rows)], s[: len(rows)]
