@@ -315,7 +315,8 @@ def compiled_for_one_run(environ=None):
     path; ``paper``: each claim's paths), compilation is the whole cost, and a program
     without those passes compiles faster and runs a little slower, with the same results
     to round-off. Fits and sweeps run their programs many times
-    and keep XLA's passes."""
+    and keep XLA's passes (a fit's evaluation, which runs once, is compiled without them
+    program by program: :data:`granjax._xla.ONE_RUN`)."""
     environ = os.environ if environ is None else environ
     if "JAX_DISABLE_MOST_OPTIMIZATIONS" in environ:
         yield

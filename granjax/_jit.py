@@ -29,7 +29,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from ._xla import compiler_options
+from ._xla import compiler_options, one_run_options
 
 from ._private import trace_state_clean
 
@@ -176,37 +176,57 @@ def _top_level() -> bool:
 
 
 class _Jit:
-    """``make(fn)`` (``jax.jit``, ``eqx.filter_jit``) twice, each made at its first use:
-    with :func:`~granjax._xla.compiler_options` for a call made outside any
-    trace, plain inside one (the caller's trace compiles it, with its own options)."""
+    """``make(fn)`` (``jax.jit``, ``eqx.filter_jit``) with the compile options of where it
+    is called, each made at its first use: :func:`~granjax._xla.compiler_options` for a
+    call made outside any trace, plain inside one (the caller's trace compiles it, with
+    its own options). :meth:`once`: outside a trace, also with
+    :func:`~granjax._xla.one_run_options`, for a program that runs once; where those are
+    none, the same compiled program as a call's."""
 
-    __slots__ = ("fn", "make", "plain", "top")
+    __slots__ = ("fn", "make", "made", "top", "lock")
 
     def __init__(self, fn, make):
-        self.fn, self.make, self.plain, self.top = fn, make, None, None
+        self.fn, self.make, self.made, self.top, self.lock = fn, make, {}, None, threading.Lock()
 
-    def _plain(self):
-        if self.plain is None:
-            self.plain = self.make(self.fn)
-        return self.plain
+    def _with(self, options: dict):
+        """The function made with ``options``: one per set of options, shared by the
+        threads that call it (each made function keeps its own traces)."""
+        key = tuple(sorted(options.items()))
+        jitted = self.made.get(key)
+        if jitted is None:
+            with self.lock:
+                jitted = self.made.get(key)
+                if jitted is None:
+                    jitted = self.made[key] = (self.make(self.fn, compiler_options=options) if options
+                                               else self.make(self.fn))
+        return jitted
 
     def __call__(self, *args, **kwargs):
         if not _top_level():
-            return self._plain()(*args, **kwargs)
+            return self._with({})(*args, **kwargs)
         if self.top is None:
-            options = compiler_options()
-            self.top = self.make(self.fn, compiler_options=options) if options else self._plain()
+            self.top = self._with(compiler_options())
         return self.top(*args, **kwargs)
+
+    def once(self, *args, **kwargs):
+        """The call, compiled for one run where it is made outside any trace (the options
+        read at each call: a process that turns ``jax_disable_most_optimizations`` on or
+        off gets the program that setting asks for)."""
+        if not _top_level():
+            return self._with({})(*args, **kwargs)
+        return self._with(dict(compiler_options(), **one_run_options()))(*args, **kwargs)
 
 
 def filter_jit(fn):
     """``eqx.filter_jit(fn)``, with :func:`~granjax._xla.compiler_options` where
     it is called outside any trace (:class:`_Jit`); a plain function, so that it binds as
-    a method too."""
+    a method too. Its ``once`` attribute is the same call compiled for one run
+    (:meth:`_Jit.once`)."""
     jitted = _Jit(fn, eqx.filter_jit)
 
     @functools.wraps(fn)
     def call(*args, **kwargs):
         return jitted(*args, **kwargs)
 
+    call.once = jitted.once
     return call

@@ -127,6 +127,24 @@ def prefer_measured_cpu_flags(environ=None, jaxlib_version: str | None = None, s
     return True
 
 
+#: XLA's options for a program that runs once, for milliseconds (an evaluation's
+#: trajectories, scored and drawn): LLVM without its optimisation passes, as
+#: ``jax_disable_most_optimizations`` compiles. Such a program compiles in about half the
+#: time and runs three to five times as long (milliseconds more), with the same results
+#: to round-off; a program run many times (a fit's Jacobian, a sweep, a sampler, the
+#: bands of an uncertainty) keeps the passes.
+ONE_RUN = (("xla_backend_optimization_level", 0), ("xla_llvm_disable_expensive_passes", True))
+
+
+def one_run_options() -> dict:
+    """:data:`ONE_RUN` as ``jax.jit(..., compiler_options=...)`` takes them; ``{}`` where
+    the process compiles every program so already (``jax_disable_most_optimizations``),
+    so that a program run once is then the same program as any other."""
+    import jax
+
+    return {} if jax.config.values.get("jax_disable_most_optimizations") else dict(ONE_RUN)
+
+
 def compiler_options(environ=None, jaxlib_version: str | None = None) -> dict:
     """The settings of :data:`SETTINGS` that ``XLA_FLAGS`` does not name, as
     ``jax.jit(..., compiler_options=...)`` takes them: ``{}`` where the flags are set

@@ -50,7 +50,11 @@ def test_noisy_recovery_within_two_standard_errors_and_multistart():
 def test_default_job_is_the_demo_calibration(tmp_path):
     from granjax._cli import main
 
-    assert main(["-o", str(tmp_path)]) == 0
+    from _once import once_asked
+
+    with once_asked() as asked:
+        assert main(["-o", str(tmp_path)]) == 0
+    assert asked and all(asked), asked  # the evaluation's programs run once, compiled so
     doc = json.loads((tmp_path / "fit.json").read_text())
     for k, v in demo.DEMO_TRUE.items():
         p = doc["parameters"][k]

@@ -535,3 +535,76 @@ def test_a_laws_multi_parameter_jacobian_compiles_its_loops_as_one_function(name
     theta = jnp.array([float(params[k]) for k in names])
     loops = hoisted_loops(jax.jit(jax.jacfwd(q)).lower(theta).compile().as_text())
     assert {"step_loop", "stage_loop"} <= set(loops), loops
+
+
+def test_a_program_run_once_compiles_without_llvms_passes_where_the_process_keeps_them(tmp_path):
+    """An evaluation's trajectories run once: where the process compiles with XLA's passes
+    (a user's, the command line's; the suite's process compiles without them), their
+    program is compiled without LLVM's (granjax._xla.ONE_RUN), the plain way and from an
+    exported program, with the same results to round-off, while a program that runs many
+    times (an uncertainty's bands) keeps them. Where the passes are off everywhere, a
+    program run once is the program any other call compiles."""
+    import jax
+
+    from granjax._runtime import _export
+    from granjax._xla import ONE_RUN
+    from granjax.calibration._demo import demo_dir
+    from granjax.calibration._programs import FIT_OPTIONS, prepare_tests
+    from granjax.calibration._residuals import simulate_group_compiled
+
+    from _once import compile_options_seen
+
+    def law():  # a new law function each time: new programs, compiled in the test
+        return gj.EvesqueIsotropic(nu_law=gj.CallableNu(fn=lambda p, s: s[0] / (2.0 * (1.0 + p["M"]) * s[2])))
+
+    (g,) = prepare_tests(gj.read_csv_tests(demo_dir() / "demo_drained.csv", "drained", test_id="test_id")[:1], 10)
+    one_run = dict(ONE_RUN)
+    before = jax.config.values["jax_disable_most_optimizations"]
+    try:
+        jax.config.update("jax_disable_most_optimizations", False)
+        user = law()
+        with compile_options_seen() as seen:
+            once = simulate_group_compiled(user, P, g, FIT_OPTIONS, once=True)
+            many = simulate_group_compiled(user, P, g, FIT_OPTIONS)
+        runs = [options for name, options in seen if name == "jit_simulate_group"]
+        assert len(runs) == 2 and one_run.items() <= runs[0].items() and not one_run.keys() & runs[1].keys()
+        try:  # the command line's way: an exported program of granjax's own law
+            _export.enable_exports(tmp_path)
+            with compile_options_seen() as seen:
+                exported = simulate_group_compiled(LAW, P, g, FIT_OPTIONS, once=True)
+        finally:
+            _export._EXPORTS.clear()
+        assert any(one_run.items() <= options.items() for _, options in seen), seen
+        plain = simulate_group_compiled(LAW, P, g, FIT_OPTIONS)
+    finally:
+        jax.config.update("jax_disable_most_optimizations", before)
+    for a, b in ((once, many), (exported, plain)):
+        np.testing.assert_allclose(np.asarray(a.q), np.asarray(b.q), rtol=1e-9, atol=1e-9)
+        assert np.all(np.asarray(a.status) == 0)
+    # the passes off everywhere (the suite's process): one program for both
+    jax.config.update("jax_disable_most_optimizations", True)
+    try:
+        suite = law()
+        with compile_options_seen() as seen:
+            simulate_group_compiled(suite, P, g, FIT_OPTIONS)
+            simulate_group_compiled(suite, P, g, FIT_OPTIONS, once=True)
+        assert [name for name, _ in seen].count("jit_simulate_group") == 1
+    finally:
+        jax.config.update("jax_disable_most_optimizations", before)
+
+
+def test_scores_and_a_predictions_runs_compile_for_one_run():
+    """Every group simulation of a prediction, of its evaluation and of scores asks for a
+    program compiled for one run (a fit's evaluation too: the demo job's test,
+    tests/test_calibration_fits.py; the uncertainty's bands do not:
+    tests/test_uncertainty.py)."""
+    from granjax.calibration._demo import demo_recipe
+
+    from _once import once_asked
+
+    cfg = demo_recipe()
+    drained, undrained = cfg.data[:2], cfg.validate[:1]
+    with once_asked() as asked:
+        gj.prediction(LAW, P, drained, predict=undrained)
+        gj.scores(LAW, P, undrained)
+    assert len(asked) >= 3 and all(asked), asked

@@ -18,6 +18,8 @@ from granjax.calibration import _uncertainty as unc
 from granjax.calibration._labtest import LabTest
 from granjax.calibration._space import Space
 
+from _once import once_asked
+
 
 def test_the_gaussian_of_a_linear_model_is_its_closed_form_posterior():
     """For residuals linear in theta, with Gaussian noise of known levels per block and a
@@ -96,11 +98,20 @@ def laplace_fit():
     held_out = _tests([(80.0, 0.9), (300.0, 0.78), (150.0, 0.85)], 2, "H")
     settings = gj.FitSettings(free=("M", "E_ref", "k_p"), n_points=40, uncertainty="laplace", samples=300)
     start = dict(TRUE, M=2.0, E_ref=20_000.0, k_p=3.0)
-    return gj.fit(gj.EvesqueIsotropic(), fitted, settings, start=start, predict=held_out, log=None), held_out
+    with once_asked() as asked:
+        res = gj.fit(gj.EvesqueIsotropic(), fitted, settings, start=start, predict=held_out, log=None)
+    return res, held_out, asked
+
+
+def test_the_bands_programs_are_compiled_for_many_runs(laplace_fit):
+    """The bands run each group's program once per sample, and the evaluation before them
+    runs the same programs: none of them is compiled for one run (tests/test_compile.py)."""
+    *_, asked = laplace_fit
+    assert len(asked) >= 2 and not any(asked), asked
 
 
 def test_the_noise_of_synthetic_data_is_recovered(laplace_fit):
-    res, _ = laplace_fit
+    res, *_ = laplace_fit
     noise = res.uncertainty["noise"]["drained"]
     for q in ("q", "epsv"):
         assert noise[q]["sigma"] == pytest.approx(NOISE[q], rel=0.15), q
@@ -110,7 +121,7 @@ def test_the_noise_of_synthetic_data_is_recovered(laplace_fit):
 def test_the_intervals_hold_the_truth(laplace_fit):
     """The truth lies well inside each parameter's posterior (a noise level per quantity:
     the single ``s^2`` of the linear standard errors would misweigh q against epsv here)."""
-    res, _ = laplace_fit
+    res, *_ = laplace_fit
     for k, v in res.uncertainty["parameters"].items():
         assert 0 < v["sd"] < 3 * res.se[k], k
         assert abs(v["mean"] - TRUE[k]) < 4 * v["sd"], k
@@ -118,7 +129,7 @@ def test_the_intervals_hold_the_truth(laplace_fit):
 
 
 def test_the_bands_of_a_perfectly_specified_case_cover_about_90_percent(laplace_fit):
-    res, held_out = laplace_fit
+    res, held_out, _ = laplace_fit
     cov = res.uncertainty["coverage"]
     assert set(cov) == {t.id for t in res.evaluation.fitted} | {t.id for t in held_out}
     held = [cov[t.id] for t in held_out]
@@ -135,7 +146,7 @@ def test_the_bands_of_a_perfectly_specified_case_cover_about_90_percent(laplace_
 def test_the_report_carries_the_uncertainty(laplace_fit, tmp_path):
     """fit.json's ``uncertainty`` (method, parameters with mean/sd/q05/q95, coverage,
     noise), summary.csv's coverage column, bands.csv, and the bands drawn in the figure."""
-    res, held_out = laplace_fit
+    res, held_out, _ = laplace_fit
     doc = gj.write_report(tmp_path, res, log=None)
     u = json.loads((tmp_path / "fit.json").read_text())["uncertainty"]
     assert u["method"] == "laplace" and set(u["parameters"]) == {"M", "E_ref", "k_p"}

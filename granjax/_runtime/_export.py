@@ -36,6 +36,7 @@ import jax
 import numpy as np
 
 from ._checks import mode as checks_mode
+from .._xla import compiler_options, one_run_options
 from ..driver import Options, Trajectory, integrate, prepare
 from .._state import as_leaves
 
@@ -113,18 +114,36 @@ def _uncommitted(x):
     return x
 
 
-def call_exported(name, fn, args, unflatten=None, folder=None):
+def call_exported(name, fn, args, unflatten=None, folder=None, once=False):
     """``fn(*args)`` from the exported program of its structure, kept in ``folder``
     (default: the one :func:`enable_exports` set; none: a plain call). Arrays in ``args``
     are the program's inputs; everything else keys it (see the module's docstring).
     ``fn``'s output must be made of tuples, lists and dicts of arrays, or ``unflatten``
-    must rebuild it from its list of leaves."""
+    must rebuild it from its list of leaves. ``once``: a program that runs once, compiled
+    so (:func:`granjax._xla.one_run_options`; ``fn`` is then a :func:`granjax._jit.filter_jit`
+    function, whose ``once`` is called where there is no exported program)."""
     got = _exported(name, fn, args, unflatten, folder)
     if got is None:  # exports off, or a program jax.export cannot hold: the ordinary way
-        return fn(*args)
+        return fn.once(*args) if once else fn(*args)
     exported, leaves = got
-    out = exported.call(*leaves)
+    options = one_run_options() if once else {}
+    out = (_one_run_caller(exported) if options else exported.call)(*leaves)
     return out if unflatten is None else unflatten(list(out))
+
+
+#: An exported program's call compiled for one run, one per program (the in-memory cache
+#: of its ``jax.jit`` then serves a later call)
+_ONE_RUN: OrderedDict = OrderedDict()
+
+
+def _one_run_caller(exported):
+    with _LOCK:
+        caller = _ONE_RUN.get(id(exported))
+        if caller is None or caller[0] is not exported:
+            caller = _ONE_RUN[id(exported)] = (exported, jax.jit(exported.call, compiler_options=dict(compiler_options(), **one_run_options())))
+            if len(_ONE_RUN) > _MAX_LOADED:
+                _ONE_RUN.popitem(last=False)
+    return caller[1]
 
 
 def prepare_exported(name, fn, args, unflatten=None, folder=None) -> bool:

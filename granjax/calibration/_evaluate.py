@@ -82,7 +82,7 @@ def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
     options = options or FIT_OPTIONS
     out = {}
     for g in prepare_tests(tests, n_points):
-        vals, status = group_model_values_compiled(law, params, g, options)
+        vals, status = group_model_values_compiled(law, params, g, options, once=True)
         for i, t in enumerate(g.tests):
             out[t.id] = _score(g, vals, status, i)
     return out
@@ -105,7 +105,7 @@ def not_fitted(score_groups, groups):
     return [g for g in score_groups if not any(_same_paths(g, f) for f in groups)]
 
 
-def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_runs=()) -> Evaluation:
+def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_runs=(), once=True) -> Evaluation:
     """Everything a report shows of ``law`` with ``params``, each model run once.
 
     Args:
@@ -120,6 +120,9 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
         fitted_runs: ``[(group, trajectories)]`` already computed (:func:`fit`'s
             groups at the optimum, from its last Jacobian): a scoring group of the same
             tests takes them instead of being simulated again.
+        once: each of its programs runs once, and is compiled so
+            (:func:`granjax._xla.one_run_options`); ``False`` where they run again (the
+            bands of an uncertainty run the same programs for every sample).
 
     Returns:
         An :class:`Evaluation`. Each test is simulated once, in one batched run per
@@ -131,7 +134,8 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
     out_scores, curves, runs = {}, {}, {}
     score_groups = prepare_tests(list(fitted) + list(predicted), SCORE_POINTS)
     known = {id(g): tr for g in score_groups for f, tr in fitted_runs if _same_paths(g, f)}
-    simulated = iter(simulate_groups_compiled(law, params, [g for g in score_groups if id(g) not in known], options))
+    simulated = iter(simulate_groups_compiled(law, params, [g for g in score_groups if id(g) not in known], options,
+                                              once))
     for g in score_groups:
         tr = known[id(g)] if id(g) in known else next(simulated)
         vals = _model_at_points_jit(tr, jit_key([g])[0])
@@ -147,7 +151,7 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
             tr = jax.tree_util.tree_map(lambda *a: np.stack(a), *[runs[id(t)] for t in g.tests])
             sampled.append((g, _model_at_points_jit(tr, jit_key([g])[0])))
         else:  # a group of tests the evaluation does not hold
-            sampled.append((g, group_model_values_compiled(law, params, g, options)[0]))
+            sampled.append((g, group_model_values_compiled(law, params, g, options, once)[0]))
     return Evaluation(fitted=fitted, predicted=predicted, scores=out_scores, curves=curves, sampled=sampled)
 
 

@@ -197,10 +197,13 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
     prepare_exported("residuals_and_jacobian", _residuals_and_jacobian,
                      (law, base_leaves, space, key_groups, budget[0], theta0), unflatten)
     # (the fitted groups' own trajectories come with the Jacobian at the optimum: only
-    # the scoring groups that are not a fitted group's tests are simulated apart)
+    # the scoring groups that are not a fitted group's tests are simulated apart; each of
+    # those programs runs once, and is compiled so, unless the bands of an uncertainty
+    # run it again for every sample)
+    once = settings.uncertainty == "none"
     prefetch = Background(simulate_groups_compiled, law, base,
                           not_fitted(prepare_tests(list(tests) + list(predict), SCORE_POINTS), groups),
-                          options) if evaluate_tests else None
+                          options, once) if evaluate_tests else None
 
     grad_options = dataclasses.replace(options, adjoint="auto")  # forward mode inside, for a fit's few parameters
 
@@ -223,7 +226,7 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
     se, corr = standard_errors(J, ssr, [name in held for name in free])
     if prefetch is not None:
         prefetch.wait()  # before the evaluation, which then compiles nothing
-    evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs) if evaluate_tests else None
+    evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs, once) if evaluate_tests else None
     uncertainty = None
     if evaluate_tests:
         uncertainty = _uncertainty(settings, log, law, params, space, best["theta"], r_opt, J_theta, groups, tests,
@@ -319,7 +322,7 @@ def prediction(law, params, tests, settings: FitSettings | None = None, *, predi
     options = options or FIT_OPTIONS
     # each group runs once, in the evaluation's own program: the loss is computed from the
     # same trajectories that the evaluation scores
-    runs = simulate_groups_compiled(law, params, groups, options)
+    runs = simulate_groups_compiled(law, params, groups, options, once=True)
     r = np.asarray(residuals_of_runs_compiled(groups, runs))
     evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs=list(zip(groups, runs)))
     return FitResult(law=law, params=params, free=(), theta=jnp.zeros(0), loss=float(r @ r), se={},

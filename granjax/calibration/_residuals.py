@@ -126,30 +126,32 @@ def path_key(g: Prepared) -> Prepared:
 _simulate_group_jit = filter_jit(simulate_group)
 
 
-def simulate_group_compiled(law, params, g: Prepared, options):
+def simulate_group_compiled(law, params, g: Prepared, options, once=False):
     """:func:`simulate_group` under one ``filter_jit`` (reused by scores, plots,
     reports), from an exported program where the command line enabled them
-    (:func:`granjax._runtime._export.call_exported`)."""
+    (:func:`granjax._runtime._export.call_exported`). ``once``: the program runs once
+    (an evaluation's scores and curves), and is compiled so
+    (:func:`granjax._xla.one_run_options`)."""
     params, options = as_leaves(({k: np.asarray(v, dtype=float) for k, v in params.items()}, options))
     x0 = jax.eval_shape(law.init_internal, params, g.state0.sigma[0], g.state0.v[0])  # its structure
     return call_exported("simulate_group", _simulate_group_jit, (law, params, path_key(g), options),
-                         trajectory_unflatten(x0))
+                         trajectory_unflatten(x0), once=once)
 
 
-def simulate_groups_compiled(law, params, groups, options):
+def simulate_groups_compiled(law, params, groups, options, once=False):
     """:func:`simulate_group_compiled` of each of ``groups``, each in its own thread, so
     that their programs compile side by side: XLA compiles without Python's lock, and a
     first evaluation (a drained and an undrained group, say) waits for its longest
     program, not for their sum."""
     groups = list(groups)
     if len(groups) < 2:
-        return [simulate_group_compiled(law, params, g, options) for g in groups]
-    runs = [Background(simulate_group_compiled, law, params, g, options) for g in groups]
+        return [simulate_group_compiled(law, params, g, options, once) for g in groups]
+    runs = [Background(simulate_group_compiled, law, params, g, options, once) for g in groups]
     return [run.result() for run in runs]
 
 
-def group_model_values_compiled(law, params, g: Prepared, options):
-    tr = simulate_group_compiled(law, params, g, options)
+def group_model_values_compiled(law, params, g: Prepared, options, once=False):
+    tr = simulate_group_compiled(law, params, g, options, once)
     return model_at_points(tr, g), tr.status
 
 
