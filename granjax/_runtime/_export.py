@@ -36,7 +36,8 @@ import jax
 import numpy as np
 
 from ._checks import mode as checks_mode
-from .._xla import compiler_options, one_run_options
+from .._jit import _Jit
+from .._xla import one_run_options
 from ..driver import Options, Trajectory, integrate, prepare
 from .._state import as_leaves
 
@@ -126,24 +127,23 @@ def call_exported(name, fn, args, unflatten=None, folder=None, once=False):
     if got is None:  # exports off, or a program jax.export cannot hold: the ordinary way
         return fn.once(*args) if once else fn(*args)
     exported, leaves = got
-    options = one_run_options() if once else {}
-    out = (_one_run_caller(exported) if options else exported.call)(*leaves)
+    out = _caller(exported).once(*leaves) if once and one_run_options() else exported.call(*leaves)
     return out if unflatten is None else unflatten(list(out))
 
 
-#: An exported program's call compiled for one run, one per program (the in-memory cache
-#: of its ``jax.jit`` then serves a later call)
-_ONE_RUN: OrderedDict = OrderedDict()
+#: Each exported program's call under :class:`granjax._jit._Jit`, for a call compiled for
+#: one run (its ``jax.jit`` kept, so that its in-memory cache serves a later call)
+_CALLERS: OrderedDict = OrderedDict()
 
 
-def _one_run_caller(exported):
+def _caller(exported) -> _Jit:
     with _LOCK:
-        caller = _ONE_RUN.get(id(exported))
-        if caller is None or caller[0] is not exported:
-            caller = _ONE_RUN[id(exported)] = (exported, jax.jit(exported.call, compiler_options=dict(compiler_options(), **one_run_options())))
-            if len(_ONE_RUN) > _MAX_LOADED:
-                _ONE_RUN.popitem(last=False)
-    return caller[1]
+        hit = _CALLERS.get(id(exported))
+        if hit is None or hit[0] is not exported:
+            hit = _CALLERS[id(exported)] = (exported, _Jit(exported.call, jax.jit))
+            if len(_CALLERS) > _MAX_LOADED:
+                _CALLERS.popitem(last=False)
+    return hit[1]
 
 
 def prepare_exported(name, fn, args, unflatten=None, folder=None) -> bool:
