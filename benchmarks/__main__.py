@@ -61,6 +61,10 @@ def machine():
             "device": str(jax.devices()[0]), "platform": platform.platform()}
 
 
+#: the entries of results.json that other tools write (``benchmarks.samplers``), kept
+KEPT = ("samplers",)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks")
     ap.add_argument("--quick", action="store_true", help="smaller batches (within 5 minutes on 2 cores)")
@@ -216,7 +220,12 @@ def main(argv=None):
     if args.kfs:
         res["kfs_calibration"] = kfs_benchmark(args.quick)
 
-    Path(args.output).write_text(json.dumps(res, indent=2))
+    # what other tools of benchmarks/ wrote into the same file (``python -m
+    # benchmarks.samplers``: ``samplers``) is theirs, and stays
+    out = Path(args.output)
+    earlier = json.loads(out.read_text()) if out.exists() else {}
+    res.update({k: earlier[k] for k in KEPT if k in earlier})
+    out.write_text(json.dumps(res, indent=2))
     print(f"machine: {res['machine']['cpu']} ({res['machine']['cores']} cores), jax {res['machine']['jax']}, "
           f"{res['machine']['device']}")
     rows = [
