@@ -41,3 +41,26 @@ def once_asked():
         yield asked
     finally:
         _residuals.call_exported = call_exported
+
+
+@contextlib.contextmanager
+def once_used(module, name):
+    """How the :func:`granjax._jit.filter_jit` function ``module.name`` is called inside:
+    ``True`` for each call compiled for one run (its ``once``), ``False`` for each plain
+    call."""
+    jitted, used = getattr(module, name), []
+
+    class Spy:
+        def __call__(self, *args, **kwargs):
+            used.append(False)
+            return jitted(*args, **kwargs)
+
+        def once(self, *args, **kwargs):
+            used.append(True)
+            return jitted.once(*args, **kwargs)
+
+    setattr(module, name, Spy())
+    try:
+        yield used
+    finally:
+        setattr(module, name, jitted)

@@ -397,8 +397,27 @@ def test_kfs_hyperbolic_stiffness_fits_the_drained_tests(kfs):
 # --- the command line ----------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_calibrate_files_on_the_command_line(tmp_path):
+def test_calibrate_files_on_the_command_line(tmp_path, monkeypatch):
+    import threading
+
     from granjax._cli import main
+    from granjax.calibration import _fit, _job
+
+    # the side-by-side fit starts once the main fit's program is traced (its tracing would
+    # otherwise take turns with the main fit's, under Python's lock)
+    events, prepare, compare = [], _fit.prepare_exported, _job.compare_fits
+
+    def traced(*args, **kwargs):
+        out = prepare(*args, **kwargs)
+        events.append(("traced", threading.current_thread() is threading.main_thread()))
+        return out
+
+    def comparisons(*args, **kwargs):
+        events.append(("comparisons", threading.current_thread() is threading.main_thread()))
+        return compare(*args, **kwargs)
+
+    monkeypatch.setattr(_fit, "prepare_exported", traced)
+    monkeypatch.setattr(_job, "compare_fits", comparisons)
 
     # only M and E_ref are fitted: the other parameters of the data are the law's defaults
     truth = dict(gj.EvesqueIsotropic().default_params(), M=2.3, E_ref=25_000.0)
@@ -412,6 +431,7 @@ def test_calibrate_files_on_the_command_line(tmp_path):
     out = tmp_path / "report"
     assert main(["calibrate", str(f), "--kind", "drained", "--test-id", "test", "--free", "M,E_ref",
                  "--compare", "evesque", "-o", str(out)]) == 0
+    assert events[:2] == [("traced", True), ("comparisons", False)], events
     doc = json.loads((out / "fit.json").read_text())
     # the side-by-side fit (here the law's full default parameter set; mcc in kfs.toml)
     assert set(doc["parameters"]) == {"M", "E_ref"} and doc["comparison"]["law"] == "evesque"

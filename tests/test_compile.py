@@ -597,14 +597,17 @@ def test_scores_and_a_predictions_runs_compile_for_one_run():
     """Every group simulation of a prediction, of its evaluation and of scores asks for a
     program compiled for one run (a fit's evaluation too: the demo job's test,
     tests/test_calibration_fits.py; the uncertainty's bands do not:
-    tests/test_uncertainty.py)."""
+    tests/test_uncertainty.py), and so does the evaluation's model at each group's
+    points, which nothing runs again."""
+    from granjax.calibration import _evaluate
     from granjax.calibration._demo import demo_recipe
 
-    from _once import once_asked
+    from _once import once_asked, once_used
 
     cfg = demo_recipe()
     drained, undrained = cfg.data[:2], cfg.validate[:1]
-    with once_asked() as asked:
+    with once_asked() as asked, once_used(_evaluate, "_model_at_points_jit") as at_points:
         gj.prediction(LAW, P, drained, predict=undrained)
         gj.scores(LAW, P, undrained)
     assert len(asked) >= 3 and all(asked), asked
+    assert len(at_points) >= 2 and all(at_points), at_points

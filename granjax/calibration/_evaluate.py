@@ -89,7 +89,9 @@ def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
 
 
 #: the model at a group's sampled points, one compiled program per group structure (not
-#: a dozen eager operations, each a compilation the first time in a process)
+#: a dozen eager operations, each a compilation the first time in a process); an
+#: evaluation runs each once (an uncertainty's bands too run their trajectories again,
+#: not this), so it is compiled for one run (``.once``)
 _model_at_points_jit = filter_jit(model_at_points)
 
 
@@ -138,7 +140,7 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
                                               once))
     for g in score_groups:
         tr = known[id(g)] if id(g) in known else next(simulated)
-        vals = _model_at_points_jit(tr, jit_key([g])[0])
+        vals = _model_at_points_jit.once(tr, jit_key([g])[0])
         tr = jax.tree_util.tree_map(np.asarray, tr)  # sliced per test on the host
         for i, t in enumerate(g.tests):
             one = jax.tree_util.tree_map(lambda a, i=i: a[i], tr)
@@ -149,7 +151,7 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
     for g in groups:  # the same trajectories, at the fit's sampled points
         if all(id(t) in runs for t in g.tests):
             tr = jax.tree_util.tree_map(lambda *a: np.stack(a), *[runs[id(t)] for t in g.tests])
-            sampled.append((g, _model_at_points_jit(tr, jit_key([g])[0])))
+            sampled.append((g, _model_at_points_jit.once(tr, jit_key([g])[0])))
         else:  # a group of tests the evaluation does not hold
             sampled.append((g, group_model_values_compiled(law, params, g, options, once)[0]))
     return Evaluation(fitted=fitted, predicted=predicted, scores=out_scores, curves=curves, sampled=sampled)

@@ -130,7 +130,7 @@ def standard_errors(J, ssr, held):
 
 
 def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=(), options=None, log=print,
-        on_iter=None, evaluate_tests=True, **changes) -> FitResult:
+        on_iter=None, evaluate_tests=True, on_traced=None, **changes) -> FitResult:
     """Fit the free parameters of ``law`` to ``tests``; returns a :class:`FitResult`.
 
     Args:
@@ -145,12 +145,19 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
         log: where progress goes (``None``: nowhere).
         on_iter: a checkpoint hook (below).
         evaluate_tests: compute the report's evaluation at the optimum (below).
+        on_traced: called (with no argument) once the fit's own program is traced,
+            before it compiles (below).
         **changes: fields of :class:`FitSettings` over ``settings``
             (``fit(law, tests, free=("M",), n_points=30)``).
 
     ``on_iter(start, params, loss, history)`` is called after every accepted step with the
     physical parameters reached (a checkpoint: ``granjax calibrate`` writes it to
     ``progress.json`` so that an interrupted fit loses nothing and ``--resume`` goes on).
+
+    ``on_traced()`` is called once, where the fit's program has been traced and before it
+    compiles (where the command line exports programs; elsewhere before anything is
+    traced): work started there (the command line's comparison fits) traces beside the
+    fit's compilation instead of taking turns with its tracing under Python's lock.
 
     At the optimum it computes everything a report shows (:func:`evaluate`: the scores
     and curves of ``tests`` and of the ``predict`` tests, and the model at the fit's
@@ -196,6 +203,8 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
     # first, where it is exported)
     prepare_exported("residuals_and_jacobian", _residuals_and_jacobian,
                      (law, base_leaves, space, key_groups, budget[0], theta0), unflatten)
+    if on_traced is not None:
+        on_traced()
     # (the fitted groups' own trajectories come with the Jacobian at the optimum: only
     # the scoring groups that are not a fitted group's tests are simulated apart; each of
     # those programs runs once, and is compiled so, unless the bands of an uncertainty

@@ -62,6 +62,29 @@ def compare_fits(tests, recipe, log, predict=None, starts=None, failed=None):
     return out
 
 
+def comparisons_beside(tests, recipe, log, **kwargs):
+    """``(start, result)`` for the recipe's comparison fits on ``tests`` beside a fit of
+    the recipe's law (they need nothing of it). ``start()``, the fit's ``on_traced``,
+    starts :func:`compare_fits` (``kwargs`` its own) in a thread of its own, once the main
+    fit's program is traced: their tracing would otherwise take turns with its under
+    Python's lock, where now the main program compiles while theirs trace. ``result()``
+    waits for them, writes their log (held until then) to ``log``, and returns their
+    ``[(name, result)]`` (none where the recipe compares no law)."""
+    held, running = [], []
+
+    def start():
+        if recipe.compare.laws and not running:
+            running.append(Background(compare_fits, tests, recipe, held.append if log else None, **kwargs))
+
+    def result():
+        out = running[0].result() if running else []
+        for line in held:
+            log(line)
+        return out
+
+    return start, result
+
+
 #: The cross-kind protocol: the kinds each row fits (the others are predicted).
 PROTOCOL = (("drained", ("drained",)), ("drained + oedometric", ("drained", "oedometric")),
             ("all", ("drained", "oedometric", "undrained")))
@@ -121,11 +144,11 @@ def cross_kind_protocol(recipe, log, done=None):
             if log:
                 log(f"\ncross-kind protocol: fitted on {label} ({len(fitted)} tests), {len(predicted)} predicted")
             start = dict(recipe.params, **(previous[0][1].params if previous else {}))
-            main = fit(recipe.law, fitted, recipe.fit.replace(uncertainty="none"), start=start, log=log,
-                       predict=predicted)
-            results = [(recipe.law.name, main)]
             starts = {name: r.params for name, r in previous[1:]} if previous else None
-            results += compare_fits(fitted, recipe, log, predict=predicted, starts=starts)
+            start_comparisons, comparisons = comparisons_beside(fitted, recipe, log, predict=predicted, starts=starts)
+            main = fit(recipe.law, fitted, recipe.fit.replace(uncertainty="none"), start=start, log=log,
+                       predict=predicted, on_traced=start_comparisons)
+            results = [(recipe.law.name, main)] + comparisons()
         previous = results
         rows += protocol_rows(label, [r for _, r in results], everything, ids)
     return rows
@@ -279,19 +302,14 @@ def _run(recipe, out, log, resume, figure_worker):
         log(f"free: {', '.join(recipe.free)}; method {s.method}, {s.starts} start(s), seed {s.seed}")
         for k, where in recipe.start_from.items():
             log(f"  start {k} = {recipe.params[k]:.5g}  ({where})")
-    # the comparison laws' fits need nothing of the main fit: they run beside it (their
-    # programs compile while the main fit's do), their log held until the main fit's ends
-    held, failed = [], {}
-    comparisons = (Background(compare_fits, fitted, recipe, held.append if log else None, failed=failed)
-                   if recipe.compare.laws else None)
+    failed = {}
+    start_comparisons, comparisons = comparisons_beside(fitted, recipe, log, failed=failed)
     res = fit(recipe.law, fitted, recipe.fit.replace(starts=1) if earlier else recipe.fit, start=start, log=log,
-              on_iter=checkpoint, predict=recipe.validate)
+              on_iter=checkpoint, predict=recipe.validate, on_traced=start_comparisons)
     if earlier:
         res.history = earlier + res.history[1:]
     checkpoint(0, {k: float(v) for k, v in res.params.items()}, res.loss, res.history[len(earlier):], finished=True)
-    compared = [] if comparisons is None else comparisons.result()
-    for line in held:
-        log(line)
+    compared = comparisons()
     compare = [r for _, r in compared]
     protocol = None
     if recipe.cross_kind:
