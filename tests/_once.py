@@ -29,11 +29,13 @@ def compile_options_seen():
 
 @contextlib.contextmanager
 def once_asked():
-    """The ``once`` of each group simulation (``simulate_group_compiled``) asked for inside."""
+    """``(program, once)`` of each of the calibration's group programs called inside: a
+    group's trajectories (``simulate_group``), an uncertainty's bands
+    (``group_values_of_each``)."""
     asked, call_exported = [], _residuals.call_exported
 
     def spy(name, *args, once=False, **kwargs):
-        asked.append(once)
+        asked.append((name, once))
         return call_exported(name, *args, once=once, **kwargs)
 
     _residuals.call_exported = spy

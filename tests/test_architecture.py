@@ -199,7 +199,7 @@ LAYERS = {
     "granjax.calibration": {"granjax.driver", "granjax.laws", "granjax._runtime"},
     "granjax.paper": {"granjax.driver", "granjax.laws", "granjax._runtime"},
 }
-GROUND = {"granjax._env", "granjax._private", "granjax._xla", "granjax._conventions", "granjax._status", "granjax._state", "granjax._jit", "granjax._io", "granjax._plot",
+GROUND = {"granjax._env", "granjax._private", "granjax._xla", "granjax._conventions", "granjax._status", "granjax._state", "granjax._jit", "granjax._io", "granjax._plot", "granjax._rows",
           "granjax._version"}
 
 

@@ -54,7 +54,7 @@ def test_default_job_is_the_demo_calibration(tmp_path):
 
     with once_asked() as asked:
         assert main(["-o", str(tmp_path)]) == 0
-    assert asked and all(asked), asked  # the evaluation's programs run once, compiled so
+    assert asked and all(once for _, once in asked), asked  # the evaluation's programs run once, compiled so
     doc = json.loads((tmp_path / "fit.json").read_text())
     for k, v in demo.DEMO_TRUE.items():
         p = doc["parameters"][k]

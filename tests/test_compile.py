@@ -609,5 +609,5 @@ def test_scores_and_a_predictions_runs_compile_for_one_run():
     with once_asked() as asked, once_used(_evaluate, "_model_at_points_jit") as at_points:
         gj.prediction(LAW, P, drained, predict=undrained)
         gj.scores(LAW, P, undrained)
-    assert len(asked) >= 3 and all(asked), asked
+    assert len(asked) >= 3 and all(once for _, once in asked), asked
     assert len(at_points) >= 2 and all(at_points), at_points

@@ -104,10 +104,35 @@ def laplace_fit():
 
 
 def test_the_bands_programs_are_compiled_for_many_runs(laplace_fit):
-    """The bands run each group's program once per sample, and the evaluation before them
-    runs the same programs: none of them is compiled for one run (tests/test_compile.py)."""
+    """The bands run each group's program of their own (vmapped over the samples) for
+    every chunk of samples: it is not compiled for one run, while the evaluation's
+    programs, which run once, are (tests/test_compile.py)."""
     *_, asked = laplace_fit
-    assert len(asked) >= 2 and not any(asked), asked
+    bands = [once for name, once in asked if name == "group_values_of_each"]
+    trajectories = [once for name, once in asked if name == "simulate_group"]
+    assert len(bands) >= 2 and not any(bands), asked
+    assert trajectories and all(trajectories), asked
+
+
+def test_the_bands_runs_are_each_samples_own_run(laplace_fit):
+    """The bands' program (each group's model at its points, vmapped over the samples, a
+    fixed number of samples a call, the last call padded) gives what each sample's own
+    run gives, in order, whatever the number of samples and of calls."""
+    from granjax.calibration._programs import SCORE_POINTS, prepare_tests
+    from granjax.calibration._residuals import group_model_values_compiled, group_model_values_of_each
+
+    res, held_out, _ = laplace_fit
+    law = gj.EvesqueIsotropic()
+    sets = [dict(res.params, M=m, k_p=k) for m, k in ((2.1, 3.0), (2.3, 3.3), (2.5, 3.6))]
+    (g,) = prepare_tests(held_out[:2], SCORE_POINTS)
+    values, status = group_model_values_of_each(law, sets, g, cal.FIT_OPTIONS, per_call=2)
+    assert status.shape[:2] == (3, 2) and np.all(status == 0)
+    for i, params in enumerate(sets):
+        own, own_status = group_model_values_compiled(law, params, g, cal.FIT_OPTIONS)
+        assert np.array_equal(status[i], np.asarray(own_status))
+        for q in g.data:
+            assert values[q].shape == (3,) + np.asarray(own[q]).shape
+            np.testing.assert_allclose(values[q][i], np.asarray(own[q]), rtol=1e-9, atol=1e-9 * np.max(np.abs(own[q])))
 
 
 def test_the_noise_of_synthetic_data_is_recovered(laplace_fit):

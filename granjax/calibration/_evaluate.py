@@ -90,8 +90,7 @@ def scores(law, params, tests, n_points=SCORE_POINTS, options=None):
 
 #: the model at a group's sampled points, one compiled program per group structure (not
 #: a dozen eager operations, each a compilation the first time in a process); an
-#: evaluation runs each once (an uncertainty's bands too run their trajectories again,
-#: not this), so it is compiled for one run (``.once``)
+#: evaluation runs each once, so it is compiled for one run (``.once``)
 _model_at_points_jit = filter_jit(model_at_points)
 
 
@@ -107,7 +106,7 @@ def not_fitted(score_groups, groups):
     return [g for g in score_groups if not any(_same_paths(g, f) for f in groups)]
 
 
-def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_runs=(), once=True) -> Evaluation:
+def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_runs=()) -> Evaluation:
     """Everything a report shows of ``law`` with ``params``, each model run once.
 
     Args:
@@ -122,14 +121,12 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
         fitted_runs: ``[(group, trajectories)]`` already computed (:func:`fit`'s
             groups at the optimum, from its last Jacobian): a scoring group of the same
             tests takes them instead of being simulated again.
-        once: each of its programs runs once, and is compiled so
-            (:func:`granjax._xla.one_run_options`); ``False`` where they run again (the
-            bands of an uncertainty run the same programs for every sample).
 
     Returns:
         An :class:`Evaluation`. Each test is simulated once, in one batched run per
         group of the scoring groups: its trajectory gives its scores, its curve and,
-        for a fitted test, its model values at the fit's own sampled points.
+        for a fitted test, its model values at the fit's own sampled points. Each of its
+        programs runs once, and is compiled so (:func:`granjax._xla.one_run_options`).
     """
     options = options or FIT_OPTIONS
     fitted, predicted = tuple(fitted), tuple(predicted)
@@ -137,7 +134,7 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
     score_groups = prepare_tests(list(fitted) + list(predicted), SCORE_POINTS)
     known = {id(g): tr for g in score_groups for f, tr in fitted_runs if _same_paths(g, f)}
     simulated = iter(simulate_groups_compiled(law, params, [g for g in score_groups if id(g) not in known], options,
-                                              once))
+                                              once=True))
     for g in score_groups:
         tr = known[id(g)] if id(g) in known else next(simulated)
         vals = _model_at_points_jit.once(tr, jit_key([g])[0])
@@ -153,7 +150,7 @@ def evaluate(law, params, fitted, predicted=(), groups=(), options=None, fitted_
             tr = jax.tree_util.tree_map(lambda *a: np.stack(a), *[runs[id(t)] for t in g.tests])
             sampled.append((g, _model_at_points_jit.once(tr, jit_key([g])[0])))
         else:  # a group of tests the evaluation does not hold
-            sampled.append((g, group_model_values_compiled(law, params, g, options, once)[0]))
+            sampled.append((g, group_model_values_compiled(law, params, g, options, once=True)[0]))
     return Evaluation(fitted=fitted, predicted=predicted, scores=out_scores, curves=curves, sampled=sampled)
 
 

@@ -24,7 +24,7 @@ from .._status import StopReason
 from ..driver import FIRST_PASS_STEPS, with_max_steps
 from ._optimise import adam, levenberg_marquardt, not_informed
 from ._settings import FitSettings, settings_from
-from ._uncertainty import laplace
+from ._uncertainty import laplace, warm_up_bands
 from ._programs import FIT_OPTIONS, SCORE_POINTS, prepare_tests
 from ._residuals import (
     _loss_and_grad,
@@ -207,12 +207,13 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
         on_traced()
     # (the fitted groups' own trajectories come with the Jacobian at the optimum: only
     # the scoring groups that are not a fitted group's tests are simulated apart; each of
-    # those programs runs once, and is compiled so, unless the bands of an uncertainty
-    # run it again for every sample)
-    once = settings.uncertainty == "none"
+    # those programs runs once, and is compiled so). An uncertainty's bands run programs
+    # of their own (vmapped over its samples), compiled beside the fit's too.
     prefetch = Background(simulate_groups_compiled, law, base,
                           not_fitted(prepare_tests(list(tests) + list(predict), SCORE_POINTS), groups),
-                          options, once) if evaluate_tests else None
+                          options, True) if evaluate_tests else None
+    bands = (Background(warm_up_bands, law, base, list(tests) + list(predict), options, settings.samples)
+             if evaluate_tests and settings.uncertainty != "none" else None)
 
     grad_options = dataclasses.replace(options, adjoint="auto")  # forward mode inside, for a fit's few parameters
 
@@ -235,8 +236,10 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
     se, corr = standard_errors(J, ssr, [name in held for name in free])
     if prefetch is not None:
         prefetch.wait()  # before the evaluation, which then compiles nothing
-    evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs, once) if evaluate_tests else None
+    evaluation = evaluate(law, params, tests, predict, groups, options, fitted_runs) if evaluate_tests else None
     uncertainty = None
+    if bands is not None:
+        bands.wait()  # before the bands, which then compile nothing
     if evaluate_tests:
         uncertainty = _uncertainty(settings, log, law, params, space, best["theta"], r_opt, J_theta, groups, tests,
                                    predict, options)

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._jit import filter_jit, leaf_jit
+from .._rows import chunk_rows, padded
 from .._runtime import Background, call_exported, trajectory_structure, trajectory_unflatten
 from .._state import MaterialState, as_leaves
 from .._status import Status
@@ -153,6 +154,37 @@ def simulate_groups_compiled(law, params, groups, options, once=False):
 def group_model_values_compiled(law, params, g: Prepared, options, once=False):
     tr = simulate_group_compiled(law, params, g, options, once)
     return model_at_points(tr, g), tr.status
+
+
+@filter_jit
+def _group_values_of_each(law, params, g: Prepared, options):
+    return jax.vmap(lambda p: group_model_values(law, p, g, options))(params)
+
+
+#: parameter sets per vmapped call of :func:`group_model_values_of_each`
+SETS_PER_CALL = 50
+
+
+def group_model_values_of_each(law, param_sets, g: Prepared, options, per_call=SETS_PER_CALL):
+    """:func:`group_model_values` of each of ``param_sets`` (dicts of the same names: an
+    uncertainty's samples), ``per_call`` sets to a vmapped call (the last call padded with
+    the last set, so that any number of sets compiles one program, exported where the
+    command line enables it). Returns ``(values, status)`` as NumPy arrays: ``{quantity:
+    (sets, tests, points)}`` and ``(sets, tests, stages)``."""
+    names = list(param_sets[0])
+    rows = np.array([[float(p[k]) for k in names] for p in param_sets])
+    per_call = chunk_rows(per_call, len(rows))
+    key, options = jit_key([g])[0], as_leaves(options)
+    values, status = {}, []
+    for lo in range(0, len(rows), per_call):
+        part = padded(rows[lo:lo + per_call], per_call)
+        vals, st = call_exported("group_values_of_each", _group_values_of_each,
+                                 (law, {k: part[:, i] for i, k in enumerate(names)}, key, options))
+        n = min(per_call, len(rows) - lo)
+        for q, v in vals.items():
+            values.setdefault(q, []).append(np.asarray(v)[:n])
+        status.append(np.asarray(st)[:n])
+    return {q: np.concatenate(v) for q, v in values.items()}, np.concatenate(status)
 
 
 def residual_fn(law, base_params, space, groups, options):

@@ -40,7 +40,8 @@ import numpy as np
 
 from ._kinds import STRESS_LIKE
 from ._programs import SCORE_POINTS, prepare_tests, residual_scale
-from ._residuals import group_model_values_compiled, residual_order
+from .._rows import chunk_rows
+from ._residuals import SETS_PER_CALL, group_model_values_of_each, residual_order
 
 #: The uncertainty levels a fit offers (``"none"``: the fit's point estimate alone).
 UNCERTAINTY_METHODS = ("none", "laplace", "nuts")
@@ -198,20 +199,30 @@ def summary(values):
             "q05": float(np.quantile(values, BAND[0])), "q95": float(np.quantile(values, BAND[1]))}
 
 
+def warm_up_bands(law, params, tests, options, samples):
+    """Compile the programs that :func:`run_bands` runs for ``samples`` parameter sets over
+    ``tests``, by one call of each with ``params`` (a fit starts this beside its own
+    compilation, so that its bands compile nothing)."""
+    per_call = chunk_rows(SETS_PER_CALL, samples)
+    for g in prepare_tests(tests, SCORE_POINTS):
+        group_model_values_of_each(law, [params] * per_call, g, options)
+
+
 def run_bands(law, samples, tests, noise, options, rng):
-    """Each parameter set of ``samples`` over ``tests`` at the scoring points (one compiled
-    program per group, reused for every sample); the bands, each test's coverage and the
-    number of samples whose runs failed (a non-finite value: left out of the bands)."""
+    """Each parameter set of ``samples`` over ``tests`` at the scoring points (vmapped over
+    the samples: one compiled program per group, :func:`group_model_values_of_each`); the
+    bands, each test's coverage and the number of samples whose runs failed (a non-finite
+    value: left out of the bands)."""
     bands, coverage, used_noise, failed = {}, {}, {}, set()
     if not samples or not tests:
         return dict(bands, _noise=used_noise), coverage, 0
     for g in prepare_tests(tests, SCORE_POINTS):
-        runs = [group_model_values_compiled(law, params, g, options)[0] for params in samples]
+        values, _ = group_model_values_of_each(law, samples, g, options)
         x = np.asarray(g.x)
         inside = {t.id: [] for t in g.tests}
         for q in g.data:
             data = np.asarray(g.data[q])
-            model = np.stack([np.asarray(v[q]) for v in runs])  # samples x tests x points
+            model = values[q]  # samples x tests x points
             bad = ~np.all(np.isfinite(model), axis=(1, 2))
             failed.update(np.flatnonzero(bad).tolist())
             model = model[~bad]

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._jit import filter_jit
+from .._rows import chunk_rows, padded
 from .._status import Status
 from ..driver import FIRST_PASS_STEPS, with_max_steps
 from ._designs import Design
@@ -40,18 +41,6 @@ _BATCH = filter_jit(lambda sweep, xs: jax.vmap(sweep.evaluate)(xs))
 
 def _with_max_steps(sweep: Sweep, max_steps: int) -> Sweep:
     return eqx.tree_at(lambda s: s.options, sweep, with_max_steps(sweep.options, max_steps))
-
-
-def _chunk_rows(chunk, n):
-    """The rows of a chunk of a design of ``n`` rows: ``chunk``, or ``n`` where it is fewer
-    (a design smaller than a chunk runs in one program of its own size)."""
-    return max(1, min(int(chunk), max(n, 1)))
-
-
-def _padded(xc, chunk):
-    """Rows ``xc`` padded to ``chunk`` with the last row (one compiled shape)."""
-    n = len(xc)
-    return xc if n == chunk else np.concatenate([xc, np.repeat(xc[-1:], chunk - n, axis=0)])
 
 
 def evaluate_sweep(sweep: Sweep, x, chunk=1024, devices=None, progress=False, store=None, timeout=86400.0):
@@ -80,7 +69,7 @@ def evaluate_sweep(sweep: Sweep, x, chunk=1024, devices=None, progress=False, st
     n_dev = jax.local_device_count() if devices is None else int(devices)
     if not 1 <= n_dev <= jax.local_device_count():
         raise ValueError(f"sweep: devices = {devices}; this process sees {jax.local_device_count()}")
-    chunk = _chunk_rows(chunk, len(x))
+    chunk = chunk_rows(chunk, len(x))
     device_list = jax.local_devices()[:n_dev] if n_dev > 1 else [None]
     n_chunks = -(-len(x) // chunk)
     qs = np.full((len(x), len(sweep.quantities)), np.nan)
@@ -108,14 +97,14 @@ def evaluate_sweep(sweep: Sweep, x, chunk=1024, devices=None, progress=False, st
     t0, done = time.perf_counter(), 0
     for g in range(0, len(todo), n_dev):
         group = todo[g:g + n_dev]
-        outs = [run(first[d], _padded(x[lo:hi], chunk), d)  # asynchronous dispatch
+        outs = [run(first[d], padded(x[lo:hi], chunk), d)  # asynchronous dispatch
                 for (c, lo, hi), d in zip(group, device_list)]
         n_again = 0
         for (c, lo, hi), (q, s), d in zip(group, outs, device_list):
             q, s = np.array(q)[: hi - lo], np.array(s)[: hi - lo]
             again = np.flatnonzero(s == Status.MAX_STEPS.code) if first is not full else np.zeros(0, int)
             if again.size:  # the runs that ran out of the first pass's steps
-                q2, s2 = run(full[d], _padded(x[lo:hi][again], chunk), d)
+                q2, s2 = run(full[d], padded(x[lo:hi][again], chunk), d)
                 q[again], s[again] = np.asarray(q2)[: again.size], np.asarray(s2)[: again.size]
                 n_again += again.size
             qs[lo:hi], status[lo:hi] = q, s
@@ -188,9 +177,9 @@ def tornado(sweep: Sweep, design: Design, chunk=1024, devices=None):
             r[j] = val
             rows.append(r)
     rows = np.stack(rows)
-    shape = _chunk_rows(chunk, len(design.x))  # the design's own chunk in evaluate_sweep
-    padded = _padded(rows, shape) if len(rows) < shape else rows
-    q, s = evaluate_sweep(sweep, padded, chunk=shape, devices=devices)
+    shape = chunk_rows(chunk, len(design.x))  # the design's own chunk in evaluate_sweep
+    rows_in = padded(rows, shape) if len(rows) < shape else rows
+    q, s = evaluate_sweep(sweep, rows_in, chunk=shape, devices=devices)
     q, s = q[: len(rows)], s[: len(rows)]
     return {"x0": x0, "nominal": q[0], "low": q[1::2], "high": q[2::2], "status": s}
 
