@@ -194,9 +194,9 @@ def test_joint_fit_of_drained_and_undrained_tests_with_kind_weights(monkeypatch)
     simulated = []  # the groups the evaluation simulates apart from the fit
     run_groups = cal.simulate_groups_compiled
 
-    def recording(law_, params_, groups_, options_, *once):
+    def recording(law_, params_, groups_, options_, *args, **kwargs):
         simulated.extend(groups_)
-        return run_groups(law_, params_, groups_, options_, *once)
+        return run_groups(law_, params_, groups_, options_, *args, **kwargs)
 
     from granjax.calibration import _evaluate
 
