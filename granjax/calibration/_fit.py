@@ -211,7 +211,7 @@ def fit(law, tests, settings: FitSettings | None = None, *, start=None, predict=
     # of their own (vmapped over its samples), compiled beside the fit's too.
     prefetch = Background(simulate_groups_compiled, law, base,
                           not_fitted(prepare_tests(list(tests) + list(predict), SCORE_POINTS), groups),
-                          options, True) if evaluate_tests else None
+                          options, once=True) if evaluate_tests else None
     bands = (Background(warm_up_bands, law, base, list(tests) + list(predict), options, settings.samples)
              if evaluate_tests and settings.uncertainty != "none" else None)
 
