@@ -234,3 +234,86 @@ def test_a_spreadsheet_export_with_semicolons_decimal_commas_and_a_units_row(tmp
         np.testing.assert_allclose(t.data[name], c[name], rtol=1e-8, atol=1e-9, err_msg=name)
     assert t.reading["file"] == {"delimiter": ";", "decimal": ",", "units_row": True}
     assert t.reading["units"]["eps1"] == {"unit": "%", "from": "header"}
+
+
+def _percent_rows(c, delimiter=",", decimal="."):
+    """A drained test's rows as a lab writes them: strains in %, stresses in kPa."""
+    def cell(v):
+        return f"{v:.12g}".replace(".", decimal)
+    return [delimiter.join(cell(v) for v in (100 * c["eps1"][j], 100 * c["epsv"][j], c["q"][j], c["p"][j], c["e"][j]))
+            for j in range(len(c["t"]))]
+
+
+@pytest.mark.parametrize("delimiter, decimal", [(",", "."), (";", ","), ("\t", ".")])
+def test_lines_above_the_header_are_passed_over_and_the_header_is_the_line_above_the_data(tmp_path, run, delimiter,
+                                                                                             decimal):
+    """Lab software writes what it knows of a test above the header (the lab, the sample,
+    settings as ``key: value`` or ``key<delimiter>value``, numbers among them, a padded
+    spreadsheet row): the header is the line above the data, or above its units line,
+    wherever it is. The file is read as the same file without those lines, its line
+    numbers are the file's own, and the reading says where the header was found."""
+    c, _ = run
+    d = delimiter
+    preamble = ["Triaxial test report: sand X, drained, test 3", f"Date{d}2024{d}03{d}12", f"Cell pressure{d}150{d}kPa",
+                "", f"Operator: A. N. Other{d}{d}{d}{d}", f"Sample{d}pluviated{d}dry"]
+    header = d.join(["Axial strain", "Volumetric strain", "Deviator stress", "p'", "Void ratio"])
+    units = d.join(["[%]", "[%]", "[kPa]", "[kPa]", "[-]"])
+    rows = _percent_rows(c, d, decimal)
+    plain = tmp_path / "plain.csv"
+    plain.write_text("\n".join([header, units] + rows) + "\n")
+    f = tmp_path / "report.csv"
+    f.write_text("\n".join(preamble + [header, units] + rows) + "\n")
+    (t,) = read_csv_tests(f, "auto")
+    (ref,) = read_csv_tests(plain, "auto")
+    assert t.kind == ref.kind == "drained"
+    for name in ("eps1", "epsv", "q", "p"):
+        np.testing.assert_array_equal(t.data[name], ref.data[name], err_msg=name)
+        np.testing.assert_allclose(t.data[name], c[name], rtol=1e-9, atol=1e-10, err_msg=name)
+    assert t.reading["units"] == ref.reading["units"] and t.reading["columns"] == ref.reading["columns"]
+    assert t.reading["file"]["header_line"] == len(preamble) + 1 and "header_line" not in ref.reading["file"]
+    assert t.reading["file"]["delimiter"] == {"\t": "tab"}.get(d, d) and t.reading["file"]["decimal"] == decimal
+    np.testing.assert_array_equal(t.lines, ref.lines + len(preamble))
+    from granjax.calibration._labtest import column_lines
+
+    assert any(f"header on line {len(preamble) + 1}" in line for line in column_lines(t))
+    # a bad cell is named by the file's own line
+    bad = rows[:3] + [rows[3].replace(rows[3].split(d)[2], "x", 1)] + rows[4:]
+    f.write_text("\n".join(preamble + [header, units] + bad) + "\n")
+    with pytest.raises(ConfigError, match=rf"report\.csv:{len(preamble) + 6}: non-numeric cell 'x'"):
+        read_csv_tests(f, "auto")
+
+
+def test_a_header_with_no_name_granjax_knows_is_refused_naming_its_line_and_cells(tmp_path, run):
+    """Where no header names a quantity granjax reads, the message says which line was
+    taken as the header and what it holds (not an empty list of columns)."""
+    c, _ = run
+    f = _write(tmp_path / "odd.csv", {"Strain A": c["eps1"], "Vol": c["epsv"], "Dev": c["q"], "Mean": c["p"]})
+    with pytest.raises(ConfigError, match=r"odd\.csv: no column of the header \(line 1: 'Strain A', 'Vol', 'Dev', "
+                                          r"'Mean'\) is a quantity granjax reads.*columns\.eps1"):
+        read_csv_tests(f, "auto")
+
+
+def test_the_initial_void_ratio_is_read_from_a_line_above_the_header(tmp_path, run):
+    """A file without a void-ratio column that states it above the header (``Initial void
+    ratio: 0.75``, ``e0 = 0.75``, ``Void ratio after consolidation;0,75``) starts there;
+    a void ratio after consolidation wins over an initial one; a column wins over both;
+    the reading says which line it came from."""
+    c, _ = run
+    header = "Axial strain (%),Volumetric strain (%),Deviator stress (kPa),p' (kPa)"
+    rows = [",".join(f"{v:.12g}" for v in (100 * c["eps1"][j], 100 * c["epsv"][j], c["q"][j], c["p"][j]))
+            for j in range(len(c["t"]))]
+    f = tmp_path / "t.csv"
+    for lines, e0, at in ((["Sand X, test 3", "Initial void ratio: 0.75"], 0.75, 2), (["e0 = 0.7512"], 0.7512, 1),
+                          (["Initial void ratio,0.80", "Void ratio after consolidation,0.7499,-"], 0.7499, 2)):
+        f.write_text("\n".join(lines + [header] + rows) + "\n")
+        (t,) = read_csv_tests(f, "drained")
+        assert t.e0 == e0 and f"line {at}" in t.reading["e0"], (lines, t.e0, t.reading)
+        assert "e" not in t.data
+    with pytest.raises(ConfigError, match="no initial void ratio"):
+        f.write_text("\n".join(["Sand X, test 3"] + [header] + rows) + "\n")
+        read_csv_tests(f, "drained")
+    with_e = header + ",Void ratio"
+    rows_e = [r + f",{c['e'][j]:.12g}" for j, r in enumerate(rows)]
+    f.write_text("\n".join(["Initial void ratio: 0.80", with_e] + rows_e) + "\n")
+    (t,) = read_csv_tests(f, "drained")
+    assert t.e0 == pytest.approx(c["e"][0], abs=1e-12) and "e0" not in t.reading

@@ -9,17 +9,18 @@ underscores, hyphens and dots); ``columns`` maps any other header. Units come fr
 kPa). Files of total stresses are read with their pore or back pressure
 (:func:`effective_stresses`). How each column was read is kept in
 :attr:`~granjax.calibration._labtest.LabTest.reading` (``granjax inspect`` prints it).
+How the file is laid out (its delimiter, decimal mark, header line and the lines above
+it) is read first, by :mod:`._csv_layout`.
 """
 
 from __future__ import annotations
 
-import csv
 import math
-import re
 from pathlib import Path
 
 import numpy as np
 
+from ._csv_layout import name_key, number, read_rows, split_header, stated_void_ratio
 from ._kinds import KINDS
 from ._labtest import E_RANGE, NEEDED, STRAINS, LabTest, check_e_range, check_test, fail, log_strain, seat, unit_of
 
@@ -55,20 +56,7 @@ DEFAULT_UNIT = {"strain": "-", "stress": "kPa", "force": "kN"}
 #: quantities whose sign flips with ``sign = -1`` (a tension-positive file)
 SIGNED = frozenset(STRAINS) | {"q", "p", "sig1", "sig3", "cell", "sig1_total", "load"}
 
-_UNIT_IN_HEADER = re.compile(r"^(.*?)\s*[\(\[]\s*([^\)\]]*?)\s*[\)\]]\s*$")
-
-
-def split_header(header: str) -> tuple[str, str | None]:
-    """``"Axial strain (%)"`` -> ``("Axial strain", "%")``; no unit: ``(header, None)``."""
-    m = _UNIT_IN_HEADER.match(header)
-    return (m.group(1).strip(), m.group(2).strip() or None) if m else (header.strip(), None)
-
-
-def _key(name: str) -> str:
-    return re.sub(r"[\s_\-.]", "", name.lower())
-
-
-_BY_KEY = {_key(alias): name for name, aliases in HEADER_NAMES.items() for alias in aliases}
+_BY_KEY = {name_key(alias): name for name, aliases in HEADER_NAMES.items() for alias in aliases}
 
 
 def map_columns(header, columns, where):
@@ -89,7 +77,7 @@ def map_columns(header, columns, where):
     taken = set(out.values())
     found: dict[str, list[int]] = {}
     for j, b in enumerate(bare):
-        name = _BY_KEY.get(_key(b))
+        name = _BY_KEY.get(name_key(b))
         if name is not None and name not in out and j not in taken:
             found.setdefault(name, []).append(j)
     for name, js in found.items():
@@ -236,7 +224,8 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     columns = {k: v for k, v in (columns or {}).items() if k != "test_id"}
     units = {k: str(v) for k, v in (units or {}).items()}
     e_range = check_e_range(e_range)
-    header, body, how = _read_rows(path, where)
+    header, body, how, above = read_rows(path, where, known=lambda name: name_key(name) in _BY_KEY)
+    stated = stated_void_ratio(above, how["decimal"] == ",")
     id_col = None
     if test_id is not None:
         if test_id not in header:
@@ -245,6 +234,13 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     present = map_columns(header, columns, where)
     if id_col is not None:
         present = {n: j for n, j in present.items() if j != id_col}
+    if not present and not any(header):
+        fail(where, "no header: the file holds no line of column names above its data")
+    if not present:
+        cells = ", ".join(repr(h) for h in header if h)
+        fail(where, f"no column of the header (line {how.get('header_line', 1)}: {cells}) is a quantity granjax "
+             f"reads: map each with columns.NAME = \"HEADER\" (or --columns NAME=HEADER; columns.eps1 = "
+             f"{next(h for h in header if h)!r}, say), NAME one of {', '.join(HEADER_NAMES)}")
     for name in units:
         if name not in present:
             fail(where, f"units.{name}: no column read as {name!r} (read: {', '.join(present) or 'none'})")
@@ -277,65 +273,19 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         if p_start is None:
             p_start = data["p"][0] if "p" in data else max(data["sig1"][0], 1.0)
         e_start = e0 if e0 is not None else m.get("e0", data["e"][0] if "e" in data else None)
+        e_line = {}
+        if e_start is None and stated is not None and len(groups) == 1:  # (not one for several tests)
+            e_start, e_line = stated[0], {"e0": stated[1]}
         test = LabTest(id=tid, kind=mine, data=data, p0=float(p_start),
                        e0=None if e_start is None else float(e_start), source=where, meta=dict(m),
                        lines=np.asarray(lines[tid]),
-                       reading=dict(reading, derived=derived, **({"kind": why} if why else {})))
+                       reading=dict(reading, derived=derived, **e_line, **({"kind": why} if why else {})))
         test = seat(test, here)
         if test.e0 is None:
-            fail(here, "no initial void ratio: give an 'e' column, meta or e0")
+            fail(here, "no initial void ratio: give an 'e' column, a line 'e0: ...' above the header, meta or e0")
         check_test(test, here, e_range)
         tests.append(test)
     return tests
-
-
-#: the delimiters a lab file may use (spreadsheets in many locales write ';')
-DELIMITERS = (",", ";", "\t")
-_DECIMAL_COMMA = re.compile(r"^[-+]?\d+,\d+(?:[eE][-+]?\d+)?$")
-
-
-def _number(cell: str, decimal_comma: bool) -> float:
-    return float(cell.replace(",", ".") if decimal_comma else cell)
-
-
-def _is_number(cell: str, decimal_comma: bool) -> bool:
-    try:
-        _number(cell, decimal_comma)
-        return True
-    except ValueError:
-        return False
-
-
-def _read_rows(path, where):
-    """The header (stripped cells), the non-blank rows ``[(line, cells)]`` and how the file
-    is written: its delimiter (``,``, ``;`` or a tab, the most frequent in the header
-    line), a decimal comma (numbers like ``0,25`` in a file not delimited by commas) and a
-    units row (a second line with no number, e.g. ``[%], [kPa]``), whose units join the
-    header's names (``eps1 [%]``)."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        fail(where, f"not UTF-8 text (byte {exc.start}: {exc.reason}); save the file as UTF-8 CSV")
-    first = text.split("\n", 1)[0]
-    delimiter = max(DELIMITERS, key=lambda d: (first.count(d), d == ","))
-    try:
-        rows = list(csv.reader(text.splitlines(), delimiter=delimiter))
-    except csv.Error as exc:
-        fail(where, f"not a readable CSV file ({exc})")
-    if not rows:
-        fail(where, "empty file")
-    header = [h.strip() for h in rows[0]]
-    body = [(k, r) for k, r in enumerate(rows[1:], start=2) if any(c.strip() for c in r)]
-    cells = [c.strip() for _, r in body[:50] for c in r if c.strip()]
-    decimal_comma = delimiter != "," and any(_DECIMAL_COMMA.match(c) for c in cells)
-    how = {"delimiter": {"\t": "tab"}.get(delimiter, delimiter), "decimal": "," if decimal_comma else "."}
-    if body and not any(_is_number(c.strip(), decimal_comma) for c in body[0][1] if c.strip()):
-        units = [c.strip().strip("[]()").strip() for c in body[0][1]]
-        header = [h if split_header(h)[1] or j >= len(units) or not units[j] else f"{h} [{units[j]}]"
-                  for j, h in enumerate(header)]
-        body = body[1:]
-        how["units_row"] = True
-    return header, body, how
 
 
 def _group_rows(body, header, present, id_col, default_id, only, where, decimal_comma=False):
@@ -353,7 +303,7 @@ def _group_rows(body, header, present, id_col, default_id, only, where, decimal_
         for name, j in present.items():
             cell = row[j].strip()
             try:
-                val = _number(cell, decimal_comma)
+                val = number(cell, decimal_comma)
             except ValueError:
                 fail(f"{where}:{k}", f"non-numeric cell {cell!r} in column {header[j]!r}")
             if math.isnan(val):

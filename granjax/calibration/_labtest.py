@@ -334,9 +334,12 @@ def column_lines(test: LabTest) -> list[str]:
     was not read."""
     out = []
     how = test.reading.get("file", {})
-    if how and (how.get("delimiter") != "," or how.get("decimal") != "." or how.get("units_row")):
+    if how and (how.get("delimiter") != "," or how.get("decimal") != "." or how.get("units_row")
+                or how.get("header_line")):
+        at = how.get("header_line", 1)
         out.append(f"file: delimiter {how['delimiter']!r}, decimal {how['decimal']!r}"
-                   + (", units on the second line" if how.get("units_row") else ""))
+                   + (f", header on line {at} (the {at - 1} line(s) above it not read)" if at > 1 else "")
+                   + (", units on the line below the header" if how.get("units_row") else ""))
     cols, units = test.reading.get("columns", {}), test.reading.get("units", {})
     if cols:
         out.append("read: " + "; ".join(
@@ -344,6 +347,8 @@ def column_lines(test: LabTest) -> list[str]:
             for name, header in cols.items()))
     for name, formula in test.reading.get("derived", {}).items():
         out.append(f"computed: {name} = {formula}")
+    if test.reading.get("e0"):
+        out.append(f"e0 from {test.reading['e0']}")
     if test.reading.get("unread"):
         out.append("not read: " + ", ".join(repr(h) for h in test.reading["unread"]))
     return out
