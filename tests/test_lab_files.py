@@ -304,7 +304,8 @@ def test_the_initial_void_ratio_is_read_from_a_line_above_the_header(tmp_path, r
             for j in range(len(c["t"]))]
     f = tmp_path / "t.csv"
     for lines, e0, at in ((["Sand X, test 3", "Initial void ratio: 0.75"], 0.75, 2), (["e0 = 0.7512"], 0.7512, 1),
-                          (["Initial void ratio,0.80", "Void ratio after consolidation,0.7499,-"], 0.7499, 2)):
+                          (["Initial void ratio,0.80", "Void ratio after consolidation,0.7499,-"], 0.7499, 2),
+                          (['"Test Name:","T3"', '"Anfangsporenzahl e0:","0.7498"'], 0.7498, 2)):
         f.write_text("\n".join(lines + [header] + rows) + "\n")
         (t,) = read_csv_tests(f, "drained")
         assert t.e0 == e0 and f"line {at}" in t.reading["e0"], (lines, t.e0, t.reading)

@@ -48,17 +48,22 @@ def _stated_pair(row, decimal_comma):
         return None
     name = split_header(cells[0].rstrip(":= "))[0]
     value = next((c for c in cells[1:] if is_number(c, decimal_comma)), None)
-    return None if value is None else (name_key(name), number(value, decimal_comma))
+    return None if value is None else (name, number(value, decimal_comma))
 
 
 def stated_void_ratio(above, decimal_comma=False):
     """``(e0, "line N: 'the line'")`` from the lines above a header
-    (:data:`STATED_VOID_RATIO`), or ``None``."""
+    (:data:`STATED_VOID_RATIO`, or a name in another language that ends in its symbol
+    ``e0``: ``Anfangsporenzahl e0``), or ``None``."""
     found = {}
     for k, row in above:
         pair = _stated_pair(row, decimal_comma)
         if pair is not None:
-            found.setdefault(pair[0], (pair[1], f"line {k}: {', '.join(c.strip() for c in row if c.strip())!r}"))
+            name, value = pair
+            said = (value, f"line {k}: {' | '.join(c.strip() for c in row if c.strip())!r}")
+            found.setdefault(name_key(name), said)
+            if name.split() and name_key(name.split()[-1]) in ("e0", "e_0"):
+                found.setdefault("e0", said)
     for names in STATED_VOID_RATIO:
         hit = next((found[name_key(n)] for n in names if name_key(n) in found), None)
         if hit is not None:
