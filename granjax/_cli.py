@@ -119,7 +119,7 @@ def _cmd_calibrate(args) -> int:
         recipe = load_recipe(inputs[0])
     else:
         if any(f.endswith(".toml") for f in inputs):
-            raise ConfigError("calibrate: give one CONFIG.toml, or data files (.dat/.csv), not both")
+            raise ConfigError("calibrate: give one CONFIG.toml, or data files (CSV: .csv, .txt, .tsv; KFS: .dat or a folder), not both")
         doc = {"law": {"name": args.law or "evesque"}, "data": [data_spec(f, args, "calibrate") for f in inputs],
                "validate": [data_spec(f, args, "calibrate") for f in (args.validate or [])], "compare": {"law": "mcc"}}
         if args.free:
@@ -174,7 +174,9 @@ def data_spec(f, args, command) -> dict:
     """A ``[[data]]`` table for a file given on the command line: a CSV file (with
     ``--kind``, ``--test-id``, ``--columns``, ``--units``, ``--sign``) or a KFS file or
     folder."""
-    if f.endswith(".csv"):
+    from .calibration import format_of
+
+    if format_of(f, command) == "csv":
         d = {"format": "csv", "path": str(Path(f).resolve()), "kind": args.kind or "auto", "test_id": args.test_id,
              "columns": _pairs(args.columns, "--columns"), "units": _pairs(args.units, "--units"),
              "sign": args.sign}

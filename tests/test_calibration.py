@@ -285,11 +285,12 @@ def test_a_recipe_is_read_once_into_frozen_objects(tmp_path):
     # [[data]] file does not exist with the table's own error
     for bad, msg in (({"format": "xls"}, r"validate\[0\].format = 'xls'"),
                      ({"format": "csv", "tests": "U1"}, r"validate\[0\].tests = 'U1'"),
-                     ({"kinds": ["triaxial"]}, r"validate\[0\].kinds = \['triaxial'\]"),
-                     ({"kind": "drained"}, r"validate\[0\]: unknown key\(s\) kind for format 'kfs'")):
+                     ({"path": "TMD", "kinds": ["triaxial"]}, r"validate\[0\].kinds = \['triaxial'\]"),
+                     ({"path": "lab.dat", "kind": "drained"}, r"validate\[0\]: unknown key\(s\) kind for format 'kfs'"),
+                     ({"path": "lab.xlsx"}, r"validate\[0\].path: 'lab.xlsx' is a spreadsheet workbook")):
         with pytest.raises(gj.ConfigError, match=msg):
             recipe.parse_recipe(dict(doc, data=[dict(drained, path="missing.csv")],
-                                     validate=[dict(path="lab.csv", **bad)]), base=tmp_path)
+                                     validate=[dict({"path": "lab.csv"}, **bad)]), base=tmp_path)
     with pytest.raises(gj.ConfigError, match="--compare.law: law.name = 'nope'"):
         recipe.parse_comparison({"law": ["mcc", "nope"]}, "--compare")
 

@@ -318,3 +318,31 @@ def test_the_initial_void_ratio_is_read_from_a_line_above_the_header(tmp_path, r
     f.write_text("\n".join(["Initial void ratio: 0.80", with_e] + rows_e) + "\n")
     (t,) = read_csv_tests(f, "drained")
     assert t.e0 == pytest.approx(c["e"][0], abs=1e-12) and "e0" not in t.reading
+
+
+def test_a_files_format_is_read_from_its_name_whatever_its_case(tmp_path, run, capsys):
+    """``TEST1.CSV`` (as Windows writes it), a tab-delimited ``.txt`` (a spreadsheet's "text"
+    export) and a recipe's ``[[data]]`` naming a CSV file without ``format`` are read as
+    CSV; a spreadsheet workbook is refused, saying how to export it; a ``.dat`` file and a
+    folder stay KFS."""
+    from granjax._cli import main
+    from granjax.calibration._recipe import parse_block
+
+    c, _ = run
+    names = {"eps1": c["eps1"], "epsv": c["epsv"], "q": c["q"], "p": c["p"], "e": c["e"]}
+    upper = _write(tmp_path / "TEST1.CSV", names)
+    txt = tmp_path / "test2.txt"
+    txt.write_text(upper.read_text().replace(",", "\t"))
+    assert main(["inspect", str(upper), str(txt), "-o", str(tmp_path / "raw.png")]) == 0
+    out = capsys.readouterr().out
+    assert "TEST1 (" in out and "test2 (" in out and "delimiter 'tab'" in out
+    (tmp_path / "book.xlsx").write_bytes(b"PK\x03\x04" + bytes(40))
+    assert main(["inspect", str(tmp_path / "book.xlsx")]) == 2
+    err = capsys.readouterr().err
+    assert "book.xlsx" in err and "spreadsheet workbook" in err and "CSV" in err
+    assert parse_block({"path": "lab.csv", "kind": "drained"}, tmp_path).format == "csv"
+    assert parse_block({"path": "LAB.TXT"}, tmp_path).format == "csv"
+    assert parse_block({"path": "TMD"}, tmp_path).format == "kfs"
+    assert parse_block({"path": "TMD1.dat"}, tmp_path).format == "kfs"
+    with pytest.raises(ConfigError, match=r"data\[0\].path: 'book.xls' is a spreadsheet workbook"):
+        parse_block({"path": "book.xls"}, tmp_path)

@@ -26,6 +26,7 @@ from ._init import write_recipe as write_recipe
 from ._inspect import inspection as inspection, plot_raw as plot_raw
 from ._job import run as run
 from ._recipe import (
+    format_of as format_of,
     load_tests as load_tests,
     parse_comparison as parse_comparison,
     parse_recipe as parse_recipe,

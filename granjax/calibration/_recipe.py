@@ -72,6 +72,25 @@ BLOCK_KEYS = {"kfs": ("format", "path", "tests", "kinds", "e_range"),
                       "e_range")}
 
 
+#: the names of text files read as CSV (any case: ``TEST1.CSV``; a spreadsheet's text
+#: export is ``.txt``, tab-delimited); a KFS file is ``.dat``, a KFS folder has no suffix
+CSV_SUFFIXES = (".csv", ".txt", ".tsv")
+#: spreadsheet workbooks, which granjax does not read (exported as CSV, they are)
+WORKBOOK_SUFFIXES = (".xlsx", ".xlsm", ".xls", ".ods", ".numbers")
+
+
+def format_of(path, where="data") -> str:
+    """A data file's format from its name: ``"csv"`` for :data:`CSV_SUFFIXES` (any case),
+    ``"kfs"`` otherwise (a ``.dat`` file, a folder); a spreadsheet workbook is refused,
+    saying how to export it."""
+    suffix = Path(str(path)).suffix.lower()
+    if suffix in WORKBOOK_SUFFIXES:
+        raise ConfigError(f"{where}: {str(path)!r} is a spreadsheet workbook, which granjax does not read: save each "
+                          "test's sheet as CSV (UTF-8), a header line of column names above the numbers, and give "
+                          "those files")
+    return "csv" if suffix in CSV_SUFFIXES else "kfs"
+
+
 @dataclass(frozen=True)
 class DataBlock:
     """One ``[[data]]`` or ``[[validate]]`` table: where its tests are and how they are
@@ -125,7 +144,7 @@ def parse_block(spec, base: Path, where="data[0]") -> DataBlock:
     ``base``); an error names the table and the key."""
     if not isinstance(spec, dict) or "path" not in spec:
         raise ConfigError(f"{where}: expected a table with 'path'")
-    fmt = spec.get("format", "kfs")
+    fmt = spec.get("format") or format_of(spec["path"], f"{where}.path")
     if fmt not in BLOCK_KEYS:
         raise ConfigError(f"{where}.format = {fmt!r}: use {' or '.join(repr(f) for f in BLOCK_KEYS)}")
     unknown = set(spec) - set(BLOCK_KEYS[fmt])
