@@ -346,3 +346,32 @@ def test_a_files_format_is_read_from_its_name_whatever_its_case(tmp_path, run, c
     assert parse_block({"path": "TMD1.dat"}, tmp_path).format == "kfs"
     with pytest.raises(ConfigError, match=r"data\[0\].path: 'book.xls' is a spreadsheet workbook"):
         parse_block({"path": "book.xls"}, tmp_path)
+
+
+def test_a_volumetric_strain_that_falls_from_the_start_of_compression_is_named(tmp_path, run):
+    """Every drained compression at constant cell pressure or mean stress contracts at
+    first (p rises, or the stress ratio starts at zero, below the characteristic state):
+    a file whose volumetric strain falls from the start is most likely written dilation
+    positive. It is read (a warning names the column and what it shows), not silently;
+    the same file written contraction positive reads without a warning."""
+    import warnings
+
+    from granjax.calibration import DataWarning
+
+    coarse, _ = run
+    eps1 = np.linspace(0.0, 0.02, 41)  # a logger's rows: the start of the fixture's path, finely
+    c = {k: np.interp(eps1, coarse["eps1"], coarse[k]) for k in ("epsv", "q", "p", "e")}
+    c["eps1"] = eps1
+    good = _write(tmp_path / "good.csv", {"eps1": c["eps1"], "epsv": c["epsv"], "q": c["q"], "p": c["p"], "e": c["e"]})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DataWarning)
+        read_csv_tests(good, "drained")
+    flipped = _write(tmp_path / "flipped.csv", {"eps1": c["eps1"], "Volume change (%)": -100 * c["epsv"], "q": c["q"],
+                                                "p": c["p"], "e": c["e"]})
+    with pytest.warns(DataWarning, match=r"flipped\.csv.*'Volume change \(%\)'.*falls from the start of compression.*"
+                                         r"dilation positive"):
+        read_csv_tests(flipped, "drained", columns={"epsv": "Volume change (%)"})
+    # a coarse logger (a row every 0.25 % of axial strain): its first three rows
+    coarse_rows = {"eps1": eps1[::5], "epsv": -c["epsv"][::5], "q": c["q"][::5], "p": c["p"][::5], "e": c["e"][::5]}
+    with pytest.warns(DataWarning, match="falls from the start of compression"):
+        read_csv_tests(_write(tmp_path / "coarse.csv", coarse_rows), "drained")

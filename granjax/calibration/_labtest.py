@@ -269,6 +269,35 @@ def check_plausible(test: LabTest, where):
              f"for a soil test; is it in Pa? ({_hint(name, 'Pa')})")
 
 
+#: the axial strain over which a drained compression is looked at for its first, contractant
+#: volumetric response (:func:`warn_dilation_positive`)
+EARLY_STRAIN = 0.005
+
+
+def warn_dilation_positive(test: LabTest, where):
+    """Warn where a drained compression at constant cell pressure or mean stress shows a
+    volumetric strain that falls from the start (never above its first value over the
+    first :data:`EARLY_STRAIN` of axial strain, or the first three rows where fewer are
+    in it, and below it by more than a hundredth of a percent): every such test contracts at first (p rises elastically, or the stress
+    ratio starts at zero, below the characteristic state), so the file's volumetric strain
+    is most likely dilation positive, where granjax reads contraction positive."""
+    if test.kind != "drained" or test.direction < 0 or test.held not in ("sig3", "p") or "epsv" not in test.data:
+        return
+    eps1, epsv = (np.asarray(test.data[k], dtype=float) for k in ("eps1", "epsv"))
+    strain = np.abs(eps1 - eps1[0])
+    early = strain <= EARLY_STRAIN
+    if early.sum() < 3:  # coarse rows: the first three, where they stay near the start
+        if eps1.size < 3 or strain[2] > 4 * EARLY_STRAIN:
+            return
+        early = np.arange(eps1.size) < 3
+    dv = epsv[early] - epsv[0]
+    if float(dv.max()) <= 0.0 and float(dv.min()) < -1e-4:
+        warnings.warn(f"{where}: test {test.id!r}: {_column(test, 'epsv')} falls from the start of compression (to "
+                      f"{100 * float(dv.min()):.3g} % by {100 * float(strain[early].max()):.3g} % of axial strain), where a sand "
+                      "contracts first: granjax reads contraction positive; if the file's volumetric strain is "
+                      "dilation positive, negate its column", DataWarning, stacklevel=3)
+
+
 def check_test(test: LabTest, where, e_range=E_RANGE):
     for name in NEEDED[test.kind]:
         if name not in test.data:
@@ -313,6 +342,7 @@ def check_test(test: LabTest, where, e_range=E_RANGE):
                                 "(logger noise)")
     if test.kind == "drained" and test.held is None:
         test.held = held_stress(test.data, f"{where}: test {test.id!r}")
+    warn_dilation_positive(test, where)
     lo, hi = e_range
     widen = "; set e_range = [lo, hi] in the [[data]] table for an unusual soil"
     if "e" in test.data:
