@@ -375,3 +375,22 @@ def test_a_volumetric_strain_that_falls_from_the_start_of_compression_is_named(t
     coarse_rows = {"eps1": eps1[::5], "epsv": -c["epsv"][::5], "q": c["q"][::5], "p": c["p"][::5], "e": c["e"][::5]}
     with pytest.warns(DataWarning, match="falls from the start of compression"):
         read_csv_tests(_write(tmp_path / "coarse.csv", coarse_rows), "drained")
+
+
+def test_a_quantitys_own_sign_flips_that_column_alone(tmp_path, run):
+    """``sign = {epsv = -1}`` reads a dilation-positive volumetric strain (and nothing
+    else flipped); a sign of another size or of a quantity granjax does not sign is
+    refused, naming it."""
+    import warnings
+
+    from granjax.calibration import DataWarning
+
+    c, _ = run
+    f = _write(tmp_path / "vol.csv", {"eps1": c["eps1"], "epsv": -c["epsv"], "q": c["q"], "p": c["p"], "e": c["e"]})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DataWarning)
+        (t,) = read_csv_tests(f, "drained", sign={"epsv": -1})
+    _same(t, c)
+    for bad, msg in (({"epsv": 2}, r"sign\.epsv = 2"), ({"e": -1}, r"sign\.e: .*not a quantity")):
+        with pytest.raises(ConfigError, match=msg):
+            read_csv_tests(f, "drained", sign=bad)

@@ -183,6 +183,23 @@ def infer_kind(data, where) -> tuple[str, str]:
          "\"undrained\" or \"oedometric\"; --kind)")
 
 
+def column_signs(sign, where) -> dict:
+    """``{quantity: 1 or -1}`` from a reader's ``sign``: one number for every column of
+    :data:`SIGNED` (``-1``: a tension-positive file), or a table of the quantities that
+    flip alone (``{"epsv": -1}``: a volumetric strain written dilation positive)."""
+    if not isinstance(sign, dict):
+        if isinstance(sign, bool) or not isinstance(sign, (int, float)) or float(sign) not in (1.0, -1.0):
+            fail(where, f"sign = {sign!r}; use 1 (compression positive) or -1 (tension positive), or a table of "
+                 "the quantities that flip alone (sign = {epsv = -1})")
+        return dict.fromkeys(SIGNED, float(sign))
+    for name, s in sign.items():
+        if name not in SIGNED:
+            fail(where, f"sign.{name}: not a quantity with a sign (use one of {', '.join(sorted(SIGNED))})")
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or float(s) not in (1.0, -1.0):
+            fail(where, f"sign.{name} = {s!r}; use 1 or -1")
+    return {name: float(s) for name, s in sign.items()}
+
+
 def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logarithmic", test_id=None,
                    p0=None, e0=None, meta=None, e_range=E_RANGE, only=None) -> list[LabTest]:
     """Read one or several tests from a CSV file with a header line.
@@ -196,7 +213,8 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             headers :data:`HEADER_NAMES` does not know.
         units: granjax name -> unit (``%``, ``-``, ``kPa``, ``MPa``, ``Pa``, ``bar``, ``psi``,
             ``kN``, ``cm2``, ...), over what the header states.
-        sign: -1 for a tension-positive file.
+        sign: -1 for a tension-positive file; a table ``{"epsv": -1}`` flips those
+            quantities alone (:func:`column_signs`).
         strain: ``"engineering"`` or ``"logarithmic"`` (how the file's strains are meant).
         test_id: the header of a column holding several tests.
         p0: the initial mean stress; else ``meta[test]["p0"]``, else the first row's ``p``.
@@ -219,8 +237,7 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         fail(where, f"strain = {strain!r}; use 'engineering' or 'logarithmic'")
     if not path.exists():
         fail(where, "file not found")
-    if float(sign) not in (1.0, -1.0):
-        fail(where, f"sign = {sign!r}; use 1 (compression positive) or -1 (tension positive)")
+    signs = column_signs(sign, where)
     columns = {k: v for k, v in (columns or {}).items() if k != "test_id"}
     units = {k: str(v) for k, v in (units or {}).items()}
     e_range = check_e_range(e_range)
@@ -258,7 +275,7 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             if name in unit_table:
                 col = col * unit_of(unit_table[name]["unit"], here)[1]
             if name in SIGNED:
-                col = float(sign) * col
+                col = signs.get(name, 1.0) * col
             if name in STRAINS and strain == "engineering":
                 col = log_strain(col)
             data[name] = col

@@ -128,7 +128,7 @@ class DataBlock:
         else:
             r = self.reading
             got = read_csv_tests(path, r.get("kind", "auto"), columns=r.get("columns"), units=r.get("units"),
-                                 sign=float(r.get("sign", 1.0)), strain=r.get("strain", "logarithmic"),
+                                 sign=r.get("sign", 1.0), strain=r.get("strain", "logarithmic"),
                                  test_id=r.get("test_id"), p0=r.get("p0"), e0=r.get("e0"), e_range=self.e_range,
                                  only=only)
         if only is not None:  # (the readers read only these; a single KFS file is checked here)
