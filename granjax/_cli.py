@@ -119,7 +119,8 @@ def _cmd_calibrate(args) -> int:
         recipe = load_recipe(inputs[0])
     else:
         if any(f.endswith(".toml") for f in inputs):
-            raise ConfigError("calibrate: give one CONFIG.toml, or data files (CSV: .csv, .txt, .tsv; KFS: .dat or a folder), not both")
+            raise ConfigError("calibrate: give one CONFIG.toml, or data files (CSV: .csv, .txt, .tsv; KFS: .dat or a "
+                              "folder), not both")
         doc = {"law": {"name": args.law or "evesque"}, "data": [data_spec(f, args, "calibrate") for f in inputs],
                "validate": [data_spec(f, args, "calibrate") for f in (args.validate or [])], "compare": {"law": "mcc"}}
         if args.free:

@@ -32,7 +32,8 @@ def name_key(name: str) -> str:
 #: consolidation;0,75``), in the order they are preferred: the void ratio where the data
 #: begin (after consolidation, before shearing) before an initial one.
 STATED_VOID_RATIO = (("e0", "e_0", "void ratio after consolidation", "consolidated void ratio",
-                      "void ratio before shearing", "void ratio at the start of shearing", "void ratio at start of shear"),
+                      "void ratio before shearing", "void ratio at the start of shearing",
+                      "void ratio at start of shear"),
                      ("initial void ratio", "void ratio", "e"))
 _STATED = re.compile(r"^(.*?)\s*[:=]\s*(\S+)(?:\s.*)?$")
 

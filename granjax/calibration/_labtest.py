@@ -276,11 +276,12 @@ EARLY_STRAIN = 0.005
 
 def warn_dilation_positive(test: LabTest, where):
     """Warn where a drained compression at constant cell pressure or mean stress shows a
-    volumetric strain that falls from the start (never above its first value over the
-    first :data:`EARLY_STRAIN` of axial strain, or the first three rows where fewer are
-    in it, and below it by more than a hundredth of a percent): every such test contracts at first (p rises elastically, or the stress
-    ratio starts at zero, below the characteristic state), so the file's volumetric strain
-    is most likely dilation positive, where granjax reads contraction positive."""
+    volumetric strain that falls from the start: never above its first value over the
+    first :data:`EARLY_STRAIN` of axial strain (or the first three rows, where fewer are
+    in it), and below it by more than a hundredth of a percent. Every such test
+    contracts at first (p rises elastically, or the stress ratio starts at zero, below
+    the characteristic state), so the file's volumetric strain is most likely dilation
+    positive, where granjax reads contraction positive."""
     if test.kind != "drained" or test.direction < 0 or test.held not in ("sig3", "p") or "epsv" not in test.data:
         return
     eps1, epsv = (np.asarray(test.data[k], dtype=float) for k in ("eps1", "epsv"))
@@ -292,10 +293,11 @@ def warn_dilation_positive(test: LabTest, where):
         early = np.arange(eps1.size) < 3
     dv = epsv[early] - epsv[0]
     if float(dv.max()) <= 0.0 and float(dv.min()) < -1e-4:
+        reach = 100 * float(strain[early].max())
         warnings.warn(f"{where}: test {test.id!r}: {_column(test, 'epsv')} falls from the start of compression (to "
-                      f"{100 * float(dv.min()):.3g} % by {100 * float(strain[early].max()):.3g} % of axial strain), where a sand "
-                      "contracts first: granjax reads contraction positive; if the file's volumetric strain is "
-                      "dilation positive, give sign = {epsv = -1} in its [[data]] table", DataWarning, stacklevel=3)
+                      f"{100 * float(dv.min()):.3g} % by {reach:.3g} % of axial strain), where a sand contracts "
+                      "first: granjax reads contraction positive; if the file's volumetric strain is dilation "
+                      "positive, give sign = {epsv = -1} in its [[data]] table", DataWarning, stacklevel=3)
 
 
 def check_test(test: LabTest, where, e_range=E_RANGE):
