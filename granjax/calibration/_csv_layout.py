@@ -74,6 +74,9 @@ def stated_void_ratio(above, decimal_comma=False):
 
 #: the delimiters a lab file may use (spreadsheets in many locales write ';')
 DELIMITERS = (",", ";", "\t")
+#: the lines at the top of a file that its delimiter and decimal mark are read from (the
+#: header and the first data rows are in them)
+HEAD_LINES = 500
 _DECIMAL_COMMA = re.compile(r"^[-+]?\d+,\d+(?:[eE][-+]?\d+)?$")
 
 
@@ -107,9 +110,6 @@ def delimiter_of(lines) -> str:
     return max(DELIMITERS, key=lambda d: (longest_run(d), d == ","))
 
 
-#: the lines at the top of a file that its delimiter and decimal mark are read from (the
-#: header and the first data rows are in them)
-HEAD_LINES = 500
 #: the consecutive number rows that mark where a file's data begin (fewer where the file
 #: holds fewer)
 DATA_RUN = 5
@@ -161,7 +161,7 @@ def _header_index(rows, decimal_comma, known):
     return last, None
 
 
-def read_rows(path, where, known=lambda name: False):
+def read_rows(path, where, known):
     """The header (stripped cells), the non-blank rows below it ``[(line, cells)]``, how
     the file is written, and the non-blank rows above the header ``[(line, cells)]``.
 

@@ -187,15 +187,18 @@ def column_signs(sign, where) -> dict:
     """``{quantity: 1 or -1}`` from a reader's ``sign``: one number for every column of
     :data:`SIGNED` (``-1``: a tension-positive file), or a table of the quantities that
     flip alone (``{"epsv": -1}``: a volumetric strain written dilation positive)."""
+    def is_sign(s):
+        return not isinstance(s, bool) and isinstance(s, (int, float)) and float(s) in (1.0, -1.0)
+
     if not isinstance(sign, dict):
-        if isinstance(sign, bool) or not isinstance(sign, (int, float)) or float(sign) not in (1.0, -1.0):
+        if not is_sign(sign):
             fail(where, f"sign = {sign!r}; use 1 (compression positive) or -1 (tension positive), or a table of "
                  "the quantities that flip alone (sign = {epsv = -1})")
         return dict.fromkeys(SIGNED, float(sign))
     for name, s in sign.items():
         if name not in SIGNED:
             fail(where, f"sign.{name}: not a quantity with a sign (use one of {', '.join(sorted(SIGNED))})")
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or float(s) not in (1.0, -1.0):
+        if not is_sign(s):
             fail(where, f"sign.{name} = {s!r}; use 1 or -1")
     return {name: float(s) for name, s in sign.items()}
 
@@ -251,9 +254,9 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     present = map_columns(header, columns, where)
     if id_col is not None:
         present = {n: j for n, j in present.items() if j != id_col}
-    if not present and not any(header):
-        fail(where, "no header: the file holds no line of column names above its data")
     if not present:
+        if not any(header):
+            fail(where, "no header: the file holds no line of column names above its data")
         cells = ", ".join(repr(h) for h in header if h)
         fail(where, f"no column of the header (line {how.get('header_line', 1)}: {cells}) is a quantity granjax "
              f"reads: map each with columns.NAME = \"HEADER\" (or --columns NAME=HEADER; columns.eps1 = "
