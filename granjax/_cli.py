@@ -171,6 +171,35 @@ def _pairs(items, flag):
     return out
 
 
+def _signs(items):
+    """``--sign`` as a ``[[data]]`` table's ``sign``: ``1.0`` where it is not given; ``-1``
+    flips every signed column (a tension-positive file); ``NAME=-1`` flips that quantity
+    alone (``{"epsv": -1.0}``); both: every column, then the named ones as given."""
+    from .calibration._lab_csv import SIGNED
+
+    every, alone = 1.0, {}
+    for item in items or []:
+        name, eq, value = item.rpartition("=")
+        name = name.strip()
+        try:
+            sign = float(value)
+        except ValueError:
+            sign = None
+        if sign not in (1.0, -1.0):
+            raise ConfigError(f"--sign {item}: a sign is 1 or -1 (--sign -1: a tension-positive file; "
+                              "--sign epsv=-1: that quantity alone)")
+        if not eq:
+            every = sign
+        elif name not in SIGNED:
+            raise ConfigError(f"--sign {item}: {name!r} is not a quantity with a sign (use one of "
+                              f"{', '.join(sorted(SIGNED))})")
+        else:
+            alone[name] = sign
+    if not alone:
+        return every
+    return dict(dict.fromkeys(sorted(SIGNED), every), **alone) if every != 1.0 else alone
+
+
 def data_spec(f, args, command) -> dict:
     """A ``[[data]]`` table for a file given on the command line: a CSV file (with
     ``--kind``, ``--test-id``, ``--columns``, ``--units``, ``--sign``) or a KFS file or
@@ -180,9 +209,9 @@ def data_spec(f, args, command) -> dict:
     if format_of(f, command) == "csv":
         d = {"format": "csv", "path": str(Path(f).resolve()), "kind": args.kind or "auto", "test_id": args.test_id,
              "columns": _pairs(args.columns, "--columns"), "units": _pairs(args.units, "--units"),
-             "sign": args.sign}
+             "sign": _signs(args.sign)}
     else:
-        if args.columns or args.units or args.sign != 1.0:
+        if args.columns or args.units or args.sign:
             raise ConfigError(f"{command}: {f}: --columns, --units and --sign are for CSV files (a KFS file states "
                               "its own)")
         d = {"format": "kfs", "path": str(Path(f).resolve())}
@@ -227,8 +256,9 @@ def _add_reading_options(c):
     c.add_argument("--units", action="append", metavar="NAME=UNIT",
                    help="the unit of NAME's column (%%, -, kPa, MPa, Pa, bar, psi, kN, cm2, ...), over the header's; "
                    "repeat for several")
-    c.add_argument("--sign", type=float, default=1.0, choices=[1.0, -1.0],
-                   help="-1 for a tension-positive CSV file (default 1: compression positive)")
+    c.add_argument("--sign", action="append", metavar="SIGN|NAME=SIGN",
+                   help="-1 for a tension-positive CSV file (default 1: compression positive); NAME=-1 flips that "
+                   "quantity alone (epsv=-1: a volumetric strain written dilation positive); repeat for several")
     c.add_argument("--kind", choices=["drained", "undrained", "oedometric", "auto"],
                    help="kind of the CSV tests (default auto: each test's from its columns where they leave no doubt)")
     c.add_argument("--test-id", dest="test_id", help="CSV column holding the test id")

@@ -1,6 +1,8 @@
 """Lab files as labs write them: each misread-prone form is read right, or refused with a
 message that names the column; none is read wrong silently."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -394,3 +396,35 @@ def test_a_quantitys_own_sign_flips_that_column_alone(tmp_path, run):
     for bad, msg in (({"epsv": 2}, r"sign\.epsv = 2"), ({"e": -1}, r"sign\.e: .*not a quantity")):
         with pytest.raises(ConfigError, match=msg):
             read_csv_tests(f, "drained", sign=bad)
+
+
+def test_the_command_lines_sign_flips_one_quantity_or_every_one(tmp_path, run, capsys):
+    """``--sign epsv=-1`` is the recipe's ``sign = {epsv = -1}`` on the command line
+    (``inspect``, a file-only ``calibrate``, and ``init``, which writes it into the
+    recipe); ``--sign -1`` flips every signed column, as before; a sign other than ±1 or
+    of a quantity granjax does not sign is refused, naming the option."""
+    import tomllib
+    import warnings
+
+    from granjax._cli import main
+    from granjax.calibration import DataWarning
+
+    c, _ = run
+    f = _write(tmp_path / "vol.csv", {"eps1": c["eps1"], "epsv": -c["epsv"], "q": c["q"], "p": c["p"], "e": c["e"]})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DataWarning)
+        assert main(["inspect", str(f), "--kind", "drained", "--sign", "epsv=-1", "-o", str(tmp_path / "a.png")]) == 0
+        assert main(["init", str(f), "--kind", "drained", "--sign", "epsv=-1", "-o", str(tmp_path / "r.toml")]) == 0
+    (data,) = tomllib.loads((tmp_path / "r.toml").read_text())["data"]
+    assert data["sign"] == {"epsv": -1.0}
+    capsys.readouterr()
+    assert main(["inspect", str(f), "--kind", "drained", "-o", str(tmp_path / "b.png")]) == 0
+    assert "(or --sign epsv=-1)" in capsys.readouterr().err  # the warning names the option too
+    tension = _write(tmp_path / "tension.csv", {"eps1": -c["eps1"], "epsv": -c["epsv"], "q": -c["q"], "p": -c["p"],
+                                                "e": c["e"]})
+    assert main(["inspect", str(tension), "--kind", "drained", "--sign", "-1", "-o", str(tmp_path / "c.png")]) == 0
+    capsys.readouterr()
+    for bad, msg in (("epsv=2", r"--sign epsv=2: .*1 or -1"), ("e=-1", r"--sign e=-1: .*not a quantity"),
+                     ("0.5", r"--sign 0\.5: .*1 or -1")):
+        assert main(["inspect", str(f), "--sign", bad]) == 2
+        assert re.search(msg, capsys.readouterr().err), bad

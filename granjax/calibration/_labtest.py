@@ -297,7 +297,7 @@ def warn_dilation_positive(test: LabTest, where):
         warnings.warn(f"{where}: test {test.id!r}: {_column(test, 'epsv')} falls from the start of compression (to "
                       f"{100 * float(dv.min()):.3g} % by {reach:.3g} % of axial strain), where a sand contracts "
                       "first: granjax reads contraction positive; if the file's volumetric strain is dilation "
-                      "positive, give sign = {epsv = -1} in its [[data]] table", DataWarning, stacklevel=3)
+                      "positive, give sign = {epsv = -1} in its [[data]] table (or --sign epsv=-1)", DataWarning, stacklevel=3)
 
 
 def check_test(test: LabTest, where, e_range=E_RANGE):
