@@ -175,7 +175,7 @@ def _signs(items):
     """``--sign`` as a ``[[data]]`` table's ``sign``: ``1.0`` where it is not given; ``-1``
     flips every signed column (a tension-positive file); ``NAME=-1`` flips that quantity
     alone (``{"epsv": -1.0}``); both: every column, then the named ones as given."""
-    from .calibration._lab_csv import SIGNED
+    from .calibration import SIGNED
 
     every, alone = 1.0, {}
     for item in items or []:
@@ -209,11 +209,11 @@ def data_spec(f, args, command) -> dict:
     if format_of(f, command) == "csv":
         d = {"format": "csv", "path": str(Path(f).resolve()), "kind": args.kind or "auto", "test_id": args.test_id,
              "columns": _pairs(args.columns, "--columns"), "units": _pairs(args.units, "--units"),
-             "sign": _signs(args.sign)}
+             "sign": _signs(args.sign), "specimen": _pairs(args.specimen, "--specimen")}
     else:
-        if args.columns or args.units or args.sign:
-            raise ConfigError(f"{command}: {f}: --columns, --units and --sign are for CSV files (a KFS file states "
-                              "its own)")
+        if args.columns or args.units or args.sign or args.specimen:
+            raise ConfigError(f"{command}: {f}: --columns, --units, --sign and --specimen are for CSV files (a KFS "
+                              "file states its own)")
         d = {"format": "kfs", "path": str(Path(f).resolve())}
     if args.e_range:
         d["e_range"] = list(args.e_range)
@@ -259,6 +259,10 @@ def _add_reading_options(c):
     c.add_argument("--sign", action="append", metavar="SIGN|NAME=SIGN",
                    help="-1 for a tension-positive CSV file (default 1: compression positive); NAME=-1 flips that "
                    "quantity alone (epsv=-1: a volumetric strain written dilation positive); repeat for several")
+    c.add_argument("--specimen", action="append", metavar="DIMENSION=LENGTH",
+                   help="the specimen's height or diameter at the first row (height=100, diameter=5cm; mm where no "
+                   "unit is given), over what the file states: a displacement, volume change or load column is read "
+                   "over them; repeat for both")
     c.add_argument("--kind", choices=["drained", "undrained", "oedometric", "auto"],
                    help="kind of the CSV tests (default auto: each test's from its columns where they leave no doubt)")
     c.add_argument("--test-id", dest="test_id", help="CSV column holding the test id")

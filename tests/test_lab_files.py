@@ -428,3 +428,91 @@ def test_the_command_lines_sign_flips_one_quantity_or_every_one(tmp_path, run, c
                      ("0.5", r"--sign 0\.5: .*1 or -1")):
         assert main(["inspect", str(f), "--sign", bad]) == 2
         assert re.search(msg, capsys.readouterr().err), bad
+
+
+def _raw_triaxial(c, h0=0.1, d0=0.05):
+    """What a triaxial cell's transducers give for the path ``c`` (log strains, kPa): the
+    ram's displacement (mm, from 0.4 mm), the volume change (cm3), the load (kN) over the
+    corrected area, the effective confining pressure."""
+    eng1, engv = -np.expm1(-c["eps1"]), -np.expm1(-c["epsv"])
+    area = np.pi / 4 * d0**2 * (1 - engv) / (1 - eng1)
+    return {"Axial displacement (mm)": 0.4 + 1e3 * h0 * eng1, "Volume change (cm3)": 1e6 * np.pi / 4 * d0**2 * h0 * engv,
+            "Axial load (kN)": c["q"] * area, "Effective confining pressure (kPa)": c["p"] - c["q"] / 3}
+
+
+def _with_lines_above(path, lines):
+    path.write_text("\n".join(lines) + "\n" + path.read_text(), encoding="utf-8")
+    return path
+
+
+def test_raw_displacement_volume_change_and_load_are_read_over_the_stated_specimen(tmp_path, run):
+    """A file of what the transducers measured (displacement, volume change, load) is
+    read over the specimen's height and diameter stated above its header: eps1 = ΔH/H0,
+    epsv = ΔV/V0 (engineering, from the first row), q = load over the corrected area
+    A0 (1 − εv)/(1 − ε1). It gives the test the strain and stress columns give; the
+    dimensions a recipe gives win over the file's; an oedometer's load acts on its ring."""
+    c, _ = run
+    f = _with_lines_above(_write(tmp_path / "raw.csv", _raw_triaxial(c)),
+                          ["Sample: sand X, CD 150", "Initial height (mm):,100", "Initial diameter,50,mm",
+                           "Initial void ratio: 0.75"])
+    (t,) = read_csv_tests(f, "auto")
+    assert t.kind == "drained" and t.e0 == 0.75
+    _same(t, c, ("eps1", "epsv"))
+    np.testing.assert_allclose(t.data["q"], c["q"], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(t.data["p"], c["p"], rtol=1e-12, atol=1e-9)
+    assert t.reading["derived"]["eps1"] == "disp / H0 (H0 = 100 mm from line 2)"
+    assert "A0 (1 - epsv) / (1 - eps1)" in t.reading["derived"]["area"]
+    # the dimensions given win: a specimen 10 % taller reads strains 10 % smaller
+    (g,) = read_csv_tests(f, "auto", specimen={"height": "11 cm", "diameter": 50})
+    np.testing.assert_allclose(-np.expm1(-g.data["eps1"]), -np.expm1(-c["eps1"]) / 1.1, rtol=1e-12, atol=1e-15)
+    # an oedometer: settlement over the height, the load over the ring's area
+    sig1 = np.linspace(5.0, 800.0, 30)
+    eng = 0.02 * np.log(sig1 / 5.0)
+    oed = _with_lines_above(_write(tmp_path / "oed.csv", {"Settlement (mm)": 20 * eng,
+                                                          "Load (kN)": sig1 * np.pi / 4 * 0.07**2}),
+                            ["Height = 20 mm", "Diameter = 70 mm", "e0 = 0.8"])
+    (o,) = read_csv_tests(oed, "auto")
+    assert o.kind == "oedometric" and o.reading["derived"]["area"].startswith("A0 (D0 = 70 mm")
+    np.testing.assert_allclose(o.data["sig1"], sig1, rtol=1e-12)
+    np.testing.assert_allclose(o.data["eps1"], -np.log1p(-eng), rtol=1e-12)
+
+
+def test_raw_measurements_without_the_specimens_dimensions_are_refused_naming_what_is_missing(tmp_path, run):
+    c, _ = run
+    raw = _raw_triaxial(c)
+    f = _write(tmp_path / "raw.csv", dict(raw, e=c["e"]))
+    with pytest.raises(ConfigError, match=r"column 'Axial displacement \(mm\)' needs the specimen's height: state "
+                                          r"it above the header .*specimen = \{height = \.\.\.\}"):
+        read_csv_tests(f, "drained")
+    with pytest.raises(ConfigError, match=r"column 'Volume change \(cm3\)' needs the specimen's diameter"):
+        read_csv_tests(f, "drained", specimen={"height": 100})
+    with pytest.raises(ConfigError, match=r"the specimen's height \(line 1: 'Height \(m\) \| 100'\) = 100 m: a "
+                                          r"specimen is 5 mm to 1 m; give its unit"):
+        read_csv_tests(_with_lines_above(_write(tmp_path / "m.csv", dict(raw, e=c["e"])), ["Height (m),100"]),
+                       "drained", specimen={"diameter": 50})
+    with pytest.raises(ConfigError, match=r"specimen.width: not a specimen dimension"):
+        read_csv_tests(f, "drained", specimen={"width": 50})
+    bare = _write(tmp_path / "bare.csv", {"Axial displacement": raw["Axial displacement (mm)"], "epsv": c["epsv"],
+                                          "q": c["q"], "p": c["p"], "e": c["e"]})
+    with pytest.raises(ConfigError, match=r"column 'Axial displacement' \(length\) states no unit: give it "
+                                          r"\(units.disp = \"mm\", say\)"):
+        read_csv_tests(bare, "drained", specimen={"height": 100})
+
+
+def test_the_command_lines_specimen_reads_a_raw_file_and_init_writes_it(tmp_path, run, capsys):
+    import tomllib
+
+    from granjax._cli import main
+
+    c, _ = run
+    f = _write(tmp_path / "raw.csv", dict(_raw_triaxial(c), e=c["e"]))
+    assert main(["inspect", str(f), "--specimen", "height=100", "--specimen", "diameter=5cm",
+                 "-o", str(tmp_path / "a.png")]) == 0
+    out = capsys.readouterr().out
+    assert "drained" in out and "disp / H0 (H0 = 100 mm)" in out
+    assert main(["init", str(f), "--specimen", "height=100", "--specimen", "diameter=5cm",
+                 "-o", str(tmp_path / "r.toml")]) == 0
+    (data,) = tomllib.loads((tmp_path / "r.toml").read_text())["data"]
+    assert data["specimen"] == {"height": "100", "diameter": "5cm"}
+    assert main(["inspect", str(f), "-o", str(tmp_path / "b.png")]) == 2
+    assert "needs the specimen's height" in capsys.readouterr().err

@@ -25,6 +25,7 @@ from ._demo import demo_recipe as demo_recipe
 from ._init import write_recipe as write_recipe
 from ._inspect import inspection as inspection, plot_raw as plot_raw
 from ._job import run as run
+from ._lab_csv import SIGNED as SIGNED
 from ._recipe import (
     format_of as format_of,
     load_tests as load_tests,

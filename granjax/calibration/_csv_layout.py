@@ -35,41 +35,76 @@ STATED_VOID_RATIO = (("e0", "e_0", "void ratio after consolidation", "consolidat
                       "void ratio before shearing", "void ratio at the start of shearing",
                       "void ratio at start of shear"),
                      ("initial void ratio", "void ratio", "e"))
-_STATED = re.compile(r"^(.*?)\s*[:=]\s*(\S+)(?:\s.*)?$")
+_STATED = re.compile(r"^(.*?)\s*[:=]\s*(\S+)(?:\s+(.*))?$")
+_NUMBER_AND_UNIT = re.compile(r"^([-+]?\d+(?:[.,]\d+)?(?:[eE][-+]?\d+)?)\s*([A-Za-zµμ%].*)$")
+
+
+def _unit_token(text):
+    """The unit at the start of ``text`` (``"cm (measured)"`` -> ``"cm"``), or ``None``."""
+    token = text.split()[0].strip("()[]") if text and text.split() else ""
+    return token or None
 
 
 def _stated_pair(row, decimal_comma):
-    """``(name, number)`` of a line ``name: value``, ``name = value`` or ``name<delimiter>value
-    [<delimiter>unit]``; ``None`` where the line is not one."""
+    """``(name, number, unit or None)`` of a line ``name: value [unit]``, ``name = value``
+    or ``name<delimiter>value[<delimiter>unit]`` (the unit also in the name's brackets,
+    ``Initial height (mm): 100``, or beside the number, ``100 mm``); ``None`` where the
+    line is not one."""
     cells = [c.strip() for c in row if c.strip()]
     if len(cells) == 1:
         m = _STATED.match(cells[0])
-        cells = [m.group(1), m.group(2)] if m else []
+        cells = [c for c in m.groups() if c] if m else []
     if len(cells) < 2:
         return None
-    name = split_header(cells[0].rstrip(":= "))[0]
-    value = next((c for c in cells[1:] if is_number(c, decimal_comma)), None)
-    return None if value is None else (name, number(value, decimal_comma))
+    name, unit = split_header(cells[0].rstrip(":= "))
+    for j, c in enumerate(cells[1:], start=1):
+        m = _NUMBER_AND_UNIT.match(c)
+        if is_number(c, decimal_comma):
+            after = cells[j + 1] if j + 1 < len(cells) and not is_number(cells[j + 1], decimal_comma) else None
+            return name, number(c, decimal_comma), unit or _unit_token(after)
+        if m and is_number(m.group(1), decimal_comma):
+            return name, number(m.group(1), decimal_comma), unit or _unit_token(m.group(2))
+    return None
+
+
+#: the symbols a stated value's name may end in, whatever its language (the void ratio,
+#: a specimen's height and diameter)
+SYMBOLS = ("e0", "h0", "d0")
+
+
+def stated_values(above, decimal_comma=False) -> dict:
+    """``{name key: (number, unit or None, "line N: 'the line'")}`` of the lines above a
+    header that state a value (:func:`_stated_pair`), the first line where two name one
+    thing."""
+    found = {}
+    for k, row in above:
+        pair = _stated_pair(row, decimal_comma)
+        if pair is not None:
+            name, value, unit = pair
+            said = (value, unit, f"line {k}: {' | '.join(c.strip() for c in row if c.strip())!r}")
+            found.setdefault(name_key(name), said)
+            symbol = name_key(name.split()[-1]) if name.split() else ""
+            if symbol in SYMBOLS:  # a name in another language that ends in the symbol: Anfangshöhe h0
+                found.setdefault(symbol, said)
+    return found
+
+
+def first_stated(found, tiers):
+    """The first of ``found`` (:func:`stated_values`) named in ``tiers`` (tuples of names,
+    the preferred first), or ``None``."""
+    for names in tiers:
+        hit = next((found[name_key(n)] for n in names if name_key(n) in found), None)
+        if hit is not None:
+            return hit
+    return None
 
 
 def stated_void_ratio(above, decimal_comma=False):
     """``(e0, "line N: 'the line'")`` from the lines above a header
     (:data:`STATED_VOID_RATIO`, or a name in another language that ends in its symbol
     ``e0``: ``Anfangsporenzahl e0``), or ``None``."""
-    found = {}
-    for k, row in above:
-        pair = _stated_pair(row, decimal_comma)
-        if pair is not None:
-            name, value = pair
-            said = (value, f"line {k}: {' | '.join(c.strip() for c in row if c.strip())!r}")
-            found.setdefault(name_key(name), said)
-            if name.split() and name_key(name.split()[-1]) in ("e0", "e_0"):
-                found.setdefault("e0", said)
-    for names in STATED_VOID_RATIO:
-        hit = next((found[name_key(n)] for n in names if name_key(n) in found), None)
-        if hit is not None:
-            return hit
-    return None
+    hit = first_stated(stated_values(above, decimal_comma), STATED_VOID_RATIO)
+    return None if hit is None else (hit[0], hit[2])
 
 
 #: the delimiters a lab file may use (spreadsheets in many locales write ';')

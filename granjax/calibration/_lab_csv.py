@@ -23,6 +23,7 @@ import numpy as np
 from ._csv_layout import name_key, number, read_rows, split_header, stated_void_ratio
 from ._kinds import KINDS
 from ._labtest import E_RANGE, NEEDED, STRAINS, LabTest, check_e_range, check_test, fail, log_strain, seat, unit_of
+from ._specimen import corrected_area, measured_strains, specimen_of
 
 #: The names lab files give each quantity granjax reads (effective stresses primed or
 #: called so; an unprimed sigma is a total stress).
@@ -33,13 +34,14 @@ HEADER_NAMES = {
     "q": ("q", "q'", "deviator stress", "deviatoric stress", "deviator", "deviator stress q"),
     "p": ("p", "p'", "mean effective stress", "effective mean stress", "mean effective stress p'"),
     "sig1": ("sig1", "sigma1'", "σ1'", "σ'1", "sigma'1", "s1'", "effective axial stress", "axial effective stress",
-             "effective vertical stress", "vertical effective stress"),
+             "effective vertical stress", "vertical effective stress", "eff axial stress"),
     "sig3": ("sig3", "sigma3'", "σ3'", "σ'3", "sigma'3", "s3'", "effective radial stress", "radial effective stress",
-             "effective cell pressure", "effective confining pressure", "effective confining stress"),
+             "effective cell pressure", "effective confining pressure", "effective confining stress",
+             "eff radial stress"),
     "e": ("e", "void ratio"),
     # totals and pressures, read into effective stresses (effective_stresses)
     "cell": ("cell", "cell pressure", "sigma3", "σ3", "confining pressure", "total cell pressure",
-             "total radial stress", "chamber pressure"),
+             "total radial stress", "chamber pressure", "radial pressure", "radial stress"),
     "sig1_total": ("sig1_total", "sigma1", "σ1", "total axial stress", "total vertical stress", "axial stress",
                    "vertical stress", "σv", "sigma v"),
     "u": ("u", "pore pressure", "pore water pressure", "pwp"),
@@ -47,14 +49,19 @@ HEADER_NAMES = {
     "back": ("back", "back pressure", "backpressure"),
     "load": ("load", "axial load", "deviator load", "axial force", "deviator force"),
     "area": ("area", "sample area", "specimen area", "cross section area", "corrected area"),
+    # raw measurements, read over the specimen's dimensions (._specimen)
+    "disp": ("disp", "axial displacement", "vertical displacement", "axial deformation", "vertical deformation",
+             "displacement", "settlement", "ram displacement", "height change", "change in height", "Δh", "delta h"),
+    "dvol": ("dvol", "volume change", "sample volume change", "specimen volume change", "change in volume", "ΔV",
+             "delta v"),
 }
 #: the dimension of each quantity (its unit must have it)
-DIMENSION = dict({n: "strain" for n in STRAINS}, e=None, load="force", area="area",
+DIMENSION = dict({n: "strain" for n in STRAINS}, e=None, load="force", area="area", disp="length", dvol="volume",
                  **{n: "stress" for n in ("q", "p", "sig1", "sig3", "cell", "sig1_total", "u", "du", "back")})
 #: the unit of each dimension where neither ``units`` nor the header states one
 DEFAULT_UNIT = {"strain": "-", "stress": "kPa", "force": "kN"}
 #: quantities whose sign flips with ``sign = -1`` (a tension-positive file)
-SIGNED = frozenset(STRAINS) | {"q", "p", "sig1", "sig3", "cell", "sig1_total", "load"}
+SIGNED = frozenset(STRAINS) | {"q", "p", "sig1", "sig3", "cell", "sig1_total", "load", "disp", "dvol"}
 
 _BY_KEY = {name_key(alias): name for name, aliases in HEADER_NAMES.items() for alias in aliases}
 
@@ -101,8 +108,9 @@ def column_units(header, present, units, where):
             unit, origin = units[name], "given"
         elif stated is not None:
             unit, origin = stated, "header"
-        elif dim == "area":
-            fail(where, f"column {header[j]!r} (area) states no unit: give it (units.area = \"cm2\", say)")
+        elif dim not in DEFAULT_UNIT:  # an area, a length, a volume: no unit a lab writes by default
+            example = {"area": "cm2", "length": "mm", "volume": "cm3"}[dim]
+            fail(where, f"column {header[j]!r} ({dim}) states no unit: give it (units.{name} = \"{example}\", say)")
         else:
             unit, origin = DEFAULT_UNIT[dim], "default"
         got, _ = unit_of(unit, f"{where}: units.{name}" if origin == "given" else f"{where}: column {header[j]!r}")
@@ -152,9 +160,11 @@ def effective_stresses(data, kind, where):
         if total in data and eff not in data:
             data[eff] = data[total] - pore
             derived[eff] = f"{total} - {pore_text}"
-    if "q" not in data and {"load", "area"} <= set(data):
-        data["q"] = data["load"] / data["area"]
-        derived["q"] = "load / area"
+    if {"load", "area"} <= set(data):  # a triaxial cell's deviator load; an oedometer's axial load
+        name = "sig1" if kind == "oedometric" else "q"
+        if name not in data:
+            data[name] = data["load"] / data["area"]
+            derived[name] = "load / area"
     if "q" not in data and {"sig1", "sig3"} <= set(data):
         data["q"] = data["sig1"] - data["sig3"]
         derived["q"] = "sig1 - sig3"
@@ -173,12 +183,15 @@ def infer_kind(data, where) -> tuple[str, str]:
     ``oedometric`` when it has an axial stress and no deviator, mean stress or cell
     pressure. Anything else is refused (give the kind). Returns the kind and why."""
     shear = {"q", "p", "cell", "sig3", "load"} & set(data)
+    lateral = {"q", "p", "cell", "sig3"} & set(data)
     if "epsv" in data and float(np.max(np.abs(data["epsv"]))) > 1e-9:
         return "drained", "its volumetric strain changes"
     if "epsv" not in data and ({"u", "du"} & set(data)) and shear:
         return "undrained", "no volumetric strain, a pore pressure"
     if not shear and ({"sig1", "sig1_total"} & set(data)):
         return "oedometric", "an axial stress, no deviator, mean stress or cell pressure"
+    if not lateral and "load" in data and "epsv" not in data and not ({"u", "du"} & set(data)):
+        return "oedometric", "an axial load, no deviator, mean stress, cell or pore pressure"
     fail(where, f"cannot tell the kind of test from its columns ({', '.join(data)}): give it (kind = \"drained\", "
          "\"undrained\" or \"oedometric\"; --kind)")
 
@@ -204,7 +217,7 @@ def column_signs(sign, where) -> dict:
 
 
 def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logarithmic", test_id=None,
-                   p0=None, e0=None, meta=None, e_range=E_RANGE, only=None) -> list[LabTest]:
+                   p0=None, e0=None, meta=None, e_range=E_RANGE, only=None, specimen=None) -> list[LabTest]:
     """Read one or several tests from a CSV file with a header line.
 
     Args:
@@ -227,6 +240,9 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             an error naming the line.
         only: the test ids to read, chosen before any row is read and checked (a bad test
             outside them stops nothing).
+        specimen: the specimen's ``height`` and ``diameter`` (mm, or ``"10 cm"``), over
+            what the lines above the header state: a displacement, a volume change or a
+            load column is read over them (:mod:`._specimen`).
 
     Returns:
         The tests, each checked (:func:`~granjax.calibration._labtest.check_test`), with
@@ -266,6 +282,9 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             fail(where, f"units.{name}: no column read as {name!r} (read: {', '.join(present) or 'none'})")
     unit_table = column_units(header, present, units, where)
     groups, lines = _group_rows(body, header, present, id_col, path.stem, only, where, how["decimal"] == ",")
+    raw = (("disp" in present and "eps1" not in present) or ("dvol" in present and "epsv" not in present)
+           or ("load" in present and not {"area", "q", "sig1", "sig1_total"} & set(present)))
+    dims = specimen_of(specimen, above, how["decimal"] == ",", where) if raw else {}
     reading = {"columns": {n: header[j] for n, j in present.items()}, "units": unit_table,
                "unread": [h for j, h in enumerate(header) if j not in present.values() and j != id_col],
                "file": how}
@@ -282,8 +301,11 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             if name in STRAINS and strain == "engineering":
                 col = log_strain(col)
             data[name] = col
+        names = {n: header[j] for n, j in present.items()}
+        derived = measured_strains(data, dims, names, here)
         mine, why = (kind, None) if kind != "auto" else infer_kind(data, here)
-        derived = effective_stresses(data, mine, here)
+        derived.update(corrected_area(data, mine, dims, names, here))
+        derived.update(effective_stresses(data, mine, here))
         for name in NEEDED[mine]:
             if name not in data:
                 fail(where, f"missing column for {name!r} (a {mine} test needs {', '.join(NEEDED[mine])}); header "

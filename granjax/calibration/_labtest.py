@@ -34,7 +34,8 @@ NEEDED = {name: k.needed for name, k in TEST_KINDS.items()}
 STRAINS = ("eps1", "epsv", "eps3", "epsq")
 STRESSES = ("q", "p", "sig1", "sig3", "u")
 #: Units a lab file may state (lower case, spaces removed), as ``(dimension, factor)`` to
-#: granjax's: strain as a fraction, stress in kPa, force in kN, area in m².
+#: granjax's: strain as a fraction, stress in kPa, force in kN, area in m², a length in m
+#: and a volume in m³ (a specimen's dimensions, displacement and volume change).
 UNITS = {
     "%": ("strain", 0.01), "percent": ("strain", 0.01), "-": ("strain", 1.0), "fraction": ("strain", 1.0),
     "mm/mm": ("strain", 1.0), "m/m": ("strain", 1.0),
@@ -44,6 +45,9 @@ UNITS = {
     "kn": ("force", 1.0), "n": ("force", 1e-3),
     "m2": ("area", 1.0), "m²": ("area", 1.0), "cm2": ("area", 1e-4), "cm²": ("area", 1e-4), "mm2": ("area", 1e-6),
     "mm²": ("area", 1e-6),
+    **{u: ("length", f) for u, f in (("m", 1.0), ("cm", 0.01), ("mm", 1e-3), ("µm", 1e-6), ("um", 1e-6), ("in", 0.0254))},
+    **{u: ("volume", f) for u, f in (("m3", 1.0), ("m³", 1.0), ("l", 1e-3), ("cm3", 1e-6), ("cm³", 1e-6), ("ml", 1e-6),
+                                     ("cc", 1e-6), ("mm3", 1e-9), ("mm³", 1e-9))},
 }
 #: kPa: the largest |mean stress| (oedometers: |sigma1|) of a soil test lies between these;
 #: outside, a unit was misread (MPa read as kPa, Pa read as kPa).
@@ -55,7 +59,7 @@ def unit_of(unit: str, where: str):
     key = unit.strip().lower().replace(" ", "")
     if key not in UNITS:
         fail(where, f"unknown unit {unit!r} (known: %, -, fraction, kPa, MPa, Pa, kN/m2, N/mm2, bar, psi, kN, N, "
-             "m2, cm2, mm2)")
+             "m2, cm2, mm2, mm, cm, m, in, mm3, cm3, ml, l)")
     return UNITS[key]
 
 
@@ -294,10 +298,11 @@ def warn_dilation_positive(test: LabTest, where):
     dv = epsv[early] - epsv[0]
     if float(dv.max()) <= 0.0 and float(dv.min()) < -1e-4:
         reach = 100 * float(strain[early].max())
-        warnings.warn(f"{where}: test {test.id!r}: {_column(test, 'epsv')} falls from the start of compression (to "
+        name = "dvol" if "epsv" in test.reading.get("derived", {}) else "epsv"  # (read from a volume change)
+        warnings.warn(f"{where}: test {test.id!r}: {_column(test, name)} falls from the start of compression (to "
                       f"{100 * float(dv.min()):.3g} % by {reach:.3g} % of axial strain), where a sand contracts "
                       "first: granjax reads contraction positive; if the file's volumetric strain is dilation "
-                      "positive, give sign = {epsv = -1} in its [[data]] table (or --sign epsv=-1)", DataWarning, stacklevel=3)
+                      f"positive, give sign = {{{name} = -1}} in its [[data]] table (or --sign {name}=-1)", DataWarning, stacklevel=3)
 
 
 def check_test(test: LabTest, where, e_range=E_RANGE):
@@ -386,6 +391,10 @@ def column_lines(test: LabTest) -> list[str]:
     return out
 
 
+#: the unit ``describe`` shows a quantity that is neither a strain nor a stress in
+_SHOWN = {"load": (1.0, " kN"), "area": (1e4, " cm2"), "disp": (1e3, " mm"), "dvol": (1e6, " cm3")}
+
+
 def describe(test: LabTest) -> list[str]:
     """How a test was read, in lines for a person (``granjax inspect``, a calibration's
     log): its kind and path, its initial state, each column's header and unit, what was
@@ -400,7 +409,7 @@ def describe(test: LabTest) -> list[str]:
     if test.reading.get("dropped"):
         out.append(f"  dropped: {test.reading['dropped']}")
     def span(n, v):
-        k, unit = (100.0, " %") if n in STRAINS else (1.0, "") if n in ("e", "eta") else (1.0, " kPa")
+        k, unit = (100.0, " %") if n in STRAINS else (1.0, "") if n in ("e", "eta") else _SHOWN.get(n, (1.0, " kPa"))
         return f"{n} {k * float(np.min(v)):.4g} to {k * float(np.max(v)):.4g}{unit}"
 
     ranges = [span(n, v) for n, v in test.data.items()]
