@@ -516,3 +516,17 @@ def test_the_command_lines_specimen_reads_a_raw_file_and_init_writes_it(tmp_path
     assert data["specimen"] == {"height": "100", "diameter": "5cm"}
     assert main(["inspect", str(f), "-o", str(tmp_path / "b.png")]) == 2
     assert "needs the specimen's height" in capsys.readouterr().err
+
+
+def test_a_files_own_strains_win_over_its_raw_measurements(tmp_path, run):
+    """A file with strain columns and the displacement and volume change they came from
+    (without units, and no specimen stated) reads its strains, as before; the raw
+    columns are listed as not read."""
+    c, _ = run
+    raw = _raw_triaxial(c)
+    f = _write(tmp_path / "both.csv", {"eps1": c["eps1"], "epsv": c["epsv"], "q": c["q"], "p": c["p"], "e": c["e"],
+                                       "Axial displacement": raw["Axial displacement (mm)"],
+                                       "Volume change": raw["Volume change (cm3)"]})
+    (t,) = read_csv_tests(f, "drained")
+    _same(t, c)
+    assert t.reading["unread"] == ["Axial displacement", "Volume change"] and not t.reading["derived"]

@@ -41,7 +41,7 @@ HEADER_NAMES = {
     "e": ("e", "void ratio"),
     # totals and pressures, read into effective stresses (effective_stresses)
     "cell": ("cell", "cell pressure", "sigma3", "σ3", "confining pressure", "total cell pressure",
-             "total radial stress", "chamber pressure", "radial pressure", "radial stress"),
+             "total radial stress", "chamber pressure", "radial pressure"),
     "sig1_total": ("sig1_total", "sigma1", "σ1", "total axial stress", "total vertical stress", "axial stress",
                    "vertical stress", "σv", "sigma v"),
     "u": ("u", "pore pressure", "pore water pressure", "pwp"),
@@ -62,6 +62,9 @@ DIMENSION = dict({n: "strain" for n in STRAINS}, e=None, load="force", area="are
 DEFAULT_UNIT = {"strain": "-", "stress": "kPa", "force": "kN"}
 #: quantities whose sign flips with ``sign = -1`` (a tension-positive file)
 SIGNED = frozenset(STRAINS) | {"q", "p", "sig1", "sig3", "cell", "sig1_total", "load", "disp", "dvol"}
+
+#: the raw measurements a strain is read from where a file has no column of that strain
+RAW_STRAINS = {"disp": "eps1", "dvol": "epsv"}
 
 _BY_KEY = {name_key(alias): name for name, aliases in HEADER_NAMES.items() for alias in aliases}
 
@@ -92,6 +95,9 @@ def map_columns(header, columns, where):
             fail(where, f"columns {', '.join(repr(header[j]) for j in js)} all read as {name!r}: choose one with "
                  f"columns.{name} = \"...\" (or --columns {name}=...)")
         out[name] = js[0]
+    for raw, strain in RAW_STRAINS.items():  # a file's own strain wins over its raw measurement
+        if strain in out and raw in out and raw not in columns:
+            del out[raw]
     return out
 
 
@@ -282,8 +288,8 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             fail(where, f"units.{name}: no column read as {name!r} (read: {', '.join(present) or 'none'})")
     unit_table = column_units(header, present, units, where)
     groups, lines = _group_rows(body, header, present, id_col, path.stem, only, where, how["decimal"] == ",")
-    raw = (("disp" in present and "eps1" not in present) or ("dvol" in present and "epsv" not in present)
-           or ("load" in present and not {"area", "q", "sig1", "sig1_total"} & set(present)))
+    raw = any(r in present for r in RAW_STRAINS) or ("load" in present
+                                                     and not {"area", "q", "sig1", "sig1_total"} & set(present))
     dims = specimen_of(specimen, above, how["decimal"] == ",", where) if raw else {}
     reading = {"columns": {n: header[j] for n, j in present.items()}, "units": unit_table,
                "unread": [h for j, h in enumerate(header) if j not in present.values() and j != id_col],
