@@ -209,10 +209,11 @@ def data_spec(f, args, command) -> dict:
     if format_of(f, command) == "csv":
         d = {"format": "csv", "path": str(Path(f).resolve()), "kind": args.kind or "auto", "test_id": args.test_id,
              "columns": _pairs(args.columns, "--columns"), "units": _pairs(args.units, "--units"),
-             "sign": _signs(args.sign), "specimen": _pairs(args.specimen, "--specimen")}
+             "sign": _signs(args.sign), "specimen": _pairs(args.specimen, "--specimen"),
+             "stage": args.stage}
     else:
-        if args.columns or args.units or args.sign or args.specimen:
-            raise ConfigError(f"{command}: {f}: --columns, --units, --sign and --specimen are for CSV files (a KFS "
+        if args.columns or args.units or args.sign or args.specimen or args.stage is not None:
+            raise ConfigError(f"{command}: {f}: --columns, --units, --sign, --specimen and --stage are for CSV files (a KFS "
                               "file states its own)")
         d = {"format": "kfs", "path": str(Path(f).resolve())}
     if args.e_range:
@@ -263,6 +264,8 @@ def _add_reading_options(c):
                    help="the specimen's height or diameter at the first row (height=100, diameter=5cm; mm where no "
                    "unit is given), over what the file states: a displacement, volume change or load column is read "
                    "over them; repeat for both")
+    c.add_argument("--stage", help="of a CSV file that holds a test's stages (a 'Stage Number' column), the one to "
+                   "read (default: the last, the shearing)")
     c.add_argument("--kind", choices=["drained", "undrained", "oedometric", "auto"],
                    help="kind of the CSV tests (default auto: each test's from its columns where they leave no doubt)")
     c.add_argument("--test-id", dest="test_id", help="CSV column holding the test id")

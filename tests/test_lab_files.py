@@ -530,3 +530,53 @@ def test_a_files_own_strains_win_over_its_raw_measurements(tmp_path, run):
     (t,) = read_csv_tests(f, "drained")
     _same(t, c)
     assert t.reading["unread"] == ["Axial displacement", "Volume change"] and not t.reading["derived"]
+
+
+def test_a_file_of_a_tests_stages_reads_its_last_from_the_state_the_stages_before_left(tmp_path, run):
+    """A whole test exported in one file (a ``Stage Number`` column: saturation,
+    consolidation, shearing) reads its last stage by default, or the one asked for. The
+    specimen's initial height, diameter and void ratio stated above the header are
+    carried to the stage's start by the displacement and volume change of the stages
+    before it: the reading equals the shearing's own strains, stresses and void ratio."""
+    from granjax.calibration import DataWarning
+
+    c, _ = run
+    h_init, d_init, e_init = 0.1, 0.05, 0.8
+    v_init = np.pi / 4 * d_init**2 * h_init
+    dh, dv = 0.5e-3, 1.0e-6  # the consolidation's settlement and the water it gave off
+    h, v = h_init - dh, v_init - dv
+    d = np.sqrt(4 * v / (np.pi * h))
+    raw = _raw_triaxial(c, h0=h, d0=d)
+    shear = {"Axial displacement (mm)": 1e3 * dh + raw["Axial displacement (mm)"] - 0.4,
+             "Volume change (cm3)": 1e6 * dv + raw["Volume change (cm3)"], "Axial load (kN)": raw["Axial load (kN)"],
+             "Effective confining pressure (kPa)": raw["Effective confining pressure (kPa)"]}
+    n = 8
+    earlier = {"Axial displacement (mm)": np.r_[np.zeros(n), np.linspace(0, 1e3 * dh, n)],
+               "Volume change (cm3)": np.r_[np.zeros(n), np.linspace(0, 1e6 * dv, n)],
+               "Axial load (kN)": np.zeros(2 * n),
+               "Effective confining pressure (kPa)": np.r_[np.full(n, 10.0), np.linspace(10, 150, n)]}
+    cols = {"Stage Number": np.r_[np.full(n, 1.0), np.full(n, 2.0), np.full(len(c["eps1"]), 3.0)]}
+    cols.update({k: np.r_[earlier[k], shear[k]] for k in shear})
+    f = _with_lines_above(_write(tmp_path / "stages.csv", cols),
+                          ["Initial height (mm),100", "Initial diameter (mm),50", f"Initial void ratio,{e_init}"])
+    (t,) = read_csv_tests(f, "auto")
+    assert t.kind == "drained" and t.reading["stage"] == "stage 3 of 1, 2, 3 (the last; stage = N reads another)"
+    assert "Stage Number" not in t.reading["unread"]
+    _same(t, c, ("eps1", "epsv"))
+    np.testing.assert_allclose(t.data["q"], c["q"], rtol=1e-10, atol=1e-8)
+    assert t.e0 == pytest.approx(e_init - (1 + e_init) * dv / v_init, rel=1e-12)
+    assert int(t.lines[0]) == 3 + 1 + 2 * n + 1  # the stage's first row, by its own line
+    (same,) = read_csv_tests(f, "auto", stage=3)
+    _same(same, c, ("eps1", "epsv"))
+    with pytest.raises(ConfigError, match=r"stage = 7: column 'Stage Number' holds stages 1, 2, 3"):
+        read_csv_tests(f, "auto", stage=7)
+    with pytest.raises(ConfigError, match=r"stage = 2, but no column of the header numbers stages"):
+        read_csv_tests(_write(tmp_path / "one.csv", {k: c[k] for k in ("eps1", "epsv", "q", "p", "e")}), "drained",
+                       stage=2)
+    # the initial void ratio of a file without a volume change cannot be carried: named
+    strains = {"Stage Number": np.r_[np.full(n, 2.0), np.full(len(c["eps1"]), 3.0)]}
+    strains.update({k: np.r_[np.zeros(n) if k != "p" else np.full(n, 150.0), c[k]] for k in ("eps1", "epsv", "q", "p")})
+    g = _with_lines_above(_write(tmp_path / "strains.csv", strains), ["Initial void ratio: 0.8"])
+    with pytest.warns(DataWarning, match=r"e0 from line 1: .* is the void ratio before .* give e0"):
+        (s,) = read_csv_tests(g, "drained")
+    _same(s, c)

@@ -90,21 +90,22 @@ def stated_values(above, decimal_comma=False) -> dict:
 
 
 def first_stated(found, tiers):
-    """The first of ``found`` (:func:`stated_values`) named in ``tiers`` (tuples of names,
-    the preferred first), or ``None``."""
-    for names in tiers:
+    """``(number, unit, said, tier)``: the first of ``found`` (:func:`stated_values`) named
+    in ``tiers`` (tuples of names, the preferred first; ``tier`` its index), or ``None``."""
+    for tier, names in enumerate(tiers):
         hit = next((found[name_key(n)] for n in names if name_key(n) in found), None)
         if hit is not None:
-            return hit
+            return hit + (tier,)
     return None
 
 
 def stated_void_ratio(above, decimal_comma=False):
-    """``(e0, "line N: 'the line'")`` from the lines above a header
+    """``(e0, "line N: 'the line'", initial)`` from the lines above a header
     (:data:`STATED_VOID_RATIO`, or a name in another language that ends in its symbol
-    ``e0``: ``Anfangsporenzahl e0``), or ``None``."""
+    ``e0``: ``Anfangsporenzahl e0``), or ``None``; ``initial``: the void ratio the file
+    starts from, not the one after consolidation."""
     hit = first_stated(stated_values(above, decimal_comma), STATED_VOID_RATIO)
-    return None if hit is None else (hit[0], hit[2])
+    return None if hit is None else (hit[0], hit[2], hit[3] == 1)
 
 
 #: the delimiters a lab file may use (spreadsheets in many locales write ';')
@@ -233,3 +234,44 @@ def read_rows(path, where, known):
         how["units_row"] = True
     above = [(k + 1, r) for k, r in enumerate(rows[:at]) if any(c.strip() for c in r)]
     return header, body, how, above
+
+
+#: The headers of a column that numbers a test's stages (saturation, consolidation,
+#: shearing), as lab software exports a whole test in one file.
+STAGE_NAMES = ("stage", "stage number", "stage no", "stage nr", "stage #", "stage id", "stage index")
+
+
+def _stage_value(cell, decimal_comma):
+    cell = cell.strip()
+    return number(cell, decimal_comma) if is_number(cell, decimal_comma) else cell
+
+
+def select_stage(header, body, stage, where, decimal_comma=False):
+    """The rows of one stage of a file that holds several (a column named in
+    :data:`STAGE_NAMES`): ``stage`` (a number or a name), by default the last one (a
+    triaxial test's shearing follows its saturation and consolidation).
+
+    Returns:
+        ``(column, rows of the stage, rows before it, what was read)``; where the file
+        has no stage column, ``(None, body, [], None)`` (a ``stage`` asked for is refused).
+    """
+    keys = {name_key(n) for n in STAGE_NAMES}
+    col = next((j for j, h in enumerate(header) if name_key(split_header(h)[0]) in keys), None)
+    if col is None:
+        if stage is not None:
+            fail(where, f"stage = {stage!r}, but no column of the header numbers stages ({', '.join(STAGE_NAMES)})")
+        return None, body, [], None
+    order = []
+    for _, row in body:
+        v = _stage_value(row[col], decimal_comma) if col < len(row) else ""
+        if v not in order:
+            order.append(v)
+    want = order[-1] if stage is None else _stage_value(str(stage), False)
+    shown = [f"{v:g}" if isinstance(v, float) else str(v) for v in order]
+    if want not in order:
+        fail(where, f"stage = {stage!r}: column {header[col]!r} holds stages {', '.join(shown)}")
+    at = next(i for i, (_, row) in enumerate(body) if _stage_value(row[col], decimal_comma) == want)
+    rows = [(k, r) for k, r in body if _stage_value(r[col], decimal_comma) == want]
+    said = (f"stage {shown[order.index(want)]} of {', '.join(shown)}"
+            + (" (the last; stage = N reads another)" if stage is None and len(order) > 1 else ""))
+    return col, rows, body[:at], said

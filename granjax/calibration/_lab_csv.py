@@ -16,14 +16,16 @@ it) is read first, by :mod:`._csv_layout`.
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from ._csv_layout import name_key, number, read_rows, split_header, stated_void_ratio
+from ._csv_layout import name_key, number, read_rows, select_stage, split_header, stated_void_ratio
 from ._kinds import KINDS
-from ._labtest import E_RANGE, NEEDED, STRAINS, LabTest, check_e_range, check_test, fail, log_strain, seat, unit_of
-from ._specimen import corrected_area, measured_strains, specimen_of
+from ._labtest import (E_RANGE, NEEDED, STRAINS, DataWarning, LabTest, check_e_range, check_test, fail, log_strain, seat,
+                       unit_of)
+from ._specimen import carried_to_stage, corrected_area, measured_strains, specimen_of
 
 #: The names lab files give each quantity granjax reads (effective stresses primed or
 #: called so; an unprimed sigma is a total stress).
@@ -223,7 +225,8 @@ def column_signs(sign, where) -> dict:
 
 
 def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logarithmic", test_id=None,
-                   p0=None, e0=None, meta=None, e_range=E_RANGE, only=None, specimen=None) -> list[LabTest]:
+                   p0=None, e0=None, meta=None, e_range=E_RANGE, only=None, specimen=None,
+                   stage=None) -> list[LabTest]:
     """Read one or several tests from a CSV file with a header line.
 
     Args:
@@ -249,6 +252,9 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         specimen: the specimen's ``height`` and ``diameter`` (mm, or ``"10 cm"``), over
             what the lines above the header state: a displacement, a volume change or a
             load column is read over them (:mod:`._specimen`).
+        stage: of a file that holds a test's stages (a ``Stage Number`` column), the one
+            to read (default: the last, the shearing); the dimensions and the void ratio
+            the file states before its first stage are carried to the stage's start.
 
     Returns:
         The tests, each checked (:func:`~granjax.calibration._labtest.check_test`), with
@@ -267,7 +273,9 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
     units = {k: str(v) for k, v in (units or {}).items()}
     e_range = check_e_range(e_range)
     header, body, how, above = read_rows(path, where, known=lambda name: name_key(name) in _BY_KEY)
-    stated = stated_void_ratio(above, how["decimal"] == ",")
+    comma = how["decimal"] == ","
+    stated = stated_void_ratio(above, comma)
+    stage_col, body, before, stage_said = select_stage(header, body, stage, where, comma)
     id_col = None
     if test_id is not None:
         if test_id not in header:
@@ -287,26 +295,21 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         if name not in present:
             fail(where, f"units.{name}: no column read as {name!r} (read: {', '.join(present) or 'none'})")
     unit_table = column_units(header, present, units, where)
-    groups, lines = _group_rows(body, header, present, id_col, path.stem, only, where, how["decimal"] == ",")
+    groups, lines = _group_rows(body, header, present, id_col, path.stem, only, where, comma)
     raw = any(r in present for r in RAW_STRAINS) or ("load" in present
                                                      and not {"area", "q", "sig1", "sig1_total"} & set(present))
-    dims = specimen_of(specimen, above, how["decimal"] == ",", where) if raw else {}
+    dims = specimen_of(specimen, above, comma, where) if raw else {}
+    if before:
+        dims, stated = _at_stage_start(dims, stated, _change(before[0][1], body[0][1], present, unit_table, signs,
+                                                             comma), e0 is None and "e" not in present, stage_said,
+                                       where)
     reading = {"columns": {n: header[j] for n, j in present.items()}, "units": unit_table,
-               "unread": [h for j, h in enumerate(header) if j not in present.values() and j != id_col],
-               "file": how}
+               "unread": [h for j, h in enumerate(header) if j not in present.values() and j not in (id_col, stage_col)],
+               "file": how, **({"stage": stage_said} if stage_said else {})}
     tests = []
     for tid, g in groups.items():
         here = f"{where} ({tid})"
-        data = {}
-        for name, vals in g.items():
-            col = np.asarray(vals, dtype=float)
-            if name in unit_table:
-                col = col * unit_of(unit_table[name]["unit"], here)[1]
-            if name in SIGNED:
-                col = signs.get(name, 1.0) * col
-            if name in STRAINS and strain == "engineering":
-                col = log_strain(col)
-            data[name] = col
+        data = _in_granjax_units(g, unit_table, signs, strain, here)
         names = {n: header[j] for n, j in present.items()}
         derived = measured_strains(data, dims, names, here)
         mine, why = (kind, None) if kind != "auto" else infer_kind(data, here)
@@ -334,6 +337,48 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         check_test(test, here, e_range)
         tests.append(test)
     return tests
+
+
+def _in_granjax_units(group, unit_table, signs, strain, where) -> dict:
+    """A test's columns (``{name: values}``) in granjax's units and sign, its strains
+    logarithmic."""
+    data = {}
+    for name, vals in group.items():
+        col = np.asarray(vals, dtype=float)
+        if name in unit_table:
+            col = col * unit_of(unit_table[name]["unit"], where)[1]
+        if name in SIGNED:
+            col = signs.get(name, 1.0) * col
+        if name in STRAINS and strain == "engineering":
+            col = log_strain(col)
+        data[name] = col
+    return data
+
+
+def _at_stage_start(dims, stated, change, e_from_line, stage_said, where):
+    """The specimen's dimensions and the stated void ratio carried to the start of the
+    stage read (:func:`~._specimen.carried_to_stage`); a warning where the void ratio
+    is the file's initial one and it cannot be carried (no volume change column)."""
+    dims, stated = carried_to_stage(dims, stated, change)
+    if stated is not None and stated[2] and e_from_line:
+        warnings.warn(f"{where}: e0 from {stated[1]} is the void ratio before the stages the file holds before "
+                      f"{stage_said.split(' of ')[0]}; without a volume change column it is not carried to that "
+                      "stage's start: give e0 (the void ratio after consolidation)", DataWarning, stacklevel=3)
+    return dims, stated
+
+
+def _change(first, start, present, unit_table, signs, comma) -> dict:
+    """``{name: change}`` of the raw measurements (displacement, volume change: metres,
+    m³) between two rows, in granjax's sign (those whose cells are numbers)."""
+    out = {}
+    for name, j in present.items():
+        if name in RAW_STRAINS and j < min(len(first), len(start)):
+            try:
+                change = number(start[j].strip(), comma) - number(first[j].strip(), comma)
+            except ValueError:
+                continue
+            out[name] = signs.get(name, 1.0) * unit_of(unit_table[name]["unit"], "")[1] * change
+    return out
 
 
 def _group_rows(body, header, present, id_col, default_id, only, where, decimal_comma=False):

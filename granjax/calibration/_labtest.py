@@ -384,6 +384,8 @@ def column_lines(test: LabTest) -> list[str]:
             for name, header in cols.items()))
     for name, formula in test.reading.get("derived", {}).items():
         out.append(f"computed: {name} = {formula}")
+    if test.reading.get("stage"):
+        out.append(f"rows: {test.reading['stage']}")
     if test.reading.get("e0"):
         out.append(f"e0 from {test.reading['e0']}")
     if test.reading.get("unread"):

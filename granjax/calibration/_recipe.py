@@ -69,7 +69,7 @@ def _expand(path: str, base: Path) -> Path:
 #: options, :func:`~granjax.read_csv_tests`, beside the common ones).
 BLOCK_KEYS = {"kfs": ("format", "path", "tests", "kinds", "e_range"),
               "csv": ("format", "path", "tests", "kind", "columns", "units", "sign", "strain", "test_id", "p0", "e0",
-                      "e_range", "specimen")}
+                      "e_range", "specimen", "stage")}
 
 
 #: the names of text files read as CSV (any case: ``TEST1.CSV``; a spreadsheet's text
@@ -104,7 +104,7 @@ class DataBlock:
         kinds: a KFS folder's kinds to read.
         e_range: the plausible void ratios.
         reading: the CSV reader's options (``kind``, ``columns``, ``units``, ``sign``,
-            ``strain``, ``test_id``, ``p0``, ``e0``, ``specimen``; :func:`~granjax.read_csv_tests`).
+            ``strain``, ``test_id``, ``p0``, ``e0``, ``specimen``, ``stage``; :func:`~granjax.read_csv_tests`).
         where: the table's place in the recipe (``data[0]``), which errors name.
     """
 
@@ -130,7 +130,8 @@ class DataBlock:
             got = read_csv_tests(path, r.get("kind", "auto"), columns=r.get("columns"), units=r.get("units"),
                                  sign=r.get("sign", 1.0), strain=r.get("strain", "logarithmic"),
                                  test_id=r.get("test_id"), p0=r.get("p0"), e0=r.get("e0"), e_range=self.e_range,
-                                 only=only, specimen=r.get("specimen"))
+                                 only=only, specimen=r.get("specimen"),
+                                 stage=r.get("stage"))
         if only is not None:  # (the readers read only these; a single KFS file is checked here)
             missing = set(only) - {t.id for t in got}
             if missing:

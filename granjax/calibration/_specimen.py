@@ -72,9 +72,10 @@ def _length(value, unit, where, label):
 
 
 def specimen_of(given, above, decimal_comma, where) -> dict:
-    """``{"height": (metres, from), "diameter": (metres, from)}`` (those known): from
-    ``given`` (a recipe's ``specimen`` table, the command line's ``--specimen``), else
-    from the lines ``above`` the header (:data:`STATED_DIMENSIONS`)."""
+    """``{"height": (metres, from, initial), "diameter": ...}`` (those known): from
+    ``given`` (a recipe's ``specimen`` table, the command line's ``--specimen``: at the
+    first row read), else from the lines ``above`` the header (:data:`STATED_DIMENSIONS`;
+    ``initial``: the specimen's before any stage, not after consolidation)."""
     given = dict(given or {})
     for key in given:
         if key not in STATED_DIMENSIONS:
@@ -83,13 +84,38 @@ def specimen_of(given, above, decimal_comma, where) -> dict:
     out = {}
     for key, tiers in STATED_DIMENSIONS.items():
         if key in given:
-            out[key] = (_length(given[key], None, where, f"specimen.{key}"), "given")
+            out[key] = (_length(given[key], None, where, f"specimen.{key}"), "given", False)
             continue
         hit = first_stated(found, tiers)
         if hit is not None:
-            value, unit, said = hit
-            out[key] = (_length(value, unit, where, f"the specimen's {key} ({said})"), said)
+            value, unit, said, tier = hit
+            out[key] = (_length(value, unit, where, f"the specimen's {key} ({said})"), said, tier == 1)
     return out
+
+
+def carried_to_stage(specimen, e0, change):
+    """The specimen's dimensions, and its void ratio ``e0`` (``(value, said, initial)`` or
+    ``None``), at the start of the stage read, where the file states them before its first
+    stage (``initial``) and holds the stages before: less the axial displacement and the
+    volume change ``change`` (``{"disp": metres, "dvol": m³}``, engineering, compression
+    positive) between the file's first row and the stage's. Returns them as
+    :func:`specimen_of` and the stated void ratio give them."""
+    out = dict(specimen)
+    h, d = (specimen.get(k, (None,))[0] for k in ("height", "diameter"))
+    volume = math.pi / 4.0 * d**2 * h if h is not None and d is not None else None
+    if h is not None and specimen["height"][2] and "disp" in change:
+        out["height"] = (h - change["disp"], f"{specimen['height'][1].split(':')[0]}, carried to the stage's start "
+                         f"(ΔH = {1e3 * change['disp']:.4g} mm before it)", False)
+    if volume is not None and specimen["diameter"][2] and "dvol" in change:
+        left = volume - change["dvol"]
+        out["diameter"] = (math.sqrt(4.0 * left / (math.pi * out["height"][0])),
+                           f"{specimen['diameter'][1].split(':')[0]}, carried to the stage's start (ΔV = "
+                           f"{1e6 * change['dvol']:.4g} cm3 before it)", False)
+    if e0 is not None and e0[2] and volume is not None and "dvol" in change:
+        strain = change["dvol"] / volume
+        e0 = (e0[0] - (1.0 + e0[0]) * strain, f"{e0[1]}, carried to the stage's start (ΔV/V0 = "
+              f"{100 * strain:.3g} % before it)", False)
+    return out, e0
 
 
 def _needs(specimen, keys, column, where):
@@ -101,7 +127,7 @@ def _needs(specimen, keys, column, where):
 
 
 def _describe(specimen, keys):
-    return ", ".join(f"{'H0' if k == 'height' else 'D0'} = {1e3 * specimen[k][0]:g} mm"
+    return ", ".join(f"{'H0' if k == 'height' else 'D0'} = {1e3 * specimen[k][0]:.5g} mm"
                      f"{'' if specimen[k][1] == 'given' else ' from ' + specimen[k][1].split(':')[0]}" for k in keys)
 
 
