@@ -451,6 +451,8 @@ def test_raw_displacement_volume_change_and_load_are_read_over_the_stated_specim
     epsv = ΔV/V0 (engineering, from the first row), q = load over the corrected area
     A0 (1 − εv)/(1 − ε1). It gives the test the strain and stress columns give; the
     dimensions a recipe gives win over the file's; an oedometer's load acts on its ring."""
+    from granjax.calibration._kinds import OEDOMETER_SEATING_STRESS
+
     c, _ = run
     f = _with_lines_above(_write(tmp_path / "raw.csv", _raw_triaxial(c)),
                           ["Sample: sand X, CD 150", "Initial height (mm):,100", "Initial diameter,50,mm",
@@ -462,6 +464,17 @@ def test_raw_displacement_volume_change_and_load_are_read_over_the_stated_specim
     np.testing.assert_allclose(t.data["p"], c["p"], rtol=1e-12, atol=1e-9)
     assert t.reading["derived"]["eps1"] == "disp / H0 (H0 = 100 mm from line 2)"
     assert "A0 (1 - epsv) / (1 - eps1)" in t.reading["derived"]["area"]
+    # an undrained test: its volume change stays put, its pore pressure rises
+    _, u = run
+    eng1 = -np.expm1(-u["eps1"])
+    und = _write(tmp_path / "cu.csv", {"Axial displacement (mm)": 100 * eng1, "Volume change (cm3)": 0 * eng1 + 1.5,
+                                       "Axial load (kN)": u["q"] * np.pi / 4 * 0.05**2 / (1 - eng1),
+                                       "Cell pressure (kPa)": 0 * eng1 + 450.0,
+                                       "Pore pressure (kPa)": 450.0 - (u["p"] - u["q"] / 3), "e": u["e"]})
+    (cu,) = read_csv_tests(und, "auto", specimen={"height": 100, "diameter": 50})
+    assert cu.kind == "undrained"
+    np.testing.assert_allclose(cu.data["q"], u["q"], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(cu.data["p"], u["p"], rtol=1e-12, atol=1e-9)
     # the dimensions given win: a specimen 10 % taller reads strains 10 % smaller
     (g,) = read_csv_tests(f, "auto", specimen={"height": "11 cm", "diameter": 50})
     np.testing.assert_allclose(-np.expm1(-g.data["eps1"]), -np.expm1(-c["eps1"]) / 1.1, rtol=1e-12, atol=1e-15)
@@ -475,6 +488,13 @@ def test_raw_displacement_volume_change_and_load_are_read_over_the_stated_specim
     assert o.kind == "oedometric" and o.reading["derived"]["area"].startswith("A0 (D0 = 70 mm")
     np.testing.assert_allclose(o.data["sig1"], sig1, rtol=1e-12)
     np.testing.assert_allclose(o.data["eps1"], -np.log1p(-eng), rtol=1e-12)
+    # its void ratio (compared by a fit) follows from its strain: no lateral strain
+    np.testing.assert_allclose(o.data["e"], 0.8 - 1.8 * eng, rtol=1e-12)
+    assert o.e0 == pytest.approx(float(np.interp(OEDOMETER_SEATING_STRESS, sig1, 0.8 - 1.8 * eng)), rel=1e-12)
+    (s,) = read_csv_tests(_write(tmp_path / "strains.csv", {"sig1": sig1, "eps1": -np.log1p(-eng)}), "oedometric",
+                          e0=0.8)
+    np.testing.assert_allclose(s.data["e"], o.data["e"], rtol=1e-12)
+    gj.calibration.prepare_tests([s], 30)  # (a fit compares its e)
 
 
 def test_raw_measurements_without_the_specimens_dimensions_are_refused_naming_what_is_missing(tmp_path, run):

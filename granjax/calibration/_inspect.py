@@ -48,5 +48,6 @@ def plot_raw(tests: list[LabTest], path):
             if log:
                 ax.set_xscale("log")
             ax.grid(alpha=0.3)
-        axes[row][0].legend(fontsize=7)
+        if axes[row][0].get_legend_handles_labels()[0]:  # (a panel with no curve has no legend)
+            axes[row][0].legend(fontsize=7)
     return save_figure(fig, path, dpi=100)

@@ -25,7 +25,7 @@ from ._csv_layout import name_key, number, read_rows, select_stage, split_header
 from ._kinds import KINDS
 from ._labtest import (E_RANGE, NEEDED, STRAINS, DataWarning, LabTest, check_e_range, check_test, fail, log_strain, seat,
                        unit_of)
-from ._specimen import carried_to_stage, corrected_area, measured_strains, specimen_of
+from ._specimen import carried_to_stage, corrected_area, measured_strains, oedometer_void_ratio, specimen_of
 
 #: The names lab files give each quantity granjax reads (effective stresses primed or
 #: called so; an unprimed sigma is a total stress).
@@ -194,7 +194,7 @@ def infer_kind(data, where) -> tuple[str, str]:
     lateral = {"q", "p", "cell", "sig3"} & set(data)
     if "epsv" in data and float(np.max(np.abs(data["epsv"]))) > 1e-9:
         return "drained", "its volumetric strain changes"
-    if "epsv" not in data and ({"u", "du"} & set(data)) and shear:
+    if ({"u", "du"} & set(data)) and shear:  # (a volume change that stays put: none)
         return "undrained", "no volumetric strain, a pore pressure"
     if not shear and ({"sig1", "sig1_total"} & set(data)):
         return "oedometric", "an axial stress, no deviator, mean stress or cell pressure"
@@ -327,6 +327,8 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
         e_line = {}
         if e_start is None and stated is not None and len(groups) == 1:  # (not one for several tests)
             e_start, e_line = stated[0], {"e0": stated[1]}
+        if mine == "oedometric" and "e" not in data and e_start is not None:
+            data["e"], derived["e"] = oedometer_void_ratio(data["eps1"], float(e_start))
         test = LabTest(id=tid, kind=mine, data=data, p0=float(p_start),
                        e0=None if e_start is None else float(e_start), source=where, meta=dict(m),
                        lines=np.asarray(lines[tid]),

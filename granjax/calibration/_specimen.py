@@ -162,3 +162,12 @@ def corrected_area(data, kind, specimen, columns, where) -> dict:
     eng = {k: -np.expm1(-data[k]) if k in data else np.zeros_like(data["load"]) for k in ("eps1", "epsv")}
     data["area"] = a0 * (1.0 - eng["epsv"]) / (1.0 - eng["eps1"])
     return {"area": f"A0 (1 - epsv) / (1 - eps1) ({_describe(specimen, ('diameter',))})"}
+
+
+def oedometer_void_ratio(eps1, e0):
+    """An oedometer's void ratio from its axial strain (no lateral strain: the volumetric
+    strain is the axial one) and its void ratio ``e0`` at the first row: ``e = e0 -
+    (1 + e0) (1 - exp(-(eps1 - eps1[0])))`` (logarithmic ``eps1``). Returns it and its
+    formula."""
+    eng = -np.expm1(-(np.asarray(eps1, dtype=float) - float(eps1[0])))
+    return e0 - (1.0 + e0) * eng, "e0 - (1 + e0) (1 - exp(-eps1)), from the first row (no lateral strain)"
