@@ -213,8 +213,8 @@ def data_spec(f, args, command) -> dict:
              "stage": args.stage}
     else:
         if args.columns or args.units or args.sign or args.specimen or args.stage is not None:
-            raise ConfigError(f"{command}: {f}: --columns, --units, --sign, --specimen and --stage are for CSV files (a KFS "
-                              "file states its own)")
+            raise ConfigError(f"{command}: {f}: --columns, --units, --sign, --specimen and --stage are for CSV "
+                              "files (a KFS file states its own)")
         d = {"format": "kfs", "path": str(Path(f).resolve())}
     if args.e_range:
         d["e_range"] = list(args.e_range)

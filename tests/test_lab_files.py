@@ -436,7 +436,8 @@ def _raw_triaxial(c, h0=0.1, d0=0.05):
     corrected area, the effective confining pressure."""
     eng1, engv = -np.expm1(-c["eps1"]), -np.expm1(-c["epsv"])
     area = np.pi / 4 * d0**2 * (1 - engv) / (1 - eng1)
-    return {"Axial displacement (mm)": 0.4 + 1e3 * h0 * eng1, "Volume change (cm3)": 1e6 * np.pi / 4 * d0**2 * h0 * engv,
+    return {"Axial displacement (mm)": 0.4 + 1e3 * h0 * eng1,
+            "Volume change (cm3)": 1e6 * np.pi / 4 * d0**2 * h0 * engv,
             "Axial load (kN)": c["q"] * area, "Effective confining pressure (kPa)": c["p"] - c["q"] / 3}
 
 

@@ -23,8 +23,8 @@ import numpy as np
 
 from ._csv_layout import name_key, number, read_rows, select_stage, split_header, stated_void_ratio
 from ._kinds import KINDS
-from ._labtest import (E_RANGE, NEEDED, STRAINS, DataWarning, LabTest, check_e_range, check_test, fail, log_strain, seat,
-                       unit_of)
+from ._labtest import (E_RANGE, NEEDED, STRAINS, DataWarning, LabTest, check_e_range, check_test, fail, log_strain,
+                       seat, unit_of)
 from ._specimen import carried_to_stage, corrected_area, measured_strains, oedometer_void_ratio, specimen_of
 
 #: The names lab files give each quantity granjax reads (effective stresses primed or
@@ -304,7 +304,8 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
                                                              comma), e0 is None and "e" not in present, stage_said,
                                        where)
     reading = {"columns": {n: header[j] for n, j in present.items()}, "units": unit_table,
-               "unread": [h for j, h in enumerate(header) if j not in present.values() and j not in (id_col, stage_col)],
+               "unread": [h for j, h in enumerate(header)
+                          if j not in present.values() and j not in (id_col, stage_col)],
                "file": how, **({"stage": stage_said} if stage_said else {})}
     tests = []
     for tid, g in groups.items():

@@ -45,9 +45,9 @@ UNITS = {
     "kn": ("force", 1.0), "n": ("force", 1e-3),
     "m2": ("area", 1.0), "m²": ("area", 1.0), "cm2": ("area", 1e-4), "cm²": ("area", 1e-4), "mm2": ("area", 1e-6),
     "mm²": ("area", 1e-6),
-    **{u: ("length", f) for u, f in (("m", 1.0), ("cm", 0.01), ("mm", 1e-3), ("µm", 1e-6), ("um", 1e-6), ("in", 0.0254))},
-    **{u: ("volume", f) for u, f in (("m3", 1.0), ("m³", 1.0), ("l", 1e-3), ("cm3", 1e-6), ("cm³", 1e-6), ("ml", 1e-6),
-                                     ("cc", 1e-6), ("mm3", 1e-9), ("mm³", 1e-9))},
+    **{u: ("length", f) for u, f in {"m": 1.0, "cm": 0.01, "mm": 1e-3, "µm": 1e-6, "um": 1e-6, "in": 0.0254}.items()},
+    **{u: ("volume", f) for u, f in (("m3", 1.0), ("m³", 1.0), ("l", 1e-3), ("cm3", 1e-6), ("cm³", 1e-6),
+                                     ("ml", 1e-6), ("cc", 1e-6), ("mm3", 1e-9), ("mm³", 1e-9))},
 }
 #: kPa: the largest |mean stress| (oedometers: |sigma1|) of a soil test lies between these;
 #: outside, a unit was misread (MPa read as kPa, Pa read as kPa).
@@ -302,7 +302,8 @@ def warn_dilation_positive(test: LabTest, where):
         warnings.warn(f"{where}: test {test.id!r}: {_column(test, name)} falls from the start of compression (to "
                       f"{100 * float(dv.min()):.3g} % by {reach:.3g} % of axial strain), where a sand contracts "
                       "first: granjax reads contraction positive; if the file's volumetric strain is dilation "
-                      f"positive, give sign = {{{name} = -1}} in its [[data]] table (or --sign {name}=-1)", DataWarning, stacklevel=3)
+                      f"positive, give sign = {{{name} = -1}} in its [[data]] table (or --sign {name}=-1)",
+                      DataWarning, stacklevel=3)
 
 
 def check_test(test: LabTest, where, e_range=E_RANGE):
