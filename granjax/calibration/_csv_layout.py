@@ -45,6 +45,18 @@ def _unit_token(text):
     return token or None
 
 
+def number_and_unit(cell: str, decimal_comma: bool):
+    """``(number, unit or None)`` of a cell ``100``, ``100 mm`` or ``100mm``; ``None`` where
+    it is neither."""
+    cell = cell.strip()
+    if is_number(cell, decimal_comma):
+        return number(cell, decimal_comma), None
+    m = _NUMBER_AND_UNIT.match(cell)
+    if m and is_number(m.group(1), decimal_comma):
+        return number(m.group(1), decimal_comma), _unit_token(m.group(2))
+    return None
+
+
 def _stated_pair(row, decimal_comma):
     """``(name, number, unit or None)`` of a line ``name: value [unit]``, ``name = value``
     or ``name<delimiter>value[<delimiter>unit]`` (the unit also in the name's brackets,
@@ -58,12 +70,10 @@ def _stated_pair(row, decimal_comma):
         return None
     name, unit = split_header(cells[0].rstrip(":= "))
     for j, c in enumerate(cells[1:], start=1):
-        m = _NUMBER_AND_UNIT.match(c)
-        if is_number(c, decimal_comma):
+        got = number_and_unit(c, decimal_comma)
+        if got is not None:
             after = cells[j + 1] if j + 1 < len(cells) and not is_number(cells[j + 1], decimal_comma) else None
-            return name, number(c, decimal_comma), unit or _unit_token(after)
-        if m and is_number(m.group(1), decimal_comma):
-            return name, number(m.group(1), decimal_comma), unit or _unit_token(m.group(2))
+            return name, got[0], unit or got[1] or _unit_token(after)
     return None
 
 

@@ -25,7 +25,8 @@ from ._csv_layout import name_key, number, read_rows, select_stage, split_header
 from ._kinds import KINDS
 from ._labtest import (E_RANGE, NEEDED, STRAINS, DataWarning, LabTest, check_e_range, check_test, fail, log_strain,
                        seat, unit_of)
-from ._specimen import carried_to_stage, corrected_area, measured_strains, oedometer_void_ratio, specimen_of
+from ._specimen import (RAW_STRAINS, carried_to_stage, corrected_area, measured_strains, needs_specimen,
+                        oedometer_void_ratio, specimen_of)
 
 #: The names lab files give each quantity granjax reads (effective stresses primed or
 #: called so; an unprimed sigma is a total stress).
@@ -64,9 +65,6 @@ DIMENSION = dict({n: "strain" for n in STRAINS}, e=None, load="force", area="are
 DEFAULT_UNIT = {"strain": "-", "stress": "kPa", "force": "kN"}
 #: quantities whose sign flips with ``sign = -1`` (a tension-positive file)
 SIGNED = frozenset(STRAINS) | {"q", "p", "sig1", "sig3", "cell", "sig1_total", "load", "disp", "dvol"}
-
-#: the raw measurements a strain is read from where a file has no column of that strain
-RAW_STRAINS = {"disp": "eps1", "dvol": "epsv"}
 
 _BY_KEY = {name_key(alias): name for name, aliases in HEADER_NAMES.items() for alias in aliases}
 
@@ -296,9 +294,7 @@ def read_csv_tests(path, kind, columns=None, units=None, sign=1.0, strain="logar
             fail(where, f"units.{name}: no column read as {name!r} (read: {', '.join(present) or 'none'})")
     unit_table = column_units(header, present, units, where)
     groups, lines = _group_rows(body, header, present, id_col, path.stem, only, where, comma)
-    raw = any(r in present for r in RAW_STRAINS) or ("load" in present
-                                                     and not {"area", "q", "sig1", "sig1_total"} & set(present))
-    dims = specimen_of(specimen, above, comma, where) if raw else {}
+    dims = specimen_of(specimen, above, comma, where) if needs_specimen(present) else {}
     if before:
         dims, stated = _at_stage_start(dims, stated, _change(before[0][1], body[0][1], present, unit_table, signs,
                                                              comma), e0 is None and "e" not in present, stage_said,
@@ -373,15 +369,14 @@ def _at_stage_start(dims, stated, change, e_from_line, stage_said, where):
 def _change(first, start, present, unit_table, signs, comma) -> dict:
     """``{name: change}`` of the raw measurements (displacement, volume change: metres,
     m³) between two rows, in granjax's sign (those whose cells are numbers)."""
-    out = {}
+    change = {}
     for name, j in present.items():
         if name in RAW_STRAINS and j < min(len(first), len(start)):
             try:
-                change = number(start[j].strip(), comma) - number(first[j].strip(), comma)
+                change[name] = [number(start[j].strip(), comma) - number(first[j].strip(), comma)]
             except ValueError:
                 continue
-            out[name] = signs.get(name, 1.0) * unit_of(unit_table[name]["unit"], "")[1] * change
-    return out
+    return {name: float(v[0]) for name, v in _in_granjax_units(change, unit_table, signs, "logarithmic", "").items()}
 
 
 def _group_rows(body, header, present, id_col, default_id, only, where, decimal_comma=False):

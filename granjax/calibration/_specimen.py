@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from ._csv_layout import first_stated, stated_values
+from ._csv_layout import first_stated, number_and_unit, stated_values
 from ._labtest import fail, log_strain, unit_of
 
 #: The names a lab file gives a specimen's dimension on a line above its header, in the
@@ -51,14 +51,10 @@ def _length(value, unit, where, label):
     """Metres of ``value`` (a number, or a string ``"100 mm"``) in ``unit`` (default
     :data:`DEFAULT_LENGTH_UNIT`), checked against :data:`DIMENSION_RANGE`."""
     if isinstance(value, str):
-        parts = value.replace(",", ".").split()
-        if len(parts) == 1:  # "100mm"
-            head = parts[0].rstrip("abcdefghijklmnopqrstuvwxyzµ")
-            parts = [head, parts[0][len(head):]] if parts[0][len(head):] else [head]
-        try:
-            value, unit = float(parts[0]), (parts[1] if len(parts) > 1 else unit)
-        except (ValueError, IndexError):
+        got = number_and_unit(value, "," in value)
+        if got is None:
             fail(where, f"{label} = {value!r}: a length is a number (mm) or a number and its unit ('10 cm')")
+        value, unit = got[0], got[1] or unit
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         fail(where, f"{label} = {value!r}: a length is a number (mm) or a number and its unit ('10 cm')")
     dim, factor = unit_of(unit or DEFAULT_LENGTH_UNIT, f"{where}: {label}")
@@ -118,6 +114,20 @@ def carried_to_stage(specimen, e0, change):
     return out, e0
 
 
+#: the raw measurements a strain is read from where a file has no column of that strain
+RAW_STRAINS = {"disp": "eps1", "dvol": "epsv"}
+#: the columns beside which a load is read without the dimensions: its area, or a stress of its own
+LOAD_READ_ALONE = {"area", "q", "sig1", "sig1_total"}
+
+
+def needs_specimen(names) -> bool:
+    """Whether a file of the columns ``names`` is read over the specimen's dimensions: a
+    raw displacement or volume change (:func:`measured_strains`), or a load without an
+    area or a stress of its own (:func:`corrected_area`)."""
+    names = set(names)
+    return bool(names & set(RAW_STRAINS)) or ("load" in names and not names & LOAD_READ_ALONE)
+
+
 def _needs(specimen, keys, column, where):
     missing = [k for k in keys if k not in specimen]
     if missing:
@@ -152,7 +162,7 @@ def corrected_area(data, kind, specimen, columns, where) -> dict:
     """The area an axial ``load`` acts on, where the file has no area, deviator or axial
     stress column: a triaxial specimen's ``A0 (1 - epsv) / (1 - eps1)`` (engineering
     strains), an oedometer's ``A0``."""
-    if "load" not in data or "area" in data or ({"q", "sig1", "sig1_total"} & set(data)):
+    if "load" not in data or LOAD_READ_ALONE & set(data):
         return {}
     _needs(specimen, ("diameter",), columns.get("load", "load"), where)
     a0 = math.pi / 4.0 * specimen["diameter"][0] ** 2
